@@ -1,0 +1,97 @@
+"""The 1 kHz plant task: what one plant tick does, whoever schedules it.
+
+Per tick k: measure y_k from the state x_k, choose the surface command u_k for the
+phase (open-loop excitation while training and validating; the classical law, or the
+MPC's command that takes effect at k, while controlling), then advance x_k -> x_{k+1}.
+The lockstep simulator and the real-time plant process both call `PlantTask.step`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from plant_node.claw import ClassicalControlLaw, ClawGains, ClawState
+from plant_node.excitation import OpenLoopCommands
+from plant_node.noise import NoiseSpec
+from plant_node.plant import Measurement, Plant, PlantParams, PlantState
+from plant_node.references import References
+
+PHASE_CODES = {"training": 0, "validation": 1, "control": 2}
+
+
+@dataclass(frozen=True)
+class PlantTaskState:
+    tick: int
+    plant: PlantState
+    claw: ClawState
+    command: tuple[float, float]
+    """The surface command (rad) applied at the previous tick; held when no new one arrives."""
+
+
+class PlantTick(NamedTuple):
+    """Everything observable about one tick, before the state advances."""
+
+    tick: int
+    t_s: float
+    phase: int
+    state: PlantState  # x_k, true
+    measurement: Measurement  # y_k
+    command: tuple[float, float]  # u_k, held over [t_k, t_k+1)
+    p_com: float
+    beta_com: float
+    mpc_command_applied: bool  # True when u_k is a command from the MPC that took effect at k
+
+
+def plant_params_for(scenario) -> PlantParams:
+    return PlantParams(
+        noise=NoiseSpec(scenario.noise.case, scenario.noise.seed, scenario.noise.sigma),
+        dt_s=scenario.plant_dt_s,
+    )
+
+
+class PlantTask:
+    def __init__(self, scenario, controller: str | None = None):
+        self.scenario = scenario
+        self.controller = controller or scenario.controller
+        if self.controller not in ("mpc", "classic"):
+            raise ValueError(f"controller = {self.controller!r}: must be 'mpc' or 'classic'")
+        self.plant = Plant(plant_params_for(scenario))
+        self.open_loop = OpenLoopCommands(scenario.sweeps + scenario.pulses)
+        self.references = References(scenario.rolls, scenario.beta_com_deg, scenario.phases.validation_end_s)
+        c = scenario.claw
+        self.claw = ClassicalControlLaw(
+            ClawGains(c.k_p, c.k_p_int, c.k_r, c.k_beta, c.k_beta_int, c.k_ari), scenario.plant_dt_s
+        )
+        self._dt_s = scenario.plant_dt_s
+        self._control_start_tick = scenario.control_start_tick
+        self._training_end_tick = scenario.training_end_tick
+
+    def initial_state(self) -> PlantTaskState:
+        return PlantTaskState(0, self.plant.initial_state(), self.claw.initial_state(), (0.0, 0.0))
+
+    def step(
+        self, state: PlantTaskState, mpc_command: tuple[float, float] | None = None
+    ) -> tuple[PlantTaskState, PlantTick]:
+        """One plant period. `mpc_command` is the MPC output due at this tick, or None to hold."""
+        k = state.tick
+        t_s = k * self._dt_s
+        y = self.plant.measure(state.plant, k)
+        p_com, beta_com = self.references.at(t_s)
+        claw_state = state.claw
+        applied_mpc = False
+        if k < self._control_start_tick:
+            phase = 0 if k < self._training_end_tick else 1
+            command = self.open_loop.at(t_s)
+        else:
+            phase = 2
+            if self.controller == "classic":
+                claw_state, command = self.claw.step(claw_state, y.p, y.r, y.beta, p_com, beta_com)
+            elif mpc_command is not None:
+                command = mpc_command
+                applied_mpc = True
+            else:
+                command = state.command
+        record = PlantTick(k, t_s, phase, state.plant, y, command, p_com, beta_com, applied_mpc)
+        next_state = PlantTaskState(k + 1, self.plant.step(state.plant, command), claw_state, command)
+        return next_state, record

@@ -1,0 +1,145 @@
+"""What the commands print: JSON documents and readable tables beside the thesis's figures."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from rt_target import thesis
+from rt_target.metrics import control_metrics
+
+
+def _eigen_pairs(values) -> list[list[float]]:
+    ordered = sorted(np.asarray(values, dtype=complex), key=lambda z: (z.real, z.imag))
+    return [[float(z.real), float(z.imag)] for z in ordered]
+
+
+def model_json(model) -> dict:
+    return {
+        "A": model.A.tolist(),
+        "B": model.B.tolist(),
+        "eigenvalues": _eigen_pairs(model.eigenvalues()),
+        "states": ["beta", "p", "r", "phi"],
+        "inputs": ["da", "dr"],
+        "units": "rad, rad/s; continuous time",
+    }
+
+
+def _matrix_rows(ours: np.ndarray, theirs: np.ndarray) -> list[str]:
+    rows = []
+    for a, b in zip(ours, theirs):
+        rows.append("  " + "  ".join(f"{x:8.4f} ({y:7.3f})" for x, y in zip(a, b)))
+    return rows
+
+
+def model_table(model) -> str:
+    lines = ["Continuous linearisation at trim, ours (thesis eq 4.30)", "A  (states beta, p, r, phi)"]
+    lines += _matrix_rows(model.A, thesis.A_EQ_4_30)
+    lines += ["B  (inputs da, dr)"]
+    lines += _matrix_rows(model.B, thesis.B_EQ_4_30)
+    lines += ["Eigenvalues, ours (Table 4.4)"]
+    from dmdc_node.modes import label_modes
+
+    for mode, value in label_modes(model.eigenvalues()).items():
+        ref = thesis.EIGENVALUES_TABLE_4_4[mode]
+        lines.append(f"  {mode:<10} {value.real:+.4f}{value.imag:+.4f}i   ({ref.real:+.4f}{ref.imag:+.4f}i)")
+    return "\n".join(lines)
+
+
+class Progress:
+    """One status line on a terminal, sparse lines otherwise, for runs that take a while."""
+
+    def __init__(self, label: str, stream=sys.stderr, every_s: float = 0.5):
+        self.label, self.stream, self.every_s = label, stream, every_s
+        self._tty = stream.isatty()
+        self._last = 0.0
+        self._last_decile = -1
+        self._started = time.perf_counter()
+
+    def __call__(self, done: float, total: float) -> None:
+        now = time.perf_counter()
+        fraction = done / total if total else 1.0
+        if self._tty:
+            if now - self._last >= self.every_s:
+                self._last = now
+                self.stream.write(f"\r{self.label}: {done:6.1f} / {total:.1f} s simulated ({100 * fraction:3.0f} %)")
+                self.stream.flush()
+        else:
+            decile = int(fraction * 4)
+            if decile != self._last_decile:
+                self._last_decile = decile
+                self.stream.write(f"{self.label}: {done:.1f} / {total:.1f} s simulated\n")
+                self.stream.flush()
+
+    def done(self) -> None:
+        elapsed = time.perf_counter() - self._started
+        if self._tty:
+            self.stream.write("\r" + " " * 60 + "\r")
+        self.stream.write(f"{self.label}: finished in {elapsed:.2f} s\n")
+        self.stream.flush()
+
+
+def sim_json(result) -> dict:
+    scenario = result.scenario
+    data = {
+        "scenario": scenario.name,
+        "controller": result.controller,
+        "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
+        "metrics": control_metrics(result.trace),
+        "thesis": thesis.CONTROL_RESULTS.get((scenario.noise.case, result.controller)),
+        "wall_s": result.wall_s,
+        "sim_s": result.sim_s,
+        "realtime_ratio": result.sim_s / result.wall_s if result.wall_s > 0 else None,
+    }
+    if result.identification is not None:
+        data["identification"] = result.identification
+    if result.mpc_commands:
+        fallbacks = [c for c in result.mpc_commands if c.fallback]
+        data["mpc"] = {
+            "steps": len(result.mpc_commands),
+            "fallbacks": len(fallbacks),
+            "fallback_statuses": sorted({c.solve_status for c in fallbacks}),
+        }
+    return data
+
+
+def _fmt(value, spec=".3f") -> str:
+    if value is None:
+        return "n/a"
+    return format(value, spec)
+
+
+def sim_table(data: dict) -> str:
+    m, ref = data["metrics"], data.get("thesis") or {}
+    ok = lambda flag: "meets" if flag else "FAILS"  # noqa: E731
+    lines = [
+        f"Lockstep run '{data['scenario']}': controller {data['controller']}, noise {data['noise']['case']} "
+        f"(seed {data['noise']['seed']})",
+        f"  {data['sim_s']:.1f} s simulated in {data['wall_s']:.2f} s wall ({_fmt(data['realtime_ratio'], '.1f')}x real time)",
+        "",
+        f"  {'control phase':<28}{'ours':>12}{'thesis':>12}   requirement (Table 5.6)",
+        f"  {'tau_r [s]':<28}{_fmt(m['tau_r_s']):>12}{_fmt(ref.get('tau_r_s')):>12}   <= 1      {ok(m['meets']['tau_r'])}",
+        f"  {'|p|max [deg/s]':<28}{m['p_max_dps']:>12.2f}{'>= 30':>12}   >= 30     {ok(m['meets']['p_max'])}",
+        f"  {'|beta|max [deg]':<28}{m['beta_max_deg']:>12.2f}{'<= ' + _fmt(ref.get('beta_max_deg'), '.1f'):>12}   <= 2      {ok(m['meets']['beta'])}",
+    ]
+    for key, label in (("ce_deg_s", "CE [deg s]"), ("cre_deg", "CRE [deg]")):
+        for surface in ("da", "dr"):
+            theirs = (ref.get(key) or {}).get(surface)
+            lines.append(f"  {label + ' ' + surface:<28}{m[key][surface]:>12.2f}{_fmt(theirs, '.2f'):>12}")
+    lines.append(f"  tau_r: {m['tau_r_definition']}")
+    ident = data.get("identification")
+    if ident and ident.get("error"):
+        lines.append(f"  identification refused: {ident['error']}")
+    elif ident:
+        lines += ["", "  identification (DMDc)       ours       thesis"]
+        theirs = thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
+        for mode, err in ident["mode_error_pct"].items():
+            lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}{_fmt(theirs.get(mode), '.2f'):>12}")
+    if data.get("mpc"):
+        mp = data["mpc"]
+        lines.append(f"  MPC steps {mp['steps']}, QP fallbacks {mp['fallbacks']}")
+    if data.get("files"):
+        lines += ["", "  files: " + ", ".join(data["files"].values())]
+    return "\n".join(lines)

@@ -1,0 +1,403 @@
+"""Scenario files: what a run does, in TOML, validated completely before anything runs.
+
+A user's file is laid over the default scenario shipped in the package, so it need only
+name what it changes. Every key is checked for type and range, unknown keys are refused,
+and the first problem raises `ScenarioError` with one message naming the key, the bad
+value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from plant_node.excitation import SURFACES, Pulse, Sweep
+
+NOISE_CASES = ("clean", "medium", "high")
+CONTROLLERS = ("mpc", "classic")
+PHASES = ("training", "validation", "control")
+
+
+class ScenarioError(ValueError):
+    """A scenario value that cannot run; the message says which and what would be valid."""
+
+
+@dataclass(frozen=True)
+class RollCommand:
+    start_s: float
+    duration_s: float
+    p_com_dps: float
+
+
+@dataclass(frozen=True)
+class Phases:
+    training_end_s: float
+    validation_end_s: float
+    end_s: float
+
+
+@dataclass(frozen=True)
+class Rates:
+    plant_hz: int
+    mpc_hz: int
+    dmdc_hz: int
+
+
+@dataclass(frozen=True)
+class Cores:
+    plant: int
+    mpc: int
+    dmdc: int
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    case: str
+    seed: int
+    sigma: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    ts_s: float
+    prediction_horizon: int
+    control_horizon: int
+    output_weights: tuple[float, ...]
+    rate_weights: tuple[float, ...]
+    input_limits_deg: tuple[float, ...]
+    rate_limits_dps: tuple[float, ...]
+    integral_gain_p: float
+    integral_gain_beta: float
+
+
+@dataclass(frozen=True)
+class DmdcConfig:
+    rank: int
+
+
+@dataclass(frozen=True)
+class ClawConfig:
+    k_p: float
+    k_p_int: float
+    k_r: float
+    k_beta: float
+    k_beta_int: float
+    k_ari: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    phases: Phases
+    sweeps: tuple[Sweep, ...]
+    pulses: tuple[Pulse, ...]
+    controller: str
+    beta_com_deg: float
+    rolls: tuple[RollCommand, ...]
+    noise: NoiseConfig
+    rates: Rates
+    cores: Cores
+    mpc: MpcConfig
+    dmdc: DmdcConfig
+    claw: ClawConfig
+    source: str = field(default="<default>", compare=False)
+
+    # Tick arithmetic: every period is a whole number of plant ticks (checked on load).
+    @property
+    def plant_dt_s(self) -> float:
+        return 1.0 / self.rates.plant_hz
+
+    @property
+    def mpc_period_ticks(self) -> int:
+        return self.rates.plant_hz // self.rates.mpc_hz
+
+    @property
+    def dmdc_period_ticks(self) -> int:
+        return self.rates.plant_hz // self.rates.dmdc_hz
+
+    def tick_of(self, t_s: float) -> int:
+        return round(t_s * self.rates.plant_hz)
+
+    @property
+    def total_ticks(self) -> int:
+        return self.tick_of(self.phases.end_s)
+
+    @property
+    def training_end_tick(self) -> int:
+        return self.tick_of(self.phases.training_end_s)
+
+    @property
+    def control_start_tick(self) -> int:
+        return self.tick_of(self.phases.validation_end_s)
+
+    def phase_at_tick(self, tick: int) -> str:
+        if tick < self.training_end_tick:
+            return "training"
+        if tick < self.control_start_tick:
+            return "validation"
+        return "control"
+
+    def with_overrides(self, **changes) -> "Scenario":
+        """A copy with top-level fields replaced, e.g. controller="classic"."""
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+# ---------------------------------------------------------------- loading
+
+
+def default_scenario_text() -> str:
+    return resources.files("rt_target").joinpath("scenarios/default.toml").read_text()
+
+
+def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
+    """The default scenario, or a file laid over it."""
+    base = tomllib.loads(default_scenario_text())
+    if path is None:
+        return parse_scenario(base, source="<default>")
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+    try:
+        user = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return parse_scenario(_overlay(base, user, str(path)), source=str(path))
+
+
+def _overlay(base: dict, user: dict, source: str, where: str = "") -> dict:
+    """User tables replace keys of the default; arrays of tables replace the whole list."""
+    merged = dict(base)
+    for key, value in user.items():
+        name = f"{where}.{key}" if where else key
+        if key not in base:
+            allowed = ", ".join(sorted(base)) or "(none)"
+            raise ScenarioError(f"{source}: unknown key '{name}'; allowed here: {allowed}")
+        if isinstance(value, dict) and isinstance(base[key], dict):
+            merged[key] = _overlay(base[key], value, source, name)
+        else:
+            merged[key] = value
+    return merged
+
+
+class _Reader:
+    """Typed access to one TOML table that reports its problems with the full key name."""
+
+    def __init__(self, table: Any, where: str, source: str):
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{source}: '{where}' must be a table, got {table!r}")
+        self.table, self.where, self.source = table, where, source
+        self.used: set[str] = set()
+
+    def fail(self, key: str, value: Any, allowed: str):
+        raise ScenarioError(f"{self.source}: {self.where}.{key} = {value!r}: {allowed}")
+
+    def raw(self, key: str):
+        self.used.add(key)
+        if key not in self.table:
+            raise ScenarioError(f"{self.source}: {self.where}.{key} is missing")
+        return self.table[key]
+
+    def number(self, key: str, *, min_value=None, positive=False, integer=False) -> float:
+        value = self.raw(key)
+        kind = "an integer" if integer else "a number"
+        if isinstance(value, bool) or not isinstance(value, (int, float) if not integer else int):
+            self.fail(key, value, f"must be {kind}")
+        if not math.isfinite(value):
+            self.fail(key, value, "must be finite")
+        if positive and not value > 0:
+            self.fail(key, value, f"must be {kind} > 0")
+        if min_value is not None and value < min_value:
+            self.fail(key, value, f"must be {kind} >= {min_value}")
+        return value
+
+    def choice(self, key: str, allowed: tuple[str, ...]) -> str:
+        value = self.raw(key)
+        if value not in allowed:
+            self.fail(key, value, "must be one of " + ", ".join(f'"{a}"' for a in allowed))
+        return value
+
+    def text(self, key: str) -> str:
+        value = self.raw(key)
+        if not isinstance(value, str) or not value:
+            self.fail(key, value, "must be a non-empty string")
+        return value
+
+    def vector(self, key: str, length: int, *, positive=False, non_negative=False) -> tuple[float, ...]:
+        value = self.raw(key)
+        ok = (
+            isinstance(value, list)
+            and len(value) == length
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        )
+        if not ok:
+            self.fail(key, value, f"must be a list of {length} numbers")
+        if positive and not all(v > 0 for v in value):
+            self.fail(key, value, "every entry must be > 0")
+        if non_negative and not all(v >= 0 for v in value):
+            self.fail(key, value, "every entry must be >= 0")
+        return tuple(float(v) for v in value)
+
+    def tables(self, key: str) -> list["_Reader"]:
+        value = self.raw(key)
+        if not isinstance(value, list):
+            self.fail(key, value, "must be an array of tables ([[...]])")
+        return [_Reader(item, f"{self.where}.{key}[{i}]", self.source) for i, item in enumerate(value)]
+
+    def done(self):
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            allowed = ", ".join(sorted(self.used))
+            raise ScenarioError(
+                f"{self.source}: unknown key '{self.where}.{unknown[0]}'; allowed here: {allowed}"
+            )
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    root = _Reader(data, "scenario", source)
+    root.where = ""
+
+    def section(name: str) -> _Reader:
+        return _Reader(root.raw(name), name, source)
+
+    name = root.text("name")
+
+    ph = section("phases")
+    phases = Phases(
+        ph.number("training_end_s", positive=True),
+        ph.number("validation_end_s", positive=True),
+        ph.number("end_s", positive=True),
+    )
+    ph.done()
+    if not phases.training_end_s <= phases.validation_end_s <= phases.end_s:
+        raise ScenarioError(
+            f"{source}: phases must satisfy 0 < training_end_s <= validation_end_s <= end_s, got "
+            f"{phases.training_end_s}, {phases.validation_end_s}, {phases.end_s}"
+        )
+
+    tr = section("training")
+    sweeps = []
+    for s in tr.tables("sweep"):
+        sweep = Sweep(
+            s.choice("surface", SURFACES),
+            s.number("start_s", min_value=0.0),
+            s.number("duration_s", positive=True),
+            s.number("f0_hz", positive=True),
+            s.number("f1_hz", positive=True),
+            s.number("amplitude_deg"),
+        )
+        s.done()
+        _within(s, sweep.start_s, sweep.duration_s, 0.0, phases.training_end_s, "training")
+        sweeps.append(sweep)
+    tr.done()
+
+    va = section("validation")
+    pulses = []
+    for p in va.tables("pulse"):
+        pulse = Pulse(
+            p.choice("surface", SURFACES),
+            p.number("start_s", min_value=0.0),
+            p.number("duration_s", positive=True),
+            p.number("amplitude_deg"),
+        )
+        p.done()
+        _within(p, pulse.start_s, pulse.duration_s, phases.training_end_s, phases.validation_end_s, "validation")
+        pulses.append(pulse)
+    va.done()
+
+    co = section("control")
+    controller = co.choice("controller", CONTROLLERS)
+    beta_com_deg = co.number("beta_com_deg")
+    rolls = []
+    for r in co.tables("roll"):
+        roll = RollCommand(r.number("start_s", min_value=0.0), r.number("duration_s", positive=True), r.number("p_com_dps"))
+        r.done()
+        _within(r, roll.start_s, roll.duration_s, phases.validation_end_s, phases.end_s, "control")
+        rolls.append(roll)
+    co.done()
+
+    no = section("noise")
+    case = no.choice("case", NOISE_CASES)
+    seed = int(no.number("seed", integer=True, min_value=0))
+    sigma = no.vector("sigma", 3, non_negative=True) if "sigma" in no.table else None
+    no.used.add("sigma")
+    no.done()
+
+    ra = section("rates")
+    rates = Rates(*(int(ra.number(k, integer=True, positive=True)) for k in ("plant_hz", "mpc_hz", "dmdc_hz")))
+    ra.done()
+    for key in ("mpc_hz", "dmdc_hz"):
+        rate = getattr(rates, key)
+        if rate > rates.plant_hz or rates.plant_hz % rate:
+            ra.fail(
+                key, rate,
+                f"the period must be a whole multiple of the plant period (plant_hz = {rates.plant_hz}); "
+                f"valid rates divide {rates.plant_hz}, e.g. {_divisors_hint(rates.plant_hz)}",
+            )
+
+    cr = section("cores")
+    cores = Cores(*(int(cr.number(k, integer=True, min_value=0)) for k in ("plant", "mpc", "dmdc")))
+    cr.done()
+
+    mp = section("mpc")
+    mpc = MpcConfig(
+        mp.number("ts_s", positive=True),
+        int(mp.number("prediction_horizon", integer=True, positive=True)),
+        int(mp.number("control_horizon", integer=True, positive=True)),
+        mp.vector("output_weights", 4, non_negative=True),
+        mp.vector("rate_weights", 2, positive=True),
+        mp.vector("input_limits_deg", 2, positive=True),
+        mp.vector("rate_limits_dps", 2, positive=True),
+        mp.number("integral_gain_p", min_value=0.0),
+        mp.number("integral_gain_beta", min_value=0.0),
+    )
+    mp.done()
+    if mpc.prediction_horizon < mpc.control_horizon:
+        mp.fail(
+            "prediction_horizon", mpc.prediction_horizon,
+            f"must be >= control_horizon ({mpc.control_horizon}): moves are held after M, inside P",
+        )
+    if not any(w > 0 for w in mpc.output_weights):
+        mp.fail("output_weights", list(mpc.output_weights), "at least one weight must be > 0")
+    dmdc_period_s = 1.0 / rates.dmdc_hz
+    if not math.isclose(mpc.ts_s, dmdc_period_s, rel_tol=1e-9):
+        mp.fail(
+            "ts_s", mpc.ts_s,
+            f"must equal the DMDc sample period 1/dmdc_hz = {dmdc_period_s} s: the MPC predicts "
+            "with the discovered model's own timebase",
+        )
+
+    dm = section("dmdc")
+    dmdc = DmdcConfig(int(dm.number("rank", integer=True, min_value=0)))
+    dm.done()
+
+    cl = section("claw")
+    claw = ClawConfig(*(cl.number(k) for k in ("k_p", "k_p_int", "k_r", "k_beta", "k_beta_int", "k_ari")))
+    cl.done()
+
+    root.done()
+    return Scenario(
+        name, phases, tuple(sweeps), tuple(pulses), controller, beta_com_deg, tuple(rolls),
+        NoiseConfig(case, seed, sigma), rates, cores, mpc, dmdc, claw, source,
+    )  # fmt: skip
+
+
+def _within(reader: _Reader, start: float, duration: float, lo: float, hi: float, phase: str):
+    if start < lo - 1e-12 or start + duration > hi + 1e-12:
+        reader.fail(
+            "start_s", start,
+            f"the signal [{start}, {start + duration}] s must lie inside the {phase} phase [{lo}, {hi}] s",
+        )
+
+
+def _divisors_hint(n: int) -> str:
+    divisors = [d for d in range(n, 0, -1) if n % d == 0]
+    return ", ".join(map(str, divisors[:12])) + (", ..." if len(divisors) > 12 else "")
