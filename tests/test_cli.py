@@ -1,0 +1,56 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from rt_target.cli import main
+
+
+def run_cli(capsys, *args):
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_model_json_has_a_b_and_eigenvalues(capsys):
+    code, out, _ = run_cli(capsys, "model", "--json")
+    data = json.loads(out)
+    assert code == 0
+    assert np.array(data["A"]).shape == (4, 4) and np.array(data["B"]).shape == (4, 2)
+    assert len(data["eigenvalues"]) == 4 and all(len(e) == 2 for e in data["eigenvalues"])
+
+
+def test_model_table_is_readable(capsys):
+    code, out, _ = run_cli(capsys, "model")
+    assert code == 0 and "dutch_roll" in out and "eq 4.30" in out
+
+
+def test_sim_classic_json_and_out_dir(capsys, tmp_path):
+    code, out, err = run_cli(capsys, "sim", "--controller", "classic", "--noise", "clean", "--json", "--out", str(tmp_path))
+    assert code == 0
+    data = json.loads(out)
+    m = data["metrics"]
+    for key in ("tau_r_s", "p_max_dps", "beta_max_deg"):
+        assert isinstance(m[key], float)
+    assert set(m["ce_deg_s"]) == {"da", "dr"} and set(m["cre_deg"]) == {"da", "dr"}
+    assert data["sim_s"] == 70.0 and data["wall_s"] > 0
+    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["tick", "t_s", "phase"] and "p_rad_s" in header
+    rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (70_000, len(header))
+    assert json.loads((tmp_path / "summary.json").read_text())["metrics"] == m
+
+
+def test_bad_scenario_is_one_line_and_exit_2(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mpc]\nprediction_horizon = 3\n")
+    code, out, err = run_cli(capsys, "sim", "--scenario", str(bad))
+    assert code == 2
+    assert err.count("\n") == 1 and "prediction_horizon = 3" in err and "Traceback" not in err
+
+
+def test_console_script_entry_point_runs():
+    proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "model", "--json"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "eigenvalues" in json.loads(proc.stdout)
