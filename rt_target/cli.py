@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -16,18 +17,9 @@ class UsageError(Exception):
 
 
 def _scenario_from_args(args):
-    scenario = load_scenario(getattr(args, "scenario", None))
-    noise = scenario.noise
-    changes = {}
-    if getattr(args, "noise", None):
-        noise = type(noise)(args.noise, noise.seed, noise.sigma)
-    if getattr(args, "seed", None) is not None:
-        noise = type(noise)(noise.case, args.seed, noise.sigma)
-    if noise is not scenario.noise:
-        changes["noise"] = noise
-    if getattr(args, "controller", None):
-        changes["controller"] = args.controller
-    return scenario.with_overrides(**changes) if changes else scenario
+    return load_scenario(getattr(args, "scenario", None)).with_run_options(
+        getattr(args, "controller", None), getattr(args, "noise", None), getattr(args, "seed", None)
+    )
 
 
 def cmd_model(args) -> int:
@@ -65,6 +57,49 @@ def cmd_sim(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from rt_target.launch import Launcher, RunFailed
+    from rt_target.run_summary import build_summary
+
+    status = report.StatusLine(sys.stderr)
+    try:
+        launcher = Launcher(
+            args.scenario, controller=args.controller, noise=args.noise, seed=args.seed,
+            duration_s=args.duration, out_dir=args.out, realtime=not args.no_realtime,
+            transport=args.transport, status=status,
+        )  # fmt: skip
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    for warning in launcher.warnings:
+        print(f"rt-target run: {warning}", file=sys.stderr)
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
+    try:
+        result = launcher.run()
+    except RunFailed as exc:
+        status.clear()
+        print(f"rt-target run: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    status.clear()
+    for line in report.realtime_lines(result.realtime):
+        print(f"rt-target run: {line}", file=sys.stderr)
+    summary = build_summary(result)
+    out = Path(result.config.run_dir)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(report.run_table(summary))
+    if result.interrupted:
+        return 130
+    failed = [n for n, code in result.exit_codes.items() if code != 0]
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rt-target",
@@ -84,6 +119,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--out", metavar="DIR", help="also write DIR/timeseries.csv and DIR/summary.json")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("run", help="the real-time run: plant, MPC and DMDc as pinned processes over zenoh")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the built-in one)")
+    p.add_argument("--controller", choices=("mpc", "classic"), help="override the scenario's controller")
+    p.add_argument("--noise", choices=NOISE_CASES, help="override the scenario's noise case")
+    p.add_argument("--seed", type=int, help="override the noise seed")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: the whole scenario)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<time>-<id>)")
+    p.add_argument("--transport", choices=("unix", "tcp"), default="unix",
+                   help="zenoh links: unix-domain sockets (default) or TCP on 127.0.0.1")
+    p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
+    p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
+    p.set_defaults(func=cmd_run)
     return parser
 
 

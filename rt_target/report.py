@@ -143,3 +143,82 @@ def sim_table(data: dict) -> str:
     if data.get("files"):
         lines += ["", "  files: " + ", ".join(data["files"].values())]
     return "\n".join(lines)
+
+
+class StatusLine:
+    """A live one-line status on a terminal; silent otherwise."""
+
+    def __init__(self, stream=sys.stderr):
+        self.stream = stream
+        self._tty = stream.isatty()
+        self._shown = False
+
+    def __call__(self, text: str) -> None:
+        if self._tty:
+            self.stream.write("\r" + text.ljust(60))
+            self.stream.flush()
+            self._shown = True
+
+    def clear(self) -> None:
+        if self._shown:
+            self.stream.write("\r" + " " * 60 + "\r")
+            self.stream.flush()
+            self._shown = False
+
+
+def realtime_lines(realtime: dict) -> list[str]:
+    """One line for what every node could not apply (nothing when all was applied)."""
+    missing = {}
+    for node, rep in realtime.items():
+        for item in (rep or {}).get("not_applied", []):
+            missing.setdefault(item, []).append(node)
+    return [f"not applied: {item} (nodes: {', '.join(nodes)}); running without it" for item, nodes in missing.items()]
+
+
+def _us(stats: dict, key: str) -> str:
+    v = stats.get(key)
+    return "-" if v is None else f"{v:.0f}"
+
+
+def run_table(summary: dict) -> str:
+    lines = [
+        f"Real-time run {summary['run_id']} '{summary['scenario']}': controller {summary['controller']}, "
+        f"noise {summary['noise']['case']}, {summary['duration_s']:.1f} s"
+        + (" (interrupted)" if summary.get("interrupted") else ""),
+        "",
+        f"  {'task':<7}{'core':>5}{'rate':>7}{'steps':>8}{'TET p50':>9}{'p99':>7}{'max':>7}"
+        f"{'latency p50':>13}{'p99':>7}{'max':>7}{'misses':>8}",
+        f"  {'':<7}{'':>5}{'Hz':>7}{'':>8}{'us':>9}{'us':>7}{'us':>7}{'us':>13}{'us':>7}{'us':>7}",
+    ]
+    for name, t in summary["tasks"].items():
+        core = summary["cores"].get(name)
+        lines.append(
+            f"  {name:<7}{'-' if core is None else core:>5}{t['rate_hz']:>7.0f}{t['steps']:>8}"
+            f"{_us(t['tet_us'], 'p50'):>9}{_us(t['tet_us'], 'p99'):>7}{_us(t['tet_us'], 'max'):>7}"
+            f"{_us(t['latency_us'], 'p50'):>13}{_us(t['latency_us'], 'p99'):>7}{_us(t['latency_us'], 'max'):>7}"
+            f"{t['misses']:>8}"
+        )
+    transfers = summary.get("transfers", {})
+    plant = transfers.get("plant", {})
+    if summary["controller"] == "mpc" and plant:
+        lines.append(
+            f"  commands missing at their tick: {plant.get('missing_commands', 0)}, arrived late: "
+            f"{plant.get('late_commands', 0)}; MPC QP fallbacks: {transfers.get('mpc', {}).get('fallbacks', 0)}"
+        )
+    m = summary.get("metrics")
+    if m:
+        ok = lambda flag: "meets" if flag else "FAILS"  # noqa: E731
+        lines += [
+            "",
+            f"  control phase: tau_r {_fmt(m['tau_r_s'])} s ({ok(m['meets']['tau_r'])} <= 1), "
+            f"|p|max {m['p_max_dps']:.1f} deg/s ({ok(m['meets']['p_max'])} >= 30), "
+            f"|beta|max {m['beta_max_deg']:.2f} deg ({ok(m['meets']['beta'])} <= 2)",
+            f"  CE da {m['ce_deg_s']['da']:.1f} dr {m['ce_deg_s']['dr']:.1f} deg s, "
+            f"CRE da {m['cre_deg']['da']:.1f} dr {m['cre_deg']['dr']:.1f} deg",
+        ]
+    if "lockstep_match" in summary:
+        match = summary["lockstep_match"]
+        verdict = "bit for bit" if summary.get("bit_identical") else f"first difference at tick {summary.get('first_differing_tick')}"
+        lines.append(f"  lockstep match: max |difference| {match:.3g} over {summary['compared_ticks']} plant ticks ({verdict})")
+    lines += ["", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]
+    return "\n".join(lines)

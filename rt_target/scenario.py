@@ -16,6 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from dmdc_node.options import INPUT_SAMPLINGS, NUISANCE_TERMS, SENSOR_ALIGNMENTS
 from plant_node.excitation import SURFACES, Pulse, Sweep
 
 NOISE_CASES = ("clean", "medium", "high")
@@ -77,7 +78,12 @@ class MpcConfig:
 
 @dataclass(frozen=True)
 class DmdcConfig:
-    rank: int
+    """How the DMDc samples the 1 kHz measurements (dmdc_node/options.py, docs/dmdc.md)."""
+
+    rank: int  # 0: no truncation
+    input_sampling: str = "mean_and_slope"  # "instant" + "none" + no terms: the thesis's plain DMDc
+    sensor_alignment: str = "sensor_matched"
+    nuisance_terms: tuple[str, ...] = NUISANCE_TERMS
 
 
 @dataclass(frozen=True)
@@ -141,6 +147,18 @@ class Scenario:
         if tick < self.control_start_tick:
             return "validation"
         return "control"
+
+    def with_run_options(self, controller: str | None = None, noise_case: str | None = None,
+                         seed: int | None = None) -> "Scenario":  # fmt: skip
+        """A copy with the command line's usual overrides applied (None keeps a value)."""
+        if controller is not None and controller not in CONTROLLERS:
+            raise ScenarioError(f"controller {controller!r}: must be one of {', '.join(CONTROLLERS)}")
+        if noise_case is not None and noise_case not in NOISE_CASES:
+            raise ScenarioError(f"noise case {noise_case!r}: must be one of {', '.join(NOISE_CASES)}")
+        noise = NoiseConfig(
+            noise_case or self.noise.case, self.noise.seed if seed is None else seed, self.noise.sigma
+        )
+        return self.with_overrides(controller=controller or self.controller, noise=noise)
 
     def with_overrides(self, **changes) -> "Scenario":
         """A copy with top-level fields replaced, e.g. controller="classic"."""
@@ -376,7 +394,16 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         )
 
     dm = section("dmdc")
-    dmdc = DmdcConfig(int(dm.number("rank", integer=True, min_value=0)))
+    terms = dm.raw("nuisance_terms")
+    if not (isinstance(terms, list) and all(t in NUISANCE_TERMS for t in terms) and len(set(terms)) == len(terms)):
+        names = ", ".join(f'"{t}"' for t in NUISANCE_TERMS)
+        dm.fail("nuisance_terms", terms, f"must be a list of distinct names from {names} ([] for none)")
+    dmdc = DmdcConfig(
+        int(dm.number("rank", integer=True, min_value=0)),
+        dm.choice("input_sampling", INPUT_SAMPLINGS),
+        dm.choice("sensor_alignment", SENSOR_ALIGNMENTS),
+        tuple(terms),
+    )
     dm.done()
 
     cl = section("claw")

@@ -1,0 +1,61 @@
+"""The DMDc as a real-time process: a 10 Hz loop around `DmdcTask.step`.
+
+Step i is released at t0 + offset + i*100 ms and processes every frame that has arrived
+up to tick 100i, in order, waiting for the frame of tick 100i itself: unlike the MPC it
+must not lose a frame, since each holds 100 ms of training data (overrun policy
+"catch_up"). A discovered model is published at once; it takes effect at the MPC release
+at its effective tick.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dmdc_node.task import DmdcTask
+from rt_target.loop import FixedRateLoop
+from rt_target.mailbox import Mailbox
+from rt_target.node import NodeRuntime
+from rt_target.wire import KIND_FRAME, encode_model
+
+
+def run(config_path: str) -> int:
+    rt = NodeRuntime("dmdc", config_path)
+    scenario = rt.scenario
+    task = DmdcTask(scenario)
+    period_ticks = scenario.dmdc_period_ticks
+    n_steps = -(-rt.config.end_tick // period_ticks)
+    period_ns = period_ticks * 1_000_000_000 // scenario.rates.plant_hz
+
+    session = rt.open_transport()
+    pub_model = session.declare_publisher(rt.topics.model, express=True)
+    frames = Mailbox(session.declare_subscriber(rt.topics.frame), rt.decode, KIND_FRAME)
+    rt.wait_for_subscribers({"model": pub_model})
+    rt.go_realtime()
+    t0_ns = rt.ready_and_wait_start()
+
+    loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000, policy="catch_up")
+    state = task.initial_state()
+    missing_frames: list[int] = []
+    published: list[tuple[int, int]] = []
+    for i, release, wake in loop.steps():
+        tick = i * period_ticks
+        due = frames.take_all_until(tick - 1)
+        last = frames.take(tick, release + period_ns - 1_000_000, lambda: loop.stop_requested)
+        work_start = time.monotonic_ns()
+        if last is None:
+            missing_frames.append(tick)
+        for frame in due + ([last] if last is not None else []):
+            state, update = task.step(state, frame)
+            if update is not None:
+                pub_model.put(encode_model(update))
+                published.append((update.step, update.effective_tick))
+        rt.heartbeat.beat(rt.index, i + 1)
+        loop.finished(i, wake, work_start)
+
+    arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()},
+              "missing_frame_ticks": np.array(missing_frames, dtype=np.int64)}  # fmt: skip
+    rt.finish(arrays, {"missing_frames": len(missing_frames), "models_published": published,
+                       "identification": task.report(state)})  # fmt: skip
+    return 0

@@ -1,0 +1,80 @@
+"""The MPC as a real-time process: a 100 Hz loop around `MpcTask.step`.
+
+Step j is released at t0 + offset + j*10 ms (the offset, 1 ms by default, lets the plant's
+sample of tick 10j arrive first; which tick is read and when the command acts do not
+depend on it). It takes that sample and any model update now due, steps the MPC and
+publishes the command, which the plant applies at tick 10j + 10.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from mpc_node.task import MpcTask
+from rt_target.loop import FixedRateLoop
+from rt_target.mailbox import Mailbox
+from rt_target.node import NodeRuntime
+from rt_target.signals import MpcSample
+from rt_target.wire import KIND_MODEL, KIND_SAMPLE, encode_command
+
+
+def run(config_path: str) -> int:
+    rt = NodeRuntime("mpc", config_path)
+    scenario = rt.scenario
+    task = MpcTask(scenario)
+    period_ticks = scenario.mpc_period_ticks
+    n_steps = -(-rt.config.end_tick // period_ticks)
+    period_ns = period_ticks * 1_000_000_000 // scenario.rates.plant_hz
+
+    session = rt.open_transport()
+    pub_command = session.declare_publisher(rt.topics.command, express=True)
+    samples = Mailbox(session.declare_subscriber(rt.topics.sample), rt.decode, KIND_SAMPLE)
+    models = Mailbox(session.declare_subscriber(rt.topics.model), rt.decode, KIND_MODEL)
+    rt.wait_for_subscribers({"command": pub_command})
+
+    # Warm up: one solve on the true model, thrown away, so that the first real solve
+    # does not pay for loading and first-call costs.
+    from plant_node.linearize import true_discrete_model
+    from rt_target.signals import ModelUpdate
+
+    warm_state = task.initial_state()
+    warm_sample = MpcSample(scenario.control_start_tick, 2, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)
+    task.step(warm_state, warm_sample, ModelUpdate(0, 0, true_discrete_model(scenario.mpc.ts_s), {}))
+    rt.go_realtime()
+    t0_ns = rt.ready_and_wait_start()
+
+    loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000, policy="skip")
+    missing_samples: list[int] = []
+    commands = np.zeros((n_steps, 2))
+    fallbacks: list[int] = []
+    state = task.initial_state()
+    models_applied = []
+    for j, release, wake in loop.steps():
+        read_tick = j * period_ticks
+        # The sample may still be in flight; it is useful until the next release.
+        sample = samples.take(read_tick, release + period_ns - 200_000, lambda: loop.stop_requested)
+        work_start = time.monotonic_ns()
+        due = models.take_all_until(read_tick)
+        update = due[-1] if due else None
+        if update is not None:
+            models_applied.append((j, update.effective_tick))
+        if sample is None:
+            missing_samples.append(read_tick)
+        else:
+            state, command = task.step(state, sample, update)
+            if command is not None:
+                pub_command.put(encode_command(command))
+                commands[j] = command.command
+                if command.fallback:
+                    fallbacks.append(j)
+        rt.heartbeat.beat(rt.index, j + 1)
+        loop.finished(j, wake, work_start)
+
+    arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()}, "commands": commands,
+              "missing_sample_ticks": np.array(missing_samples, dtype=np.int64),
+              "fallback_steps": np.array(fallbacks, dtype=np.int64)}  # fmt: skip
+    rt.finish(arrays, {"missing_samples": len(missing_samples), "stale_samples": samples.stale,
+                       "fallbacks": len(fallbacks), "models_applied": models_applied})  # fmt: skip
+    return 0

@@ -1,0 +1,110 @@
+"""The plant as a real-time process: a 1 kHz loop around `PlantTask.step`.
+
+Per tick k: take the MPC commands that have arrived (one due at k is applied; one due
+earlier is late and dropped; none due at an MPC effective tick is a miss and the last
+command is held), step the plant, publish the MPC sample at MPC releases and the DMDc
+frame at DMDc releases, and record the tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant_node.task import PlantTask
+from rt_target.loop import FixedRateLoop
+from rt_target.node import NodeRuntime
+from rt_target.rate_transition import MeasurementFrame, RateTransition
+from rt_target.signals import DmdcFrame, MpcSample
+from rt_target.wire import KIND_COMMAND, encode_frame, encode_sample
+
+
+class PlantLog:
+    """Every tick's record, preallocated (about 0.2 KB a tick)."""
+
+    def __init__(self, n_ticks: int):
+        self.state = np.zeros((n_ticks, 16))
+        self.measurement = np.zeros((n_ticks, 6))
+        self.command = np.zeros((n_ticks, 2))
+        self.reference = np.zeros((n_ticks, 2))
+        self.phase = np.zeros(n_ticks, dtype=np.int8)
+        self.mpc_applied = np.zeros(n_ticks, dtype=bool)
+        self.ticks = 0
+
+    def add(self, r) -> None:
+        k = r.tick
+        self.state[k] = r.state
+        self.measurement[k] = r.measurement
+        self.command[k] = r.command
+        self.reference[k] = (r.p_com, r.beta_com)
+        self.phase[k] = r.phase
+        self.mpc_applied[k] = r.mpc_command_applied
+        self.ticks = k + 1
+
+    def arrays(self) -> dict:
+        n = self.ticks
+        return {
+            "state": self.state[:n], "measurement": self.measurement[:n], "command": self.command[:n],
+            "reference": self.reference[:n], "phase": self.phase[:n], "mpc_applied": self.mpc_applied[:n],
+        }  # fmt: skip
+
+
+def run(config_path: str) -> int:
+    rt = NodeRuntime("plant", config_path)
+    scenario = rt.scenario
+    task = PlantTask(scenario)
+    uses_mpc = task.controller == "mpc"
+    n_ticks = rt.config.end_tick
+    mpc_rt = RateTransition(scenario.mpc_period_ticks)
+    frames = MeasurementFrame(scenario.dmdc_period_ticks, 6)
+    log = PlantLog(n_ticks)
+    missing_ticks: list[int] = []
+    late_commands = 0
+
+    session = rt.open_transport()
+    publishers = {}
+    if uses_mpc:
+        publishers["sample"] = session.declare_publisher(rt.topics.sample, express=True)
+        publishers["frame"] = session.declare_publisher(rt.topics.frame, express=True)
+    commands = session.declare_subscriber(rt.topics.command)
+    rt.wait_for_subscribers(publishers)
+    pub_sample, pub_frame = publishers.get("sample"), publishers.get("frame")
+
+    # Warm the code paths of a step before the clock starts (first calls are slow).
+    warm_state, warm = task.step(task.initial_state())
+    encode_sample(MpcSample(0, 0, warm.measurement.states, warm.command, 0.0, 0.0))
+    rt.go_realtime()
+    t0_ns = rt.ready_and_wait_start()
+
+    loop = rt.loop = FixedRateLoop(t0_ns, 1_000_000_000 // scenario.rates.plant_hz, n_ticks,
+                                   spin_ns=rt.settings.spin_us * 1000, policy="catch_up")  # fmt: skip
+    pending: dict[int, tuple[float, float]] = {}
+    control_start = scenario.control_start_tick
+    state = task.initial_state()
+    for k, _release, wake in loop.steps():
+        while (sample := commands.try_recv()) is not None:
+            command = rt.decode(sample, KIND_COMMAND)
+            if command is None:
+                continue
+            if command.effective_tick < k:
+                late_commands += 1  # arrived after its tick: never applied out of turn
+            else:
+                pending[command.effective_tick] = command.command
+        mpc_command = pending.pop(k, None)
+        if uses_mpc and mpc_command is None and k >= control_start and mpc_rt.is_release(k):
+            missing_ticks.append(k)
+        state, record = task.step(state, mpc_command)
+        log.add(record)
+        if uses_mpc:
+            if mpc_rt.is_release(k):
+                pub_sample.put(encode_sample(MpcSample(
+                    k, record.phase, record.measurement.states, record.command, record.p_com, record.beta_com)))  # fmt: skip
+            frame = frames.push(k, record.measurement)
+            if frame is not None:
+                pub_frame.put(encode_frame(DmdcFrame(k, record.phase, frame)))
+        rt.heartbeat.beat(rt.index, k + 1)
+        loop.finished(k, wake)
+
+    arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},
+              "missing_command_ticks": np.array(missing_ticks, dtype=np.int64)}  # fmt: skip
+    rt.finish(arrays, {"ticks": log.ticks, "missing_commands": len(missing_ticks), "late_commands": late_commands})
+    return 0

@@ -1,0 +1,285 @@
+"""The launcher: start the node processes, start them together, watch them, stop them.
+
+1. Validate the scenario, plan endpoints and CPUs, write <run_dir>/run.json.
+2. Spawn `python -m plant_node`, `mpc_node`, `dmdc_node` (the plant alone for the classical
+   law), each in its own session so that a Ctrl-C reaches the launcher only.
+3. When every node has reported ready (connected, warmed up, real-time settings
+   applied), hand all of them one start time t0 on CLOCK_MONOTONIC.
+4. Supervise: a node that exits early, or whose heartbeat stalls for more than
+   `stall_s`, fails the run: the others are stopped and the launcher exits non-zero
+   naming the node. Ctrl-C or SIGTERM stops every node cleanly (their results are kept).
+5. Collect each node's results and compare the plant's trajectory with a lockstep
+   simulation of the same scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rt_target.heartbeat import Heartbeat
+from rt_target.realtime import available_cpus
+from rt_target.run_config import DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings, RunConfig
+from rt_target.scenario import Scenario, load_scenario
+from rt_target.transport import NODES, Endpoints
+
+READY_TIMEOUT_S = 60.0
+START_MARGIN_NS = 300_000_000  # time for every node to read its start line before t0
+
+
+class RunFailed(Exception):
+    """A node failed; the message names it and its exit status."""
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    lines: "queue.Queue[dict]" = field(default_factory=queue.Queue)
+    ready: dict | None = None
+    done: dict | None = None
+
+    def send(self, obj: dict) -> None:
+        self.process.stdin.write(json.dumps(obj) + "\n")
+        self.process.stdin.flush()
+
+
+@dataclass
+class LaunchResult:
+    config: RunConfig
+    scenario: Scenario
+    nodes: dict[str, dict]  # name -> the node's "done" summary
+    exit_codes: dict[str, int]
+    interrupted: bool
+    realtime: dict[str, dict]
+    wall_s: float
+    events: list[dict] = field(default_factory=list)
+
+
+def _describe_status(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def plan_nodes(scenario: Scenario, realtime: bool) -> tuple[dict[str, NodeSettings], list[str]]:
+    """CPU and priority of each node from the scenario's core map; CPUs this machine
+    does not offer are dropped with a warning (the run goes on unpinned)."""
+    offered = available_cpus()
+    warnings = []
+    nodes = {}
+    for name in ("plant", "mpc", "dmdc"):
+        cpu = getattr(scenario.cores, name)
+        if realtime and cpu not in offered:
+            warnings.append(
+                f"cores.{name} = {cpu}: this machine offers CPUs {sorted(offered)}; {name} runs unpinned"
+            )
+            cpu = None
+        nodes[name] = NodeSettings(
+            cpu if realtime else None,
+            DEFAULT_PRIORITIES[name] if realtime else None,
+            DEFAULT_SPIN_US[name],
+            DEFAULT_OFFSET_US[name],
+        )
+    nodes["recorder"] = NodeSettings(None, None)
+    return nodes, warnings
+
+
+class Launcher:
+    def __init__(self, scenario_path: str | None = None, *, controller: str | None = None,
+                 noise: str | None = None, seed: int | None = None, duration_s: float | None = None,
+                 out_dir: str | Path | None = None, realtime: bool = True, transport: str = "unix",
+                 stall_s: float = 1.0, status=None):  # fmt: skip
+        self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
+        end_tick = self.scenario.total_ticks
+        if duration_s is not None:
+            if not duration_s > 0:
+                raise ValueError(f"--duration {duration_s}: must be > 0 seconds")
+            end_tick = min(end_tick, self.scenario.tick_of(duration_s))
+        self.run_id = secrets.token_hex(4)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.run_dir = Path(out_dir) if out_dir else Path("runs") / f"{stamp}-{self.run_id}"
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.private_dir = tempfile.mkdtemp(prefix=f"rt-{self.run_id}-")
+        node_settings, self.warnings = plan_nodes(self.scenario, realtime)
+        self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "mpc", "dmdc"]
+        endpoints = Endpoints.plan(self.private_dir, [n for n in NODES if n in self.node_names], transport)
+        self.config = RunConfig(
+            self.run_id, str(self.run_dir.resolve()), self.private_dir, scenario_path,
+            self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, end_tick,
+            endpoints.listen, node_settings, realtime,
+        )  # fmt: skip
+        self.config.save(self.run_dir / "run.json")
+        self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
+        self.stall_s = stall_s
+        self.status = status or (lambda text: None)
+        self.nodes: dict[str, NodeProcess] = {}
+        self.events: list[dict] = []
+        self._stop = threading.Event()
+        self._stop_reason = None
+
+    # -------------------------------------------------------------- processes
+    def _spawn(self, name: str) -> NodeProcess:
+        log_path = self.run_dir / f"{name}.log"
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        process = subprocess.Popen(
+            [sys.executable, "-m", f"{name}_node", "--config", str(self.run_dir / "run.json")],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
+            text=True, start_new_session=True, env=env,
+        )  # fmt: skip
+        node = NodeProcess(name, process, log_path)
+        threading.Thread(target=self._read_lines, args=(node,), daemon=True).start()
+        return node
+
+    @staticmethod
+    def _read_lines(node: NodeProcess) -> None:
+        for line in node.process.stdout:
+            line = line.strip()
+            if line.startswith("{"):
+                try:
+                    node.lines.put(json.loads(line))
+                except json.JSONDecodeError:
+                    pass
+
+    def _take_messages(self, node: NodeProcess) -> None:
+        while True:
+            try:
+                message = node.lines.get_nowait()
+            except queue.Empty:
+                return
+            if "ready" in message:
+                node.ready = message
+            elif "done" in message:
+                node.done = message
+
+    def _log_tail(self, node: NodeProcess, lines: int = 8) -> str:
+        try:
+            tail = node.log_path.read_text().strip().splitlines()[-lines:]
+        except OSError:
+            return ""
+        return ("\n    " + "\n    ".join(tail)) if tail else ""
+
+    def _stop_all(self, grace_s: float = 5.0) -> None:
+        for node in self.nodes.values():
+            if node.process.poll() is None:
+                try:
+                    node.process.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + grace_s
+        for node in self.nodes.values():
+            remaining = max(0.0, deadline - time.monotonic())
+            try:
+                node.process.wait(remaining)
+            except subprocess.TimeoutExpired:
+                node.process.kill()  # e.g. a SIGSTOPped node cannot act on SIGTERM
+                node.process.wait()
+                self.events.append({"event": "killed", "node": node.name, "reason": "did not stop within 5 s of SIGTERM"})
+
+    def request_stop(self, reason: str) -> None:
+        self._stop_reason = reason
+        self._stop.set()
+
+    # -------------------------------------------------------------- run
+    def run(self) -> LaunchResult:
+        started = time.monotonic()
+        for name in self.node_names:
+            self.nodes[name] = self._spawn(name)
+        try:
+            self._wait_ready()
+            t0_ns = time.monotonic_ns() + START_MARGIN_NS
+            for node in self.nodes.values():
+                node.send({"start_ns": t0_ns})
+            self.events.append({"event": "start", "t0_ns": t0_ns})
+            self._supervise(t0_ns)
+        except BaseException:
+            self._stop_all(grace_s=2.0)
+            raise
+        finally:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+        for node in self.nodes.values():
+            self._take_messages(node)
+        return LaunchResult(
+            self.config, self.scenario,
+            {n: (p.done or {}).get("summary", {}) for n, p in self.nodes.items()},
+            {n: p.process.returncode for n, p in self.nodes.items()},
+            self._stop_reason is not None,
+            {n: (p.ready or {}).get("realtime", {}) for n, p in self.nodes.items()},
+            time.monotonic() - started, self.events,
+        )  # fmt: skip
+
+    def _fail(self, node: NodeProcess, what: str) -> None:
+        self.events.append({"event": "node_failed", "node": node.name, "reason": what})
+        self._stop_all()
+        raise RunFailed(f"{node.name} {what}; the other nodes were stopped. Its log ({node.log_path}):{self._log_tail(node)}")
+
+    def _wait_ready(self) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while True:
+            for node in self.nodes.values():
+                self._take_messages(node)
+                code = node.process.poll()
+                if code is not None and node.ready is None:
+                    self._fail(node, f"exited before it was ready ({_describe_status(code)})")
+            if all(node.ready for node in self.nodes.values()):
+                return
+            if self._stop.is_set():
+                raise KeyboardInterrupt
+            if time.monotonic() > deadline:
+                laggard = next(n for n in self.nodes.values() if not n.ready)
+                self._fail(laggard, f"was not ready after {READY_TIMEOUT_S:.0f} s")
+            time.sleep(0.02)
+
+    def _supervise(self, t0_ns: int) -> None:
+        progress = {name: (0, time.monotonic()) for name in self.nodes}
+        total_s = self.config.end_tick / self.scenario.rates.plant_hz
+        last_status = 0.0
+        while True:
+            now = time.monotonic()
+            running = 0
+            for node in self.nodes.values():
+                self._take_messages(node)
+                code = node.process.poll()
+                index = NODES.index(node.name)
+                if code is None:
+                    running += 1
+                    steps = self.heartbeat.steps(index)
+                    last_steps, since = progress[node.name]
+                    if steps != last_steps:
+                        progress[node.name] = (steps, now)
+                    elif time.monotonic_ns() > t0_ns and now - since > self.stall_s and not self._stop.is_set():
+                        self._fail(node, f"stopped answering (no step for {now - since:.1f} s, at step {steps})")
+                elif code != 0 and not self._stop.is_set():
+                    self._fail(node, f"died ({_describe_status(code)})")
+                elif code == 0 and node.done is None:
+                    self._take_messages(node)
+            if running == 0:
+                return
+            if self._stop.is_set():
+                self.events.append({"event": "stop_requested", "reason": self._stop_reason})
+                self._stop_all()
+                return
+            if now - last_status > 0.5:
+                last_status = now
+                plant_steps = self.heartbeat.steps(0)
+                self.status(f"{plant_steps / self.scenario.rates.plant_hz:6.1f} / {total_s:.1f} s real time")
+            time.sleep(0.05)

@@ -1,0 +1,113 @@
+"""What every node process shares: joining a run, going real-time, the start handshake,
+stopping on a signal, and handing its results back.
+
+The handshake with the launcher runs over the node's stdin and stdout, one JSON object
+per line: the node prints {"ready": ...} when it is set up and connected, then reads
+{"start_ns": t0}; at the end it writes its arrays to <run_dir>/<node>.npz and prints
+{"done": ...}. Diagnostics go to stderr, which the launcher keeps in <run_dir>/<node>.log.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rt_target.heartbeat import Heartbeat
+from rt_target.realtime import RealtimeRequest, apply_realtime, other_cpus, pin_thread
+from rt_target.run_config import RunConfig
+from rt_target.transport import NODES, Topics, open_session
+from rt_target.wire import WireError, decode
+
+
+class NodeRuntime:
+    def __init__(self, name: str, config_path: str):
+        self.name = name
+        self.index = NODES.index(name)
+        self.config = RunConfig.load(config_path)
+        self.scenario = self.config.scenario()
+        self.settings = self.config.nodes[name]
+        self.topics = Topics(self.config.run_id)
+        self.heartbeat = Heartbeat(self.config.heartbeat_path)
+        self.session = None
+        self.stop_requested = False
+        self.loop = None
+        self.wire_errors = 0
+        self.realtime_report = None
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        self.stop_requested = True
+        if self.loop is not None:
+            self.loop.stop_requested = True
+
+    def log(self, message: str) -> None:
+        print(f"[{self.name}] {message}", file=sys.stderr, flush=True)
+
+    def open_transport(self):
+        """Zenoh's I/O threads start here, before this thread is pinned, and inherit the
+        affinity it has now: every CPU but the plant's, which stays the plant's alone."""
+        plant_cpu = self.config.nodes["plant"].cpu
+        if self.config.realtime and plant_cpu is not None:
+            try:
+                pin_thread(other_cpus({plant_cpu}))
+            except OSError:
+                pass  # go_realtime reports what could not be applied
+        self.session = open_session(self.name, self.config.endpoint_plan)
+        return self.session
+
+    def wait_for_subscribers(self, publishers: dict, timeout_s: float = 30.0) -> None:
+        """Block until every publisher has a matching subscriber, so no early message is lost."""
+        deadline = time.monotonic() + timeout_s
+        for name, publisher in publishers.items():
+            while not publisher.matching_status.matching:
+                if time.monotonic() > deadline or self.stop_requested:
+                    raise RuntimeError(f"no subscriber for {name} after {timeout_s:.0f} s")
+                time.sleep(0.005)
+
+    def go_realtime(self) -> dict:
+        if not self.config.realtime:
+            self.realtime_report = {"applied": [], "not_applied": ["real-time settings (disabled with --no-realtime)"]}
+            return self.realtime_report
+        request = RealtimeRequest(cpu=self.settings.cpu, fifo_priority=self.settings.fifo_priority)
+        self.realtime_report = apply_realtime(request).to_dict()
+        return self.realtime_report
+
+    def ready_and_wait_start(self) -> int:
+        self.heartbeat.set_phase(self.index, Heartbeat.READY)
+        self._emit({"ready": self.name, "realtime": self.realtime_report})
+        line = sys.stdin.readline()
+        if not line:
+            raise SystemExit(f"[{self.name}] the launcher went away before the start")
+        t0_ns = int(json.loads(line)["start_ns"])
+        self.heartbeat.set_phase(self.index, Heartbeat.LOOPING)
+        return t0_ns
+
+    def decode(self, sample, kind: int):
+        """Decode a received zenoh sample; a bad message is counted and None returned."""
+        try:
+            return decode(sample.payload.to_bytes(), kind)[1]
+        except WireError as exc:
+            self.wire_errors += 1
+            if self.wire_errors <= 3:
+                self.log(f"dropped a message on {sample.key_expr}: {exc}")
+            return None
+
+    def finish(self, arrays: dict[str, np.ndarray], summary: dict) -> None:
+        summary = {**summary, "wire_errors": self.wire_errors, "stopped_early": self.stop_requested}
+        path = Path(self.config.run_dir) / f"{self.name}.npz"
+        np.savez(path, **arrays)
+        self.heartbeat.set_phase(self.index, Heartbeat.FINISHED)
+        self._emit({"done": self.name, "summary": summary, "file": str(path)})
+        if self.session is not None:
+            self.session.close()  # an open session with subscribers can hang the exit (NOTES.md)
+
+    @staticmethod
+    def _emit(obj: dict) -> None:
+        sys.stdout.write(json.dumps(obj) + "\n")
+        sys.stdout.flush()

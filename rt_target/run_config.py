@@ -1,0 +1,63 @@
+"""Everything a node process needs to join a run, written by the launcher as JSON."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from rt_target.scenario import Scenario, load_scenario
+from rt_target.transport import Endpoints
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    cpu: int | None
+    fifo_priority: int | None
+    spin_us: int = 0
+    offset_us: int = 0
+
+
+# SCHED_FIFO priorities in rate-monotonic order (the faster task wins), under the
+# kernel's own threads at 99 and cyclictest's customary 80..99.
+DEFAULT_PRIORITIES = {"plant": 80, "mpc": 70, "dmdc": 60, "recorder": None}
+# The plant spins the last 100 us before a release: waking from a sleep alone is tens
+# of microseconds late on this VM (NOTES.md). The slower tasks start a little after
+# their release so that the plant's sample of that tick has arrived.
+DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0}
+DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    run_id: str
+    run_dir: str
+    private_dir: str  # sockets and the heartbeat file; short path for unix sockets
+    scenario_path: str | None
+    controller: str
+    noise_case: str
+    seed: int
+    end_tick: int
+    endpoints: dict[str, str]
+    nodes: dict[str, NodeSettings] = field(default_factory=dict)
+    realtime: bool = True
+
+    def scenario(self) -> Scenario:
+        return load_scenario(self.scenario_path).with_run_options(self.controller, self.noise_case, self.seed)
+
+    @property
+    def endpoint_plan(self) -> Endpoints:
+        return Endpoints(dict(self.endpoints))
+
+    @property
+    def heartbeat_path(self) -> Path:
+        return Path(self.private_dir) / "heartbeat"
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(asdict(self), indent=2))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "RunConfig":
+        data = json.loads(Path(path).read_text())
+        data["nodes"] = {k: NodeSettings(**v) for k, v in data["nodes"].items()}
+        return cls(**data)

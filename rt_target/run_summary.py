@@ -1,0 +1,85 @@
+"""summary.json of a real-time run: per-task timing, transfers, metrics, and the
+comparison with the lockstep simulation of the same scenario."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rt_target.lockstep import simulate
+from rt_target.loop import timing_stats
+from rt_target.metrics import control_metrics
+from rt_target.trace import Trace
+
+
+def load_node_arrays(run_dir: Path, node: str) -> dict | None:
+    path = Path(run_dir) / f"{node}.npz"
+    if not path.exists():
+        return None
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def task_timing(arrays: dict) -> dict:
+    t = {k[len("timing_"):]: v for k, v in arrays.items() if k.startswith("timing_")}
+    return timing_stats(t["release_ns"], t["wake_ns"], t["start_ns"], t["end_ns"], t["ran"], int(t["period_ns"]))
+
+
+def plant_trace(arrays: dict, dt_s: float) -> Trace:
+    n = arrays["state"].shape[0]
+    return Trace(dt_s, np.arange(n, dtype=np.int64), arrays["phase"], arrays["state"], arrays["measurement"],
+                 arrays["command"], arrays["reference"][:, 0], arrays["reference"][:, 1])  # fmt: skip
+
+
+def lockstep_comparison(scenario, trace: Trace) -> dict:
+    """Largest absolute difference between the real-time plant state and the lockstep
+    simulation's, over every tick the real-time plant ran."""
+    reference = simulate(scenario, end_tick=len(trace)).trace
+    diff = np.abs(trace.plant_state - reference.plant_state)
+    per_tick = diff.max(axis=1) if diff.size else np.zeros(0)
+    differing = np.flatnonzero(per_tick > 0)
+    return {
+        "lockstep_match": float(per_tick.max()) if per_tick.size else None,
+        "compared_ticks": int(len(trace)),
+        "bit_identical": bool(differing.size == 0),
+        "first_differing_tick": int(differing[0]) if differing.size else None,
+    }
+
+
+def build_summary(result, compare: bool = True) -> dict:
+    run_dir = Path(result.config.run_dir)
+    scenario = result.scenario
+    summary = {
+        "run_id": result.config.run_id,
+        "run_dir": str(run_dir),
+        "scenario": scenario.name,
+        "controller": scenario.controller,
+        "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
+        "duration_s": result.config.end_tick / scenario.rates.plant_hz,
+        "interrupted": result.interrupted,
+        "wall_s": result.wall_s,
+        "tasks": {},
+        "transfers": result.nodes,
+        "realtime": result.realtime,
+        "cores": {n: s.cpu for n, s in result.config.nodes.items() if n in result.nodes},
+        "events": result.events,
+    }
+    plant = None
+    for node in result.nodes:
+        arrays = load_node_arrays(run_dir, node)
+        if arrays is None:
+            continue
+        summary["tasks"][node] = task_timing(arrays)
+        if node == "plant":
+            plant = arrays
+    if plant is not None:
+        trace = plant_trace(plant, scenario.plant_dt_s)
+        if np.any(trace.phase == 2) and np.count_nonzero(trace.phase == 2) > 1:
+            summary["metrics"] = control_metrics(trace)
+        if compare:
+            summary.update(lockstep_comparison(scenario, trace))
+    ident = (result.nodes.get("dmdc") or {}).get("identification")
+    if ident is not None:
+        summary["identification"] = ident
+    return summary
