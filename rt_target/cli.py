@@ -72,6 +72,13 @@ def cmd_run(args) -> int:
         raise UsageError(str(exc)) from None
     for warning in launcher.warnings:
         print(f"rt-target run: {warning}", file=sys.stderr)
+    plant_cpu = launcher.config.nodes["plant"].cpu
+    baseline = {}
+    if args.cyclictest and plant_cpu is not None:
+        from rt_target.cyclictest import run_cyclictest
+
+        print(f"rt-target run: cyclictest for {args.cyclictest:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
+        baseline["before"] = run_cyclictest(plant_cpu, args.cyclictest)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
@@ -87,7 +94,12 @@ def cmd_run(args) -> int:
     status.clear()
     for line in report.realtime_lines(result.realtime):
         print(f"rt-target run: {line}", file=sys.stderr)
+    if baseline:
+        print(f"rt-target run: cyclictest for {args.cyclictest:g} s on CPU {plant_cpu} (after)", file=sys.stderr)
+        baseline["after"] = run_cyclictest(plant_cpu, args.cyclictest)
     summary = build_summary(result)
+    if baseline:
+        summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
     out = Path(result.config.run_dir)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if args.json:
@@ -130,6 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("unix", "tcp"), default="unix",
                    help="zenoh links: unix-domain sockets (default) or TCP on 127.0.0.1")
     p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
+    p.add_argument("--cyclictest", type=float, metavar="S", default=0,
+                   help="also run cyclictest for S seconds on the plant's CPU before and after, for comparison")
     p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
     p.set_defaults(func=cmd_run)
     return parser

@@ -198,6 +198,14 @@ def run_table(summary: dict) -> str:
             f"{_us(t['latency_us'], 'p50'):>13}{_us(t['latency_us'], 'p99'):>7}{_us(t['latency_us'], 'max'):>7}"
             f"{t['misses']:>8}"
         )
+    for when, ct in (summary.get("cyclictest") or {}).items():
+        if isinstance(ct, dict) and ct.get("available"):
+            lat = ct["latency_us"]
+            lines.append(
+                f"  {'cyclic':<7}{summary['cyclictest']['cpu']:>5}{1e6 / ct['interval_us']:>7.0f}{ct['samples']:>8}"
+                f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7}{ct['later_than_period']:>8}"
+                f"   cyclictest {when} the run (misses: wake-ups later than one period)"
+            )
     transfers = summary.get("transfers", {})
     plant = transfers.get("plant", {})
     if summary["controller"] == "mpc" and plant:

@@ -1,0 +1,69 @@
+import time
+
+import numpy as np
+import pytest
+
+from rt_target.loop import FixedRateLoop, timing_stats
+from rt_target.mailbox import Mailbox
+
+
+def run_loop(policy, work_s, n=20, period_ns=2_000_000):
+    t0 = time.monotonic_ns() + 5_000_000
+    loop = FixedRateLoop(t0, period_ns, n, spin_ns=200_000, policy=policy)
+    for step, release, wake in loop.steps():
+        if work_s(step):
+            time.sleep(work_s(step))
+        loop.finished(step, wake)
+    return loop
+
+
+def test_releases_are_absolute_and_do_not_drift():
+    loop = run_loop("catch_up", lambda step: 0.0002, n=50)
+    log = loop.log.arrays()
+    expected = loop.t0_ns + np.arange(50) * loop.period_ns
+    np.testing.assert_array_equal(log["release_ns"], expected)
+    assert np.all(log["wake_ns"] >= log["release_ns"])  # never early
+
+
+def test_catch_up_runs_every_step_and_counts_the_overrun():
+    loop = run_loop("catch_up", lambda step: 0.007 if step == 3 else 0.0)
+    log = loop.log.arrays()
+    assert log["ran"].all() and loop.log.steps_run == 20
+    stats = timing_stats(log["release_ns"], log["wake_ns"], log["start_ns"], log["end_ns"], log["ran"], loop.period_ns)
+    assert 3 in stats["miss_steps"] and stats["misses"] >= 1 and stats["skipped"] == 0
+
+
+def test_skip_drops_the_releases_that_passed_and_keeps_phase():
+    loop = run_loop("skip", lambda step: 0.007 if step == 3 else 0.0)
+    log = loop.log.arrays()
+    assert not log["ran"][4:6].all()  # releases passed during the long step were skipped
+    stats = timing_stats(log["release_ns"], log["wake_ns"], log["start_ns"], log["end_ns"], log["ran"], loop.period_ns)
+    assert stats["skipped"] >= 2 and stats["misses"] >= stats["skipped"]
+    ran = np.flatnonzero(log["ran"])
+    assert ran[-1] == 19  # it still reaches the last step in phase
+
+
+def test_unknown_policy_is_named():
+    with pytest.raises(ValueError, match="'drop'"):
+        FixedRateLoop(0, 1, 1, policy="drop")
+
+
+class FakeSubscriber:
+    def __init__(self, messages):
+        self.messages = list(messages)
+
+    def try_recv(self):
+        return self.messages.pop(0) if self.messages else None
+
+
+class Tagged:
+    def __init__(self, tick):
+        self.tick = tick
+
+
+def test_mailbox_takes_the_wanted_tick_drops_stale_and_keeps_newer():
+    box = Mailbox(FakeSubscriber([Tagged(10), Tagged(20), Tagged(30)]), lambda sample, kind: sample, 0)
+    got = box.take(20, time.monotonic_ns())
+    assert got.tick == 20 and box.stale == 1
+    assert box.take(30, time.monotonic_ns()).tick == 30
+    assert box.take(40, time.monotonic_ns() + 1_000_000) is None  # waited until its deadline
