@@ -31,7 +31,7 @@ def run(config_path: str) -> int:
     session = rt.open_transport()
     pub_command = session.declare_publisher(rt.topics.command, express=True)
     samples = Mailbox(session.declare_subscriber(rt.topics.sample), rt.decode, KIND_SAMPLE)
-    models = Mailbox(session.declare_subscriber(rt.topics.model), rt.decode, KIND_MODEL)
+    models = Mailbox(session.declare_subscriber(rt.topics.model), rt.decode, KIND_MODEL, lambda m: m.effective_tick)
     rt.wait_for_subscribers({"command": pub_command})
 
     # Warm up: one solve on the true model, thrown away, so that the first real solve
@@ -41,7 +41,9 @@ def run(config_path: str) -> int:
 
     warm_state = task.initial_state()
     warm_sample = MpcSample(scenario.control_start_tick, 2, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)
-    task.step(warm_state, warm_sample, ModelUpdate(0, 0, true_discrete_model(scenario.mpc.ts_s), {}))
+    _, warm_command = task.step(warm_state, warm_sample, ModelUpdate(0, 0, true_discrete_model(scenario.mpc.ts_s), {}))
+    if warm_command is not None:
+        pub_command.put(encode_command(warm_command._replace(effective_tick=-1)))  # warm-up traffic
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
 
@@ -51,19 +53,22 @@ def run(config_path: str) -> int:
     fallbacks: list[int] = []
     state = task.initial_state()
     models_applied = []
+    update = None  # a due model update waits here until a step with a sample takes it
     for j, release, wake in loop.steps():
         read_tick = j * period_ticks
         # The sample may still be in flight; it is useful until the next release.
         sample = samples.take(read_tick, release + period_ns - 200_000, lambda: loop.stop_requested)
         work_start = time.monotonic_ns()
         due = models.take_all_until(read_tick)
-        update = due[-1] if due else None
-        if update is not None:
-            models_applied.append((j, update.effective_tick))
+        if due:
+            update = due[-1]
         if sample is None:
             missing_samples.append(read_tick)
         else:
+            if update is not None:
+                models_applied.append((j, update.effective_tick))
             state, command = task.step(state, sample, update)
+            update = None
             if command is not None:
                 pub_command.put(encode_command(command))
                 commands[j] = command.command

@@ -1,0 +1,113 @@
+"""The 100 Hz MPC task: one step component, whoever schedules it (lockstep or real time).
+
+Per step j (released at plant tick 10j, reading that tick's sample): take a model
+update if one is due (building the QP then, never in a control step), and from the
+step whose command takes effect at the start of the control phase on, return the
+command of MPC + integral action that takes effect one task period later. Without a
+model it returns None (the plant holds its last command) and records why. No clocks,
+no I/O: the same inputs give the same outputs bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mpc_node.controller import ModelController
+from rt_target.signals import ModelUpdate, MpcCommand, MpcSample
+
+
+class ModelRejected(ValueError):
+    """A model update the MPC cannot use (non-finite entries); the previous model stays."""
+
+
+@dataclass(frozen=True)
+class MpcState:
+    controller: ModelController | None = None  # built from the latest usable model
+    memory: ControlMemory | None = None  # None until the first active step
+    model_step: int | None = None  # the DMDc step that produced the model in use
+    solved: int = 0
+    fallbacks: int = 0
+    limiter_acts: int = 0
+    steps_without_model: int = 0  # control steps that returned None for lack of a model
+    rejected_models: int = 0
+    note: str = "inactive: before the control phase"
+
+    @property
+    def model(self):
+        return None if self.controller is None else self.controller.model
+
+
+class MpcTask:
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.config = scenario.mpc
+        self.period_ticks = scenario.mpc_period_ticks
+        self.period_s = self.period_ticks * scenario.plant_dt_s
+        self.control_start_tick = scenario.control_start_tick
+
+    def initial_state(self) -> MpcState:
+        return MpcState()
+
+    def build_controller(self, model) -> ModelController:
+        """The QP of a model; raises ModelRejected for a model with NaN/inf, ValueError for
+        one whose timebase or size does not fit the scenario."""
+        A, B = np.asarray(model.A, float), np.asarray(model.B, float)
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ModelRejected("the model update has non-finite entries in A or B")
+        return ModelController(model, self.config, self.period_s)
+
+    def take_model(self, state: MpcState, update: ModelUpdate) -> MpcState:
+        try:
+            controller = self.build_controller(update.model)
+        except ModelRejected as exc:
+            return replace(state, rejected_models=state.rejected_models + 1,
+                           note=f"model of DMDc step {update.step} rejected: {exc}")  # fmt: skip
+        return replace(state, controller=controller, model_step=update.step)
+
+    def step(
+        self, state: MpcState, sample: MpcSample, model_update: ModelUpdate | None = None
+    ) -> tuple[MpcState, MpcCommand | None]:
+        if model_update is not None:
+            state = self.take_model(state, model_update)
+        effective_tick = sample.tick + self.period_ticks
+        if effective_tick < self.control_start_tick:
+            return state, None
+        if state.controller is None:
+            note = "inactive: no model has arrived from the DMDc"
+            return replace(state, steps_without_model=state.steps_without_model + 1, note=note), None
+        controller = state.controller
+        memory = controller.start(sample.applied_command) if state.memory is None else state.memory
+        memory, outcome = controller.step(memory, sample.y, controller.reference(sample.p_com, sample.beta_com))
+        state = replace(
+            state,
+            memory=memory,
+            solved=state.solved + (not outcome.fallback),
+            fallbacks=state.fallbacks + outcome.fallback,
+            limiter_acts=state.limiter_acts + outcome.limiter_acted,
+            note=(f"fallback at tick {sample.tick}: QP status {outcome.status}" if outcome.fallback else "active"),
+        )
+        command = MpcCommand(
+            sample.tick // self.period_ticks,
+            effective_tick,
+            (float(outcome.command[0]), float(outcome.command[1])),
+            outcome.fallback,
+            outcome.status,
+        )
+        return state, command
+
+    @staticmethod
+    def report(state: MpcState) -> dict:
+        """JSON-ready counters of a run."""
+        gains = state.controller.integral.gains if state.controller else None
+        return {
+            "model_step": state.model_step,
+            "solved": state.solved,
+            "fallbacks": state.fallbacks,
+            "limiter_acts": state.limiter_acts,
+            "steps_without_model": state.steps_without_model,
+            "rejected_models": state.rejected_models,
+            "integral_gains": gains,
+            "note": state.note,
+        }
