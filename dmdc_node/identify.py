@@ -1,0 +1,157 @@
+"""From a sequence of snapshot rows to a published model and its identification report.
+
+Offline and pure: the DMDc task calls it once at the discovery tick, the ablation study
+calls it on recorded data. Only A and the deflection columns of B are published; the
+columns of any extra regressor (input slopes, nonlinear terms) are fitted and dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dmdc_node.dmdc import Dmdc, DmdcDataError
+from dmdc_node.evaluation import (
+    as_pair,
+    element_error_pct,
+    fit_pct,
+    json_matrix,
+    mean_error_pct,
+    mode_errors_pct,
+)
+from dmdc_node.modes import MODES, label_modes
+from dmdc_node.sampling import INPUT_NAMES, STATE_NAMES
+from rt_target import thesis
+from rt_target.linear_model import LinearModel
+
+N_STATES, N_INPUTS = len(STATE_NAMES), len(INPUT_NAMES)
+
+
+@dataclass(frozen=True)
+class Identification:
+    model: LinearModel  # discrete, the published A_d, B_d
+    extra_coefficients: np.ndarray  # (4, q) the dropped columns of G
+    singular_values: np.ndarray
+    rank_used: int
+    pairs: int
+
+
+def identify(snapshots: np.ndarray, extra_names: tuple[str, ...], rank: int, dt_s: float) -> Identification:
+    """Fit DMDc to snapshot rows [x_k, u_k, extra_k] (one row per sample, in time order).
+
+    Raises DmdcDataError when the data cannot identify a model, including a discovered
+    A_d with an eigenvalue on the negative real axis: no continuous-time system sampled
+    every dt_s produces one, so such a model does not describe the aircraft.
+    """
+    snapshots = np.asarray(snapshots, dtype=float)
+    if snapshots.ndim != 2 or snapshots.shape[0] < 2:
+        count = snapshots.shape[0] if snapshots.ndim == 2 else 0
+        raise DmdcDataError(f"too few snapshots: {count}; DMDc needs at least two to form one pair")
+    X = snapshots[:, :N_STATES].T
+    U = snapshots[:-1, N_STATES:].T
+    dmdc = Dmdc(rank, STATE_NAMES, INPUT_NAMES + tuple(extra_names)).fit(X, U)
+    A, B = dmdc.A, dmdc.B
+    lam = np.linalg.eigvals(A)
+    negative = [z for z in lam if abs(z.imag) <= 1e-12 and z.real <= 0]
+    if negative:
+        raise DmdcDataError(
+            f"the discovered A_d has eigenvalue {negative[0].real:.4g} on the negative real axis: no continuous-time "
+            f"system sampled every {dt_s} s has one, so the snapshots do not describe the aircraft"
+        )
+    return Identification(
+        LinearModel(A, B[:, :N_INPUTS], dt_s), B[:, N_INPUTS:], dmdc.singular_values, dmdc.rank_used, X.shape[1] - 1
+    )
+
+
+def free_run(model: LinearModel, snapshots: np.ndarray) -> np.ndarray:
+    """Predicted states (m-1, 4) for samples 1..m-1, from sample 0's state and the samples'
+    published inputs u_0..u_{m-2} only (no re-initialisation)."""
+    x = snapshots[0, :N_STATES].copy()
+    inputs = snapshots[:-1, N_STATES : N_STATES + N_INPUTS]
+    out = np.empty((inputs.shape[0], N_STATES))
+    for k, u in enumerate(inputs):
+        x = model.A @ x + model.B @ u
+        out[k] = x
+    return out
+
+
+def fit_report(model: LinearModel, snapshots: np.ndarray | None, window_s: tuple[float, float]) -> dict | None:
+    """Fit % per state of the free-run prediction against the conditioned samples."""
+    if snapshots is None or len(snapshots) < 2:
+        return None
+    predicted = free_run(model, snapshots)
+    fits = fit_pct(snapshots[1:, :N_STATES], predicted)
+    return {
+        "window_s": [float(window_s[0]), float(window_s[1])],
+        "samples": int(len(snapshots)),
+        "fit_pct": {name: (None if not np.isfinite(f) else float(f)) for name, f in zip(STATE_NAMES, fits)},
+    }
+
+
+def identification_report(
+    ident: Identification,
+    true_model: LinearModel,
+    plant_jacobian_eigenvalues: np.ndarray,
+    training: dict | None,
+    validation: dict | None,
+    method: str,
+    options: dict,
+) -> dict:
+    """The JSON-ready identification object (`rt-target sim --json`, ModelUpdate.report)."""
+    model = ident.model
+    lam_c = model.continuous_eigenvalues()
+    labelled = label_modes(lam_c)
+    jacobian_modes = label_modes(plant_jacobian_eigenvalues)
+    errors = {}
+    for name, ours, theirs in (("A_d", model.A, true_model.A), ("B_d", model.B, true_model.B)):
+        errors[name] = element_error_pct(ours, theirs, "discovered")
+        errors[name + "_conventional"] = element_error_pct(ours, theirs, "true")
+    ordered = sorted(lam_c, key=lambda z: (z.real, z.imag))
+    return {
+        "A_d": model.A.tolist(),
+        "B_d": model.B.tolist(),
+        "dt_s": model.dt_s,
+        "states": list(STATE_NAMES),
+        "inputs": list(INPUT_NAMES),
+        "eigenvalues_continuous": [as_pair(z) for z in ordered],
+        "modes": {
+            m: {
+                "eigenvalue": as_pair(labelled[m]),
+                "table_4_4": as_pair(thesis.EIGENVALUES_TABLE_4_4[m]),
+                "plant_jacobian": as_pair(jacobian_modes[m]),
+            }
+            for m in MODES
+        },
+        "mode_error_pct": mode_errors_pct(lam_c),
+        "mode_error_vs_plant_jacobian_pct": mode_errors_pct(lam_c, jacobian_modes),
+        "element_error_pct": {
+            "reference": "the plant's trim Jacobian, ZOH-discretised at dt_s (eq 5.3)",
+            "definition": "eq 5.5 as printed: |X_dmdc - X_true| / |X_dmdc| * 100; 'conventional': / |X_true|",
+            "A_d": json_matrix(errors["A_d"]),
+            "B_d": json_matrix(errors["B_d"]),
+            "mean_A_d": mean_error_pct(errors["A_d"]),
+            "mean_B_d": mean_error_pct(errors["B_d"]),
+            "conventional": {
+                "A_d": json_matrix(errors["A_d_conventional"]),
+                "B_d": json_matrix(errors["B_d_conventional"]),
+                "mean_A_d": mean_error_pct(errors["A_d_conventional"]),
+                "mean_B_d": mean_error_pct(errors["B_d_conventional"]),
+            },
+        },
+        "fit": {
+            "definition": "free-run prediction from the window's first sample with its published inputs, "
+            "fit % = 100 (1 - |y - y_hat| / |y - mean y|) per state, against the conditioned samples",
+            "training": training,
+            "validation": validation,
+        },
+        "method": method,
+        "options": options,
+        "snapshots": ident.pairs,
+        "rank_used": ident.rank_used,
+        "singular_values": [float(s) for s in ident.singular_values],
+        "dropped_regressors": {
+            name: [float(v) for v in column]
+            for name, column in zip(options.get("extra_regressors", ()), ident.extra_coefficients.T)
+        },
+    }

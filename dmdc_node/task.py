@@ -1,0 +1,177 @@
+"""The 10 Hz DMDc task: what one DMDc release does, whoever schedules it.
+
+Per release (tick i*N): condition the frame's 1 kHz rows (sensor alignment), turn the
+interval that just ended into one snapshot row, and keep it. At the first release at or
+after the end of training the model is discovered once from the training snapshots and
+published, effective one DMDc period later; a refusal publishes nothing and is kept for
+the report. Sampling goes on through validation so the report can hold the validation
+fit, then stops. Pure: no clocks, no IO; the state is explicit and never mutated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from dmdc_node.conditioning import make_conditioner
+from dmdc_node.dmdc import DmdcDataError
+from dmdc_node.identify import Identification, fit_report, identification_report, identify
+from dmdc_node.sampling import IntervalSampler
+from plant_node.linearize import trim_linearization
+from rt_target.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
+
+
+@dataclass(frozen=True)
+class DmdcState:
+    next_tick: int  # the tick of the frame expected next
+    filters: tuple  # conditioner state, one array per channel
+    last_row: np.ndarray | None  # conditioned row of the last tick seen (start of the open interval)
+    snapshots: tuple[np.ndarray, ...]  # one snapshot row per completed interval, in time order
+    data_problem: str | None = None  # first non-finite value or frame gap, in the words of the refusal
+    discovery_tick: int | None = None  # the release at which discovery happened (or refused)
+    training_count: int = 0  # snapshots used for discovery
+    identification: Identification | None = None
+    error: str | None = None  # why discovery refused, if it did
+    sampling_done: bool = False
+
+
+class DmdcTask:
+    def __init__(self, scenario):
+        cfg = scenario.dmdc
+        self.period_ticks = scenario.dmdc_period_ticks
+        self.dt_s = self.period_ticks * scenario.plant_dt_s
+        self.conditioner = make_conditioner(cfg.sensor_alignment, scenario.plant_dt_s)
+        self.sampler = IntervalSampler(cfg.input_sampling, tuple(cfg.nuisance_terms), self.period_ticks)
+        self.rank = int(cfg.rank)
+        rows = self.sampler.width
+        if self.rank > rows:
+            raise ValueError(
+                f"[dmdc] rank = {self.rank}: Omega has {rows} rows here (4 states, 2 inputs and "
+                f"{rows - 6} extra regressors: {', '.join(self.sampler.extra_names) or 'none'}); use 0..{rows}"
+            )
+        # Discovery at the first release at or after the end of training.
+        self.discovery_tick = -(-scenario.training_end_tick // self.period_ticks) * self.period_ticks
+        self.sampling_end_tick = scenario.control_start_tick
+        self.training_window_s = (0.0, self.discovery_tick * scenario.plant_dt_s)
+        self.validation_window_s = (self.training_window_s[1], self.sampling_end_tick * scenario.plant_dt_s)
+        jacobian = trim_linearization()
+        self.true_model = jacobian.discretize(self.dt_s)
+        self.jacobian_eigenvalues = jacobian.eigenvalues()
+        self.method = (
+            f"DMDc (eq 2.11) at {self.dt_s:g} s from the 1 kHz measurement rows. Alignment: "
+            f"{self.conditioner.describe()}. Sampling: {self.sampler.describe()}. "
+            f"Truncation rank {self.rank or 'none'}; published A_d (4x4) and the deflection columns of B_d (4x2)."
+        )
+        self.options = {
+            "input_sampling": cfg.input_sampling,
+            "sensor_alignment": cfg.sensor_alignment,
+            "nuisance_terms": list(cfg.nuisance_terms),
+            "rank": self.rank,
+            "extra_regressors": list(self.sampler.extra_names),
+            "sample_period_s": self.dt_s,
+        }
+
+    def initial_state(self) -> DmdcState:
+        return DmdcState(next_tick=0, filters=(), last_row=None, snapshots=())
+
+    # ------------------------------------------------------------ stepping
+
+    def step(self, state: DmdcState, frame: DmdcFrame) -> tuple[DmdcState, ModelUpdate | None]:
+        if state.sampling_done:
+            return state, None
+        state = self._take(state, frame)
+        if frame.tick >= self.sampling_end_tick:
+            state = replace(state, sampling_done=True)
+        if state.discovery_tick is None and frame.tick >= self.discovery_tick:
+            return self._discover(state, frame.tick)
+        return state, None
+
+    def _take(self, state: DmdcState, frame: DmdcFrame) -> DmdcState:
+        """Condition the frame's rows and add the snapshot of the interval they close."""
+        if state.data_problem is not None:
+            return state
+        rows = np.asarray(frame.rows, dtype=float)
+        expected_rows = 1 if frame.tick == 0 else self.period_ticks
+        if frame.tick != state.next_tick or rows.shape != (expected_rows, len(MEASUREMENT_CHANNELS)):
+            problem = (
+                f"measurement frames are not contiguous: expected the frame of tick {state.next_tick} with "
+                f"{expected_rows} rows of {len(MEASUREMENT_CHANNELS)}, got tick {frame.tick} with shape {rows.shape}"
+            )
+            return replace(state, data_problem=problem)
+        bad = np.argwhere(~np.isfinite(rows))
+        if bad.size:
+            row, col = bad[0]
+            tick = frame.tick - rows.shape[0] + 1 + row
+            problem = f"non-finite measurement {rows[row, col]} of '{MEASUREMENT_CHANNELS[col]}' at tick {tick}"
+            return replace(state, data_problem=problem)
+        filters = state.filters if state.last_row is not None else self.conditioner.rest_state(rows[0])
+        filters, conditioned = self.conditioner.apply(filters, rows)
+        snapshots = state.snapshots
+        if state.last_row is not None:
+            interval = np.vstack([state.last_row[None, :], conditioned])
+            snapshots = snapshots + (self.sampler.sample(interval),)
+        return replace(
+            state,
+            next_tick=frame.tick + self.period_ticks,
+            filters=filters,
+            last_row=conditioned[-1].copy(),
+            snapshots=snapshots,
+        )
+
+    def _discover(self, state: DmdcState, tick: int) -> tuple[DmdcState, ModelUpdate | None]:
+        count = len(state.snapshots)
+        try:
+            if state.data_problem is not None:
+                raise DmdcDataError(state.data_problem)
+            ident = identify(np.array(state.snapshots), self.sampler.extra_names, self.rank, self.dt_s)
+        except DmdcDataError as exc:
+            refused = replace(state, discovery_tick=tick, training_count=count, error=f"no model published: {exc}")
+            return refused, None
+        state = replace(state, discovery_tick=tick, training_count=count, identification=ident)
+        step = tick // self.period_ticks
+        update = ModelUpdate(step, tick + self.period_ticks, ident.model, self._report(state, validation=False))
+        return state, update
+
+    # ------------------------------------------------------------ reporting
+
+    def report(self, state: DmdcState) -> dict | None:
+        """The identification object for `rt-target sim --json`; None if the run ended
+        before the discovery tick."""
+        if state.discovery_tick is None:
+            return None
+        if state.identification is None:
+            return {
+                "error": state.error,
+                "method": self.method,
+                "options": self.options,
+                "snapshots": state.training_count,
+            }
+        return self._report(state, validation=True)
+
+    def _report(self, state: DmdcState, validation: bool) -> dict:
+        ident = state.identification
+        snapshots = np.array(state.snapshots)
+        training = snapshots[: state.training_count]
+        # Validation starts from the state at the discovery tick, the first snapshot after training.
+        later = snapshots[state.training_count :] if validation else None
+        report = identification_report(
+            ident,
+            self.true_model,
+            self.jacobian_eigenvalues,
+            fit_report(ident.model, training, self.training_window_s),
+            fit_report(ident.model, later, self.validation_window_s) if validation else None,
+            self.method,
+            self.options,
+        )
+        # The same fit for the true linear model (eq 5.3) on the same samples: what a perfect
+        # identification of the trim linearisation would score on this (nonlinear) flight.
+        report["fit"]["true_model"] = {
+            "training": fit_report(self.true_model, training, self.training_window_s),
+            "validation": fit_report(self.true_model, later, self.validation_window_s) if validation else None,
+        }
+        report["discovery_tick"] = state.discovery_tick
+        report["effective_tick"] = state.discovery_tick + self.period_ticks
+        if state.data_problem is not None and validation:
+            report["validation_note"] = f"sampling stopped early: {state.data_problem}"
+        return report
