@@ -17,7 +17,25 @@ from dmdc_node.task import DmdcTask
 from rt_target.loop import FixedRateLoop
 from rt_target.mailbox import Mailbox
 from rt_target.node import NodeRuntime
+from rt_target.signals import DmdcFrame
 from rt_target.wire import KIND_FRAME, encode_model
+
+
+def warm_up(task: DmdcTask, scenario, pub_model) -> None:
+    """A throwaway discovery before memory is locked: the first one imports and allocates
+    (150 ms when it happened inside the loop). The frames come from a quick in-process
+    run of the plant over the training phase (open loop, so any controller gives them)."""
+    from rt_target.lockstep import simulate
+
+    trace = simulate(scenario, "classic", end_tick=scenario.training_end_tick + 1).trace
+    state = task.initial_state()
+    period = scenario.dmdc_period_ticks
+    for tick in range(0, scenario.training_end_tick + 1, period):
+        rows = trace.measurement[max(0, tick - period + 1) : tick + 1]
+        state, update = task.step(state, DmdcFrame(tick, 0, rows))
+        if update is not None:
+            pub_model.put(encode_model(update._replace(effective_tick=-1)))  # warm-up traffic
+            return
 
 
 def run(config_path: str) -> int:
@@ -32,6 +50,7 @@ def run(config_path: str) -> int:
     pub_model = session.declare_publisher(rt.topics.model, express=True)
     frames = Mailbox(session.declare_subscriber(rt.topics.frame), rt.decode, KIND_FRAME)
     rt.wait_for_subscribers({"model": pub_model})
+    warm_up(task, scenario, pub_model)
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
 

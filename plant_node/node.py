@@ -69,9 +69,13 @@ def run(config_path: str) -> int:
     rt.wait_for_subscribers(publishers)
     pub_sample, pub_frame = publishers.get("sample"), publishers.get("frame")
 
-    # Warm the code paths of a step before the clock starts (first calls are slow).
-    warm_state, warm = task.step(task.initial_state())
-    encode_sample(MpcSample(0, 0, warm.measurement.states, warm.command, 0.0, 0.0))
+    # Warm up before the clock starts and before memory is locked: first calls are slow,
+    # and the transport allocates its buffers on the first message of each size (a 6 ms
+    # step when that happened inside the loop). Tick -1 marks warm-up traffic.
+    _, warm = task.step(task.initial_state())
+    if uses_mpc:
+        pub_sample.put(encode_sample(MpcSample(-1, 0, warm.measurement.states, warm.command, 0.0, 0.0)))
+        pub_frame.put(encode_frame(DmdcFrame(-1, 0, np.zeros((scenario.dmdc_period_ticks, 6)))))
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
 
@@ -83,7 +87,7 @@ def run(config_path: str) -> int:
     for k, _release, wake in loop.steps():
         while (sample := commands.try_recv()) is not None:
             command = rt.decode(sample, KIND_COMMAND)
-            if command is None:
+            if command is None or command.effective_tick < 0:  # dropped, or warm-up traffic
                 continue
             if command.effective_tick < k:
                 late_commands += 1  # arrived after its tick: never applied out of turn

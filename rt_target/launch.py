@@ -141,6 +141,9 @@ class Launcher:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[1])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        # One BLAS thread: the matrices are small, and idle BLAS worker threads spin.
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")
         process = subprocess.Popen(
             [sys.executable, "-m", f"{name}_node", "--config", str(self.run_dir / "run.json")],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),

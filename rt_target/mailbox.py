@@ -4,6 +4,7 @@ Messages are tagged with the plant tick they belong to. At step j the task wants
 message of tick j*N exactly: older ones are stale (counted, dropped), a newer one is kept
 for its own step, and if the wanted one has not arrived yet the task waits for it,
 sleeping in short slices so that the I/O threads sharing its CPU can deliver it.
+Messages with a negative tick are the senders' warm-up traffic and are ignored.
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ POLL_NS = 50_000
 
 
 class Mailbox:
-    def __init__(self, subscriber, decode, kind: int):
+    def __init__(self, subscriber, decode, kind: int, tick_of=lambda message: message.tick):
         self._subscriber = subscriber
+        self._tick_of = tick_of
         self._decode = decode
         self._kind = kind
         self._held: dict[int, object] = {}
@@ -26,8 +28,8 @@ class Mailbox:
     def _drain(self) -> None:
         while (sample := self._subscriber.try_recv()) is not None:
             message = self._decode(sample, self._kind)
-            if message is not None:
-                self._held[message.tick] = message
+            if message is not None and self._tick_of(message) >= 0:
+                self._held[self._tick_of(message)] = message
 
     def take_all_until(self, tick: int) -> list:
         """Every held message up to and including `tick`, in tick order."""

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from rt_target.heartbeat import Heartbeat
-from rt_target.realtime import RealtimeRequest, apply_realtime, other_cpus, pin_thread
-from rt_target.run_config import RunConfig
+from rt_target.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
+from rt_target.run_config import IO_THREAD_PRIORITY, RunConfig
 from rt_target.transport import NODES, Topics, open_session
 from rt_target.wire import WireError, decode
 
@@ -71,11 +71,20 @@ class NodeRuntime:
                 time.sleep(0.005)
 
     def go_realtime(self) -> dict:
+        """Call once the transport is connected (its threads exist) and the node is warm."""
         if not self.config.realtime:
             self.realtime_report = {"applied": [], "not_applied": ["real-time settings (disabled with --no-realtime)"]}
             return self.realtime_report
         request = RealtimeRequest(cpu=self.settings.cpu, fifo_priority=self.settings.fifo_priority)
-        self.realtime_report = apply_realtime(request).to_dict()
+        report = apply_realtime(request)
+        plant_cpu = self.config.nodes["plant"].cpu
+        io_cpus = other_cpus({plant_cpu}) if plant_cpu is not None else available_cpus()
+        problems = tune_helper_threads(io_cpus, IO_THREAD_PRIORITY if self.settings.fifo_priority else None)
+        if problems:
+            report.not_applied.append(f"I/O thread priority ({problems[0]})")
+        else:
+            report.applied.append(f"I/O threads on CPUs {sorted(io_cpus)} at SCHED_FIFO {IO_THREAD_PRIORITY}")
+        self.realtime_report = report.to_dict()
         return self.realtime_report
 
     def ready_and_wait_start(self) -> int:

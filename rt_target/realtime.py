@@ -13,6 +13,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import threading
 from dataclasses import dataclass, field
 
 PR_SET_TIMERSLACK = 29
@@ -90,6 +91,30 @@ def pin_thread(cpus: set[int]) -> None:
     """Affinity of the calling thread only (Linux: pid 0 means this thread); threads
     started later inherit it."""
     os.sched_setaffinity(0, cpus)
+
+
+def tune_helper_threads(cpus: set[int], fifo_priority: int | None) -> list[str]:
+    """Affinity and priority of every thread of this process but the calling one.
+
+    Zenoh's I/O threads take a process's GIL now and then (to hand over or release
+    Python objects). If a SCHED_OTHER I/O thread holding it is starved by a SCHED_FIFO
+    task on its CPU, the process's own real-time thread cannot get the GIL back either:
+    an unbounded priority inversion (we measured a 46 ms plant stall). So they run at a
+    real-time priority above the compute tasks of the CPUs they share, where nothing but
+    a higher-priority thread can hold them up. Threads they start later inherit this."""
+    me = threading.get_native_id()
+    problems = []
+    for name in os.listdir("/proc/self/task"):
+        tid = int(name)
+        if tid == me:
+            continue
+        try:
+            os.sched_setaffinity(tid, cpus)
+            if fifo_priority is not None:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(fifo_priority))
+        except (OSError, ProcessLookupError) as exc:
+            problems.append(f"I/O thread {tid}: {getattr(exc, 'strerror', exc)}")
+    return problems
 
 
 def apply_realtime(request: RealtimeRequest) -> RealtimeReport:

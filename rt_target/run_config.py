@@ -21,6 +21,9 @@ class NodeSettings:
 # SCHED_FIFO priorities in rate-monotonic order (the faster task wins), under the
 # kernel's own threads at 99 and cyclictest's customary 80..99.
 DEFAULT_PRIORITIES = {"plant": 80, "mpc": 70, "dmdc": 60, "recorder": None}
+# Zenoh I/O threads of every node: off the plant's CPU, above the compute tasks there
+# (rt_target.realtime.tune_helper_threads says why).
+IO_THREAD_PRIORITY = 75
 # The plant spins the last 100 us before a release: waking from a sleep alone is tens
 # of microseconds late on this VM (NOTES.md). The slower tasks start a little after
 # their release so that the plant's sample of that tick has arrived.

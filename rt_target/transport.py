@@ -57,8 +57,13 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
             "retry": {"period_init_ms": 20, "period_max_ms": 200, "period_increase_factor": 2},
         },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        # Low-latency transport needs QoS off (NOTES.md).
-        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+        # Low-latency transport needs QoS off (NOTES.md). Shared memory is off: it would
+        # set itself up (segments, watchdog threads) inside the loop on the first message
+        # of a few kB, a 40 ms step we measured, and our messages are small.
+        "transport": {
+            "unicast": {"lowlatency": True, "qos": {"enabled": False}},
+            "shared_memory": {"enabled": False},
+        },
     }
     return zenoh.Config.from_json5(json.dumps(config))
 
