@@ -174,16 +174,29 @@ def default_scenario_text() -> str:
     return resources.files("rt_target").joinpath("scenarios/default.toml").read_text()
 
 
+def builtin_scenarios() -> list[str]:
+    return sorted(
+        p.name[: -len(".toml")] for p in resources.files("rt_target").joinpath("scenarios").iterdir()
+        if p.name.endswith(".toml") and p.name != "default.toml"
+    )  # fmt: skip
+
+
 def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
-    """The default scenario, or a file laid over it."""
+    """The default scenario, or a file (or a built-in scenario's name) laid over it."""
     base = tomllib.loads(default_scenario_text())
     if path is None:
         return parse_scenario(base, source="<default>")
+    if isinstance(path, str) and path in builtin_scenarios() and not Path(path).exists():
+        text = resources.files("rt_target").joinpath(f"scenarios/{path}.toml").read_text()
+        return parse_scenario(_overlay(base, tomllib.loads(text), path), source=path)
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+        raise ScenarioError(
+            f"{path}: cannot read scenario file ({exc.strerror}); built-in scenarios: "
+            + ", ".join(["default", *builtin_scenarios()])
+        ) from None
     try:
         user = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -57,17 +57,28 @@ def test_sideslip_stays_within_2_deg_in_the_roll_from_wings_level(true_model_run
     assert np.degrees(np.max(np.abs(trace.x[window, 0]))) <= 2.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="default rolls reach ~-90 deg bank, where the model's linear gravity term "
-    "g cos(alpha) phi / V overstates g cos(alpha) sin(phi) / V by 40-60 %: |beta| ~2.6 deg "
-    "(docs/mpc.md, 'Closed loop with the true model')",
-)
 def test_sideslip_criterion_over_the_whole_control_phase(true_model_run):
     assert control_metrics(true_model_run[0].trace)["beta_max_deg"] <= 2.0
 
 
-def test_with_linear_kinematics_the_same_mpc_meets_the_sideslip_criterion(default_scenario):
+@pytest.fixture(scope="module")
+def bank_to_bank():
+    from rt_target.scenario import load_scenario
+
+    return load_scenario("bank_to_bank")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="bank-to-bank rolls reach ~-90 deg bank, where the model's linear gravity term "
+    "g cos(alpha) phi / V overstates g cos(alpha) sin(phi) / V by 40-60 %: |beta| ~2.6 deg "
+    "(docs/control.md)",
+)
+def test_sideslip_criterion_in_bank_to_bank_rolls(bank_to_bank):
+    assert control_metrics(run_with_true_model(bank_to_bank)[0].trace)["beta_max_deg"] <= 2.0
+
+
+def test_with_linear_kinematics_the_same_mpc_meets_the_sideslip_criterion(bank_to_bank):
     """The diagnosis of the xfail above: remove the plant's nonlinearity, keep everything else."""
 
     class LinearAircraftPlant(PlantTask):
@@ -76,7 +87,7 @@ def test_with_linear_kinematics_the_same_mpc_meets_the_sideslip_criterion(defaul
             params = dataclasses.replace(self.plant.params, aircraft=AircraftParams(nonlinear=False))
             self.plant = type(self.plant)(params)
 
-    result, _ = run_with_true_model(default_scenario, LinearAircraftPlant)
+    result, _ = run_with_true_model(bank_to_bank, LinearAircraftPlant)
     m = control_metrics(result.trace)
     assert m["beta_max_deg"] <= 2.0
     assert np.degrees(np.min(result.trace.x[result.trace.phase == 2, 3])) < -60.0  # same large bank
