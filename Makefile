@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 .PHONY: run test clean
 
 run: $(STAMP)
-	$(VENV)/bin/rt-target sim
+	$(VENV)/bin/rt-target run
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest

@@ -58,7 +58,7 @@ def run(config_path: str) -> int:
     frames = MeasurementFrame(scenario.dmdc_period_ticks, 6)
     log = PlantLog(n_ticks)
     missing_ticks: list[int] = []
-    late_commands = 0
+    late_ticks: list[int] = []
 
     session = rt.open_transport()
     publishers = {}
@@ -90,7 +90,7 @@ def run(config_path: str) -> int:
             if command is None or command.effective_tick < 0:  # dropped, or warm-up traffic
                 continue
             if command.effective_tick < k:
-                late_commands += 1  # arrived after its tick: never applied out of turn
+                late_ticks.append(command.effective_tick)  # arrived after its tick: never applied out of turn
             else:
                 pending[command.effective_tick] = command.command
         mpc_command = pending.pop(k, None)
@@ -109,6 +109,9 @@ def run(config_path: str) -> int:
         loop.finished(k, wake)
 
     arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},
-              "missing_command_ticks": np.array(missing_ticks, dtype=np.int64)}  # fmt: skip
-    rt.finish(arrays, {"ticks": log.ticks, "missing_commands": len(missing_ticks), "late_commands": late_commands})
+              "missing_command_ticks": np.array(missing_ticks, dtype=np.int64),
+              "late_command_ticks": np.array(late_ticks, dtype=np.int64)}  # fmt: skip
+    first_miss = min(missing_ticks + late_ticks, default=None)
+    rt.finish(arrays, {"ticks": log.ticks, "missing_commands": len(missing_ticks), "late_commands": len(late_ticks),
+                       "first_command_miss_tick": first_miss})  # fmt: skip
     return 0

@@ -21,14 +21,14 @@ def rt_run(out_dir, *args, timeout=120):
 
 
 def assert_matches_lockstep(summary):
-    """With no command missed, the real-time plant equals the lockstep one; with misses,
-    it equals it at least up to the first tick a missed command would have acted."""
-    plant = summary["transfers"]["plant"]
-    if plant.get("missing_commands", 0) == 0 and plant.get("late_commands", 0) == 0:
+    """With no command missed, the real-time plant equals the lockstep one; with a miss
+    (a hypervisor stall can cause one), it equals it up to the tick the missed command
+    was due, and diverges only after it."""
+    first_miss = summary["transfers"]["plant"]["first_command_miss_tick"]
+    if first_miss is None:
         assert summary["lockstep_match"] <= 1e-9, summary["first_differing_tick"]
     else:
-        first_miss = min(summary.get("missing_command_ticks", [summary["first_differing_tick"]]))
-        assert summary["first_differing_tick"] >= first_miss
+        assert summary["first_differing_tick"] is None or summary["first_differing_tick"] > first_miss
 
 
 def test_classic_run_is_bit_identical_to_lockstep(tmp_path):
@@ -39,3 +39,40 @@ def test_classic_run_is_bit_identical_to_lockstep(tmp_path):
     for key in ("p50", "p99", "max"):
         assert summary["tasks"]["plant"]["tet_us"][key] > 0
         assert summary["tasks"]["plant"]["latency_us"][key] >= 0
+
+
+def test_mpc_run_of_three_processes_equals_lockstep(tmp_path):
+    proc, summary = rt_run(tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert set(summary["tasks"]) == {"plant", "mpc", "dmdc"}
+    for task, rate in (("plant", 1000), ("mpc", 100), ("dmdc", 10)):
+        t = summary["tasks"][task]
+        assert t["rate_hz"] == rate and t["steps"] + t["skipped"] == 6 * rate
+        for key in ("p50", "p99", "max"):
+            assert t["tet_us"][key] > 0 and t["latency_us"][key] >= 0
+    assert summary["transfers"]["mpc"]["models_applied"] == [[310, 3100]]
+    assert summary["identification"]["mode_error_pct"]["roll"] < 5.0
+    assert summary["metrics"]["p_max_dps"] > 25.0  # the MPC flew the roll
+    assert_matches_lockstep(summary)
+
+
+def test_two_runs_at_once_stay_apart(tmp_path):
+    """Two runs started together, with different noise, each match their own lockstep
+    simulation, and neither received a message it could not place."""
+    runs = []
+    for name, noise, transport in (("a", "clean", "unix"), ("b", "medium", "tcp")):
+        out = tmp_path / name
+        cmd = [sys.executable, "-m", "rt_target.cli", "run", "--scenario", SHORT, "--out", str(out),
+               "--noise", noise, "--seed", "3", "--duration", "4.5", "--transport", transport]  # fmt: skip
+        runs.append((out, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)))
+    summaries = []
+    for out, proc in runs:
+        _, err = proc.communicate(timeout=180)
+        assert proc.returncode == 0, err
+        summaries.append(json.loads((out / "summary.json").read_text()))
+    assert summaries[0]["run_id"] != summaries[1]["run_id"]
+    for summary in summaries:
+        for node in ("plant", "mpc", "dmdc"):
+            assert summary["transfers"][node]["wire_errors"] == 0
+        assert summary["transfers"]["mpc"]["models_applied"] == [[310, 3100]]
+        assert_matches_lockstep(summary)
