@@ -17,6 +17,7 @@ from dmdc_node.task import DmdcTask
 from rt_target.loop import FixedRateLoop
 from rt_target.mailbox import Mailbox
 from rt_target.node import NodeRuntime
+from rt_target.recording.records import BatchPublisher
 from rt_target.signals import DmdcFrame
 from rt_target.wire import KIND_FRAME, encode_model
 
@@ -49,7 +50,8 @@ def run(config_path: str) -> int:
     session = rt.open_transport()
     pub_model = session.declare_publisher(rt.topics.model, express=True)
     frames = Mailbox(session.declare_subscriber(rt.topics.frame), rt.decode, KIND_FRAME)
-    rt.wait_for_subscribers({"model": pub_model})
+    pub_record, pub_event = rt.recording_publishers()
+    rt.wait_for_subscribers({"model": pub_model, **({"record": pub_record, "event": pub_event} if pub_record else {})})
     warm_up(task, scenario, pub_model)
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
@@ -58,21 +60,41 @@ def run(config_path: str) -> int:
     state = task.initial_state()
     missing_frames: list[int] = []
     published: list[tuple[int, int]] = []
+    frames_per_step = np.zeros(n_steps, dtype=np.int64)
+    published_at = np.zeros(n_steps, dtype=bool)
+
+    def columns(a, b):  # records.COLUMNS["dmdc"] order
+        t = loop.log
+        return [t.ran[a:b], t.release_ns[a:b], t.wake_ns[a:b], t.start_ns[a:b], t.end_ns[a:b],
+                frames_per_step[a:b], published_at[a:b]]  # fmt: skip
+
+    records = BatchPublisher("dmdc", pub_record, columns, every=1)
     for i, release, wake in loop.steps():
         tick = i * period_ticks
         due = frames.take_all_until(tick - 1)
         last = frames.take(tick, release + period_ns - 1_000_000, lambda: loop.stop_requested)
         work_start = time.monotonic_ns()
+        records.maybe_publish(i)
         if last is None:
             missing_frames.append(tick)
-        for frame in due + ([last] if last is not None else []):
+            rt.event("missing_frame", tick, step=i)
+        arrived = due + ([last] if last is not None else [])
+        frames_per_step[i] = len(arrived)
+        for frame in arrived:
             state, update = task.step(state, frame)
             if update is not None:
                 pub_model.put(encode_model(update))
                 published.append((update.step, update.effective_tick))
+                published_at[i] = True
+                rt.event("model_published", frame.tick, step=update.step, effective_tick=update.effective_tick,
+                         mode_error_pct=update.report.get("mode_error_pct"))  # fmt: skip
+            elif frame.tick == scenario.training_end_tick:
+                report = task.report(state) or {}
+                rt.event("identification_refused", frame.tick, error=report.get("error"))
         rt.heartbeat.beat(rt.index, i + 1)
         loop.finished(i, wake, work_start)
 
+    records.publish(loop.log.steps_run)
     arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()},
               "missing_frame_ticks": np.array(missing_frames, dtype=np.int64)}  # fmt: skip
     rt.finish(arrays, {"missing_frames": len(missing_frames), "models_published": published,

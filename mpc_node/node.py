@@ -16,6 +16,7 @@ from mpc_node.task import MpcTask
 from rt_target.loop import FixedRateLoop
 from rt_target.mailbox import Mailbox
 from rt_target.node import NodeRuntime
+from rt_target.recording.records import BatchPublisher
 from rt_target.signals import MpcSample
 from rt_target.wire import KIND_MODEL, KIND_SAMPLE, encode_command
 
@@ -32,7 +33,8 @@ def run(config_path: str) -> int:
     pub_command = session.declare_publisher(rt.topics.command, express=True)
     samples = Mailbox(session.declare_subscriber(rt.topics.sample), rt.decode, KIND_SAMPLE)
     models = Mailbox(session.declare_subscriber(rt.topics.model), rt.decode, KIND_MODEL, lambda m: m.effective_tick)
-    rt.wait_for_subscribers({"command": pub_command})
+    pub_record, pub_event = rt.recording_publishers()
+    rt.wait_for_subscribers({"command": pub_command, **({"record": pub_record, "event": pub_event} if pub_record else {})})
 
     # Warm up: one solve on the true model, thrown away, so that the first real solve
     # does not pay for loading and first-call costs.
@@ -50,7 +52,17 @@ def run(config_path: str) -> int:
     loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000, policy="skip")
     missing_samples: list[int] = []
     commands = np.zeros((n_steps, 2))
+    has_command = np.zeros(n_steps, dtype=bool)
+    sample_missing = np.zeros(n_steps, dtype=bool)
+    fallback = np.zeros(n_steps, dtype=bool)
     fallbacks: list[int] = []
+
+    def columns(a, b):  # records.COLUMNS["mpc"] order
+        t = loop.log
+        return [t.ran[a:b], t.release_ns[a:b], t.wake_ns[a:b], t.start_ns[a:b], t.end_ns[a:b],
+                has_command[a:b], commands[a:b], fallback[a:b], sample_missing[a:b]]  # fmt: skip
+
+    records = BatchPublisher("mpc", pub_record, columns, every=10)
     state = task.initial_state()
     models_applied = []
     update = None  # a due model update waits here until a step with a sample takes it
@@ -62,20 +74,29 @@ def run(config_path: str) -> int:
         due = models.take_all_until(read_tick)
         if due:
             update = due[-1]
+        records.maybe_publish(j)
         if sample is None:
             missing_samples.append(read_tick)
+            sample_missing[j] = True
+            rt.event("missing_sample", read_tick, step=j)
         else:
             if update is not None:
                 models_applied.append((j, update.effective_tick))
             state, command = task.step(state, sample, update)
+            if update is not None:
+                rt.event("model_applied", read_tick, step=j, dmdc_step=update.step, note=state.note)
             update = None
             if command is not None:
                 pub_command.put(encode_command(command))
                 commands[j] = command.command
+                has_command[j] = True
                 if command.fallback:
                     fallbacks.append(j)
+                    fallback[j] = True
+                    rt.event("qp_fallback", read_tick, step=j, status=command.solve_status)
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
+    records.publish(loop.log.steps_run and int(np.flatnonzero(loop.log.ran)[-1]) + 1)
 
     arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()}, "commands": commands,
               "missing_sample_ticks": np.array(missing_samples, dtype=np.int64),

@@ -14,6 +14,7 @@ from plant_node.task import PlantTask
 from rt_target.loop import FixedRateLoop
 from rt_target.node import NodeRuntime
 from rt_target.rate_transition import MeasurementFrame, RateTransition
+from rt_target.recording.records import BatchPublisher
 from rt_target.signals import DmdcFrame, MpcSample
 from rt_target.wire import KIND_COMMAND, encode_frame, encode_sample
 
@@ -48,6 +49,17 @@ class PlantLog:
         }  # fmt: skip
 
 
+RECORD_EVERY_TICKS = 50  # a record batch every 50 ms
+
+
+def record_columns(log: PlantLog, timing, start: int, stop: int) -> list:
+    """The plant's record columns of ticks [start, stop), in records.COLUMNS["plant"] order."""
+    return [log.phase[start:stop], log.mpc_applied[start:stop], log.state[start:stop],
+            log.measurement[start:stop], log.command[start:stop], log.reference[start:stop],
+            timing.release_ns[start:stop], timing.wake_ns[start:stop], timing.start_ns[start:stop],
+            timing.end_ns[start:stop]]  # fmt: skip
+
+
 def run(config_path: str) -> int:
     rt = NodeRuntime("plant", config_path)
     scenario = rt.scenario
@@ -66,6 +78,9 @@ def run(config_path: str) -> int:
         publishers["sample"] = session.declare_publisher(rt.topics.sample, express=True)
         publishers["frame"] = session.declare_publisher(rt.topics.frame, express=True)
     commands = session.declare_subscriber(rt.topics.command)
+    pub_record, pub_event = rt.recording_publishers()
+    if pub_record is not None:
+        publishers.update(record=pub_record, event=pub_event)
     rt.wait_for_subscribers(publishers)
     pub_sample, pub_frame = publishers.get("sample"), publishers.get("frame")
 
@@ -81,6 +96,8 @@ def run(config_path: str) -> int:
 
     loop = rt.loop = FixedRateLoop(t0_ns, 1_000_000_000 // scenario.rates.plant_hz, n_ticks,
                                    spin_ns=rt.settings.spin_us * 1000, policy="catch_up")  # fmt: skip
+    records = BatchPublisher("plant", pub_record, lambda a, b: record_columns(log, loop.log, a, b),
+                             every=RECORD_EVERY_TICKS)  # fmt: skip
     pending: dict[int, tuple[float, float]] = {}
     control_start = scenario.control_start_tick
     state = task.initial_state()
@@ -91,11 +108,14 @@ def run(config_path: str) -> int:
                 continue
             if command.effective_tick < k:
                 late_ticks.append(command.effective_tick)  # arrived after its tick: never applied out of turn
+                rt.event("late_command", k, due_tick=command.effective_tick)
             else:
                 pending[command.effective_tick] = command.command
         mpc_command = pending.pop(k, None)
         if uses_mpc and mpc_command is None and k >= control_start and mpc_rt.is_release(k):
             missing_ticks.append(k)
+            rt.event("missing_command", k, detail="no MPC command due at this tick: the last one is held")
+        records.maybe_publish(k)  # ticks before k: their timing is complete
         state, record = task.step(state, mpc_command)
         log.add(record)
         if uses_mpc:
@@ -108,6 +128,7 @@ def run(config_path: str) -> int:
         rt.heartbeat.beat(rt.index, k + 1)
         loop.finished(k, wake)
 
+    records.publish(log.ticks)
     arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},
               "missing_command_ticks": np.array(missing_ticks, dtype=np.int64),
               "late_command_ticks": np.array(late_ticks, dtype=np.int64)}  # fmt: skip

@@ -66,7 +66,7 @@ def cmd_run(args) -> int:
         launcher = Launcher(
             args.scenario, controller=args.controller, noise=args.noise, seed=args.seed,
             duration_s=args.duration, out_dir=args.out, realtime=not args.no_realtime,
-            transport=args.transport, status=status,
+            transport=args.transport, record=not args.no_record, live=args.live, status=status,
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -144,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
     p.add_argument("--cyclictest", type=float, metavar="S", default=0,
                    help="also run cyclictest for S seconds on the plant's CPU before and after, for comparison")
+    p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
+    p.add_argument("--live", nargs="?", const="auto", choices=("auto", "spawn", "serve"),
+                   help="stream to Rerun while running: spawn a viewer, or serve one on loopback "
+                        "(auto: spawn when a display is available, else serve)")
     p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
     p.set_defaults(func=cmd_run)
     return parser

@@ -106,7 +106,7 @@ class Launcher:
     def __init__(self, scenario_path: str | None = None, *, controller: str | None = None,
                  noise: str | None = None, seed: int | None = None, duration_s: float | None = None,
                  out_dir: str | Path | None = None, realtime: bool = True, transport: str = "unix",
-                 stall_s: float = 1.0, status=None):  # fmt: skip
+                 record: bool = True, live: str | None = None, stall_s: float = 1.0, status=None):  # fmt: skip
         self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
         end_tick = self.scenario.total_ticks
         if duration_s is not None:
@@ -120,16 +120,19 @@ class Launcher:
         self.private_dir = tempfile.mkdtemp(prefix=f"rt-{self.run_id}-")
         node_settings, self.warnings = plan_nodes(self.scenario, realtime)
         self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "mpc", "dmdc"]
+        if record or live:
+            self.node_names.append("recorder")
         endpoints = Endpoints.plan(self.private_dir, [n for n in NODES if n in self.node_names], transport)
         self.config = RunConfig(
             self.run_id, str(self.run_dir.resolve()), self.private_dir, scenario_path,
             self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, end_tick,
-            endpoints.listen, node_settings, realtime,
+            endpoints.listen, node_settings, realtime, record or bool(live), live,
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
         self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
         self.stall_s = stall_s
         self.status = status or (lambda text: None)
+        self.status_line = lambda text: print(f"rt-target run: {text}", file=sys.stderr, flush=True)
         self.nodes: dict[str, NodeProcess] = {}
         self.events: list[dict] = []
         self._stop = threading.Event()
@@ -144,8 +147,9 @@ class Launcher:
         # One BLAS thread: the matrices are small, and idle BLAS worker threads spin.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")
+        module = "rt_target.recording" if name == "recorder" else f"{name}_node"
         process = subprocess.Popen(
-            [sys.executable, "-m", f"{name}_node", "--config", str(self.run_dir / "run.json")],
+            [sys.executable, "-m", module, "--config", str(self.run_dir / "run.json")],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
             text=True, start_new_session=True, env=env,
         )  # fmt: skip
@@ -182,21 +186,50 @@ class Launcher:
         return ("\n    " + "\n    ".join(tail)) if tail else ""
 
     def _stop_all(self, grace_s: float = 5.0) -> None:
-        for node in self.nodes.values():
+        """SIGTERM the real-time nodes (each ends its loop and hands back its results), then
+        let the recorder write what they sent last, then close it with the run's events."""
+        workers = [n for n in self.nodes.values() if n.name != "recorder"]
+        for node in workers:
             if node.process.poll() is None:
                 try:
                     node.process.send_signal(signal.SIGTERM)
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + grace_s
-        for node in self.nodes.values():
+        for node in workers:
             remaining = max(0.0, deadline - time.monotonic())
             try:
                 node.process.wait(remaining)
             except subprocess.TimeoutExpired:
                 node.process.kill()  # e.g. a SIGSTOPped node cannot act on SIGTERM
                 node.process.wait()
-                self.events.append({"event": "killed", "node": node.name, "reason": "did not stop within 5 s of SIGTERM"})
+                self._event({"event": "killed", "node": node.name, "reason": "did not stop within 5 s of SIGTERM"})
+        self._finish_recorder()
+
+    def _event(self, event: dict) -> None:
+        """A launcher event: in summary.json, and in the recording's /events."""
+        self.events.append(event)
+        recorder = self.nodes.get("recorder")
+        if recorder is not None and recorder.process.poll() is None:
+            kind = event.get("event", "note")
+            detail = {k: v for k, v in event.items() if k != "event"}
+            try:
+                recorder.send({"event": {"node": "launcher", "kind": kind, "tick": -1, **detail}})
+            except (BrokenPipeError, OSError):
+                pass
+
+    def _finish_recorder(self, timeout_s: float = 30.0) -> None:
+        recorder = self.nodes.get("recorder")
+        if recorder is None or recorder.process.poll() is not None:
+            return
+        try:
+            recorder.send({"finish": True})
+            recorder.process.wait(timeout_s)
+        except (BrokenPipeError, OSError):
+            pass
+        except subprocess.TimeoutExpired:
+            recorder.process.terminate()
+            recorder.process.wait(5)
 
     def request_stop(self, reason: str) -> None:
         self._stop_reason = reason
@@ -209,10 +242,14 @@ class Launcher:
             self.nodes[name] = self._spawn(name)
         try:
             self._wait_ready()
+            recorder = self.nodes.get("recorder")
+            live_url = recorder.ready.get("live_url") if recorder is not None else None
+            if live_url:
+                self.status_line(f"live view: {live_url}")
             t0_ns = time.monotonic_ns() + START_MARGIN_NS
             for node in self.nodes.values():
                 node.send({"start_ns": t0_ns})
-            self.events.append({"event": "start", "t0_ns": t0_ns})
+            self._event({"event": "start", "t0_ns": t0_ns})
             self._supervise(t0_ns)
         except BaseException:
             self._stop_all(grace_s=2.0)
@@ -231,7 +268,8 @@ class Launcher:
         )  # fmt: skip
 
     def _fail(self, node: NodeProcess, what: str) -> None:
-        self.events.append({"event": "node_failed", "node": node.name, "reason": what})
+        self._event({"event": "node_failed", "node": node.name, "reason": what,
+                     "exit_status": node.process.poll()})  # fmt: skip
         self._stop_all()
         raise RunFailed(f"{node.name} {what}; the other nodes were stopped. Its log ({node.log_path}):{self._log_tail(node)}")
 
@@ -275,10 +313,14 @@ class Launcher:
                     self._fail(node, f"died ({_describe_status(code)})")
                 elif code == 0 and node.done is None:
                     self._take_messages(node)
-            if running == 0:
+            workers_running = sum(
+                1 for n in self.nodes.values() if n.name != "recorder" and n.process.poll() is None
+            )
+            if workers_running == 0:
+                self._finish_recorder()
                 return
             if self._stop.is_set():
-                self.events.append({"event": "stop_requested", "reason": self._stop_reason})
+                self._event({"event": "stop_requested", "reason": self._stop_reason})
                 self._stop_all()
                 return
             if now - last_status > 0.5:

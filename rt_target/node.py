@@ -21,7 +21,7 @@ from rt_target.heartbeat import Heartbeat
 from rt_target.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
 from rt_target.run_config import IO_THREAD_PRIORITY, RunConfig
 from rt_target.transport import NODES, Topics, open_session
-from rt_target.wire import WireError, decode
+from rt_target.wire import WireError, decode, encode_event
 
 
 class NodeRuntime:
@@ -60,6 +60,20 @@ class NodeRuntime:
                 pass  # go_realtime reports what could not be applied
         self.session = open_session(self.name, self.config.endpoint_plan)
         return self.session
+
+    def recording_publishers(self) -> tuple:
+        """(record publisher, event publisher), or (None, None) when the run records nothing."""
+        if not self.config.record:
+            return None, None
+        record = self.session.declare_publisher(self.topics.record(self.name), express=True)
+        self._event_publisher = self.session.declare_publisher(self.topics.event(self.name), express=True)
+        return record, self._event_publisher
+
+    def event(self, kind: str, tick: int, **detail) -> None:
+        """One event for the recording (rare: a miss, a fallback, a model)."""
+        publisher = getattr(self, "_event_publisher", None)
+        if publisher is not None:
+            publisher.put(encode_event(tick, {"node": self.name, "kind": kind, "tick": tick, **detail}))
 
     def wait_for_subscribers(self, publishers: dict, timeout_s: float = 30.0) -> None:
         """Block until every publisher has a matching subscriber, so no early message is lost."""

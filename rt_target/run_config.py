@@ -44,6 +44,8 @@ class RunConfig:
     endpoints: dict[str, str]
     nodes: dict[str, NodeSettings] = field(default_factory=dict)
     realtime: bool = True
+    record: bool = True  # publish record batches and events for the recorder process
+    live: str | None = None  # the recorder also streams to Rerun: "spawn", "serve", or None
 
     def scenario(self) -> Scenario:
         return load_scenario(self.scenario_path).with_run_options(self.controller, self.noise_case, self.seed)

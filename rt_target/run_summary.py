@@ -63,10 +63,13 @@ def build_summary(result, compare: bool = True) -> dict:
         "transfers": result.nodes,
         "realtime": result.realtime,
         "cores": {n: s.cpu for n, s in result.config.nodes.items() if n in result.nodes},
+        "recording": (result.nodes.get("recorder") or None),
         "events": result.events,
     }
     plant = None
     for node in result.nodes:
+        if node == "recorder":
+            continue
         arrays = load_node_arrays(run_dir, node)
         if arrays is None:
             continue

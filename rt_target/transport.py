@@ -85,6 +85,9 @@ class Topics:
     def record(self, node: str) -> str:
         return f"{self.prefix}/{node}/record"
 
+    def event(self, node: str) -> str:
+        return f"{self.prefix}/{node}/event"
+
     @property
     def everything(self) -> str:
         return f"{self.prefix}/**"

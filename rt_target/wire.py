@@ -23,8 +23,9 @@ from rt_target.signals import DmdcFrame, ModelUpdate, MpcCommand, MpcSample
 SCHEMA_VERSION = 1
 
 HEADER = struct.Struct("<HHqq")
-KIND_SAMPLE, KIND_COMMAND, KIND_FRAME, KIND_MODEL, KIND_RECORD = 1, 2, 3, 4, 5
-KIND_NAMES = {KIND_SAMPLE: "sample", KIND_COMMAND: "command", KIND_FRAME: "frame", KIND_MODEL: "model", KIND_RECORD: "record"}
+KIND_SAMPLE, KIND_COMMAND, KIND_FRAME, KIND_MODEL, KIND_RECORD, KIND_EVENT = 1, 2, 3, 4, 5, 6
+KIND_NAMES = {KIND_SAMPLE: "sample", KIND_COMMAND: "command", KIND_FRAME: "frame", KIND_MODEL: "model",
+              KIND_RECORD: "record", KIND_EVENT: "event"}  # fmt: skip
 
 _SAMPLE = struct.Struct("<B8d")  # phase, y(4), applied command(2), p_com, beta_com
 _COMMAND = struct.Struct("<qq2dB")  # step, effective tick, command(2), fallback; then status text
@@ -69,9 +70,14 @@ def encode_model(u: ModelUpdate) -> bytes:
     return _header(KIND_MODEL, u.effective_tick) + _MODEL.pack(u.step, u.effective_tick) + body
 
 
-def encode_record(kind_tick: int, payload: bytes) -> bytes:
-    """A recording batch (layout owned by rt_target.recording)."""
-    return _header(KIND_RECORD, kind_tick) + payload
+def encode_record(tick: int, payload: bytes) -> bytes:
+    """A recording batch (layout owned by rt_target.recording.records)."""
+    return _header(KIND_RECORD, tick) + payload
+
+
+def encode_event(tick: int, event: dict) -> bytes:
+    """Something worth a line in the recording: a miss, a fallback, a model, a failure."""
+    return _header(KIND_EVENT, tick) + json.dumps(event).encode()
 
 
 def decode_header(data: bytes) -> Header:
@@ -107,6 +113,8 @@ def decode(data: bytes, expected_kind: int):
             step, effective = _MODEL.unpack_from(body)
             content = json.loads(bytes(body[_MODEL.size :]))
             return header, ModelUpdate(step, effective, LinearModel.from_dict(content["model"]), content["report"])
+        if header.kind == KIND_EVENT:
+            return header, json.loads(bytes(body))
         return header, bytes(body)
     except (struct.error, ValueError, KeyError) as exc:
         raise WireError(f"malformed {KIND_NAMES[header.kind]} message: {exc}") from None

@@ -1,0 +1,1 @@
+"""Recording a run to MCAP, live Rerun views, TET histograms and replay."""

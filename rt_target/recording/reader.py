@@ -1,0 +1,113 @@
+"""Reading a run.mcap back, whole or truncated, with nothing but the mcap library and json.
+
+A file closed normally has a summary and an index; one whose writer was killed has
+neither. `read_recording` tries the indexed reader first and falls back to streaming
+the file record by record, which yields every complete chunk of a truncated file.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+
+
+class RecordingError(ValueError):
+    """A file that is not a readable MCAP recording; the message says why."""
+
+
+@dataclass
+class RecordedMessage:
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: dict
+
+
+@dataclass
+class Recording:
+    path: Path
+    truncated: bool
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    schemas: dict[str, dict] = field(default_factory=dict)  # schema name -> JSON schema
+    channel_schemas: dict[str, str] = field(default_factory=dict)  # topic -> schema name
+
+
+def iter_messages(path: str | Path, recording: Recording | None = None) -> Iterator[RecordedMessage]:
+    """Every message in file order, decoded from JSON. Fills `recording` as it goes."""
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError(f"{path}: no such file")
+    rec = recording if recording is not None else Recording(path, truncated=False)
+    with open(path, "rb") as f:
+        magic = f.read(8)
+        if magic != b"\x89MCAP0\r\n":
+            raise RecordingError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        f.seek(0)
+        try:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+        except (McapError, ValueError, EOFError, OSError):  # no footer or summary: truncated
+            summary = None
+        if summary is not None:
+            for meta in reader.iter_metadata():
+                rec.metadata[meta.name] = dict(meta.metadata)
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                yield _decode(rec, schema, channel, message)
+            return
+    rec.truncated = True
+    yield from _stream(path, rec)
+
+
+def _stream(path: Path, rec: Recording) -> Iterator[RecordedMessage]:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        records = StreamReader(f, skip_magic=False).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except (McapError, ValueError, EOFError, OSError, Exception):  # the cut-off tail
+                return
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is not None:
+                    yield _decode(rec, schemas.get(channel.schema_id), channel, record)
+
+
+def _decode(rec: Recording, schema, channel, message) -> RecordedMessage:
+    if schema is not None and schema.name not in rec.schemas:
+        rec.schemas[schema.name] = json.loads(schema.data) if schema.encoding == "jsonschema" else {}
+    if schema is not None:
+        rec.channel_schemas[channel.topic] = schema.name
+    if channel.message_encoding != "json":
+        raise RecordingError(f"{rec.path}: channel {channel.topic} has encoding {channel.message_encoding!r}, not json")
+    try:
+        data = json.loads(message.data)
+    except json.JSONDecodeError as exc:
+        raise RecordingError(f"{rec.path}: a message on {channel.topic} is not valid JSON ({exc})") from None
+    return RecordedMessage(channel.topic, message.log_time, message.publish_time, message.sequence, data)
+
+
+def read_recording(path: str | Path) -> tuple[Recording, dict[str, list[RecordedMessage]]]:
+    """(file facts, messages by topic in file order)."""
+    rec = Recording(Path(path), truncated=False)
+    by_topic: dict[str, list[RecordedMessage]] = {}
+    for message in iter_messages(path, rec):
+        by_topic.setdefault(message.topic, []).append(message)
+    if not by_topic and rec.truncated:
+        raise RecordingError(f"{path}: no complete chunk could be read (the file is cut off before its first one)")
+    return rec, by_topic

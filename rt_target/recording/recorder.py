@@ -1,0 +1,256 @@
+"""The recorder process: every record batch, event and model of a run into one run.mcap.
+
+Why a process of its own, subscribing over zenoh, rather than each node writing a file:
+compression and file I/O then never run in a real-time loop. The nodes only copy their
+rows into a batch every few steps (microseconds). The recorder runs at normal priority,
+niced, off the plant's CPU, and the transport drops rather than blocks if it ever
+falls behind (each batch carries its first step, so a lost one shows as a gap event).
+
+The file is chunked (64 KiB, zstd): a recorder killed with SIGKILL leaves every complete
+chunk readable, about 0.1 s of data at most lost (NOTES.md). Ended normally or by
+SIGTERM, it writes the summary and index, so readers can seek.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+from rt_target.node import NodeRuntime
+from rt_target.realtime import other_cpus, pin_thread
+from rt_target.recording import schemas
+from rt_target.recording.records import decode_batch
+from rt_target.wire import KIND_EVENT, KIND_MODEL, KIND_RECORD, WireError, decode
+
+CHUNK_BYTES = 64 * 1024
+IDLE_SLEEP_S = 0.002
+DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this long
+
+
+class McapRecording:
+    """The MCAP writer with our channels registered, and per-topic counts."""
+
+    def __init__(self, path: Path, metadata: dict[str, str], attachments: dict[str, str]):
+        self.path = path
+        self._file = open(path, "wb")
+        self.writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="rt-target")
+        schema_ids = {
+            name: self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+            for name, schema in schemas.SCHEMAS.items()
+        }
+        self.channels = {
+            topic: self.writer.register_channel(topic, "json", schema_ids[schema])
+            for topic, schema in schemas.CHANNELS.items()
+        }
+        self.counts = dict.fromkeys(schemas.CHANNELS, 0)
+        self.writer.add_metadata("run", metadata)
+        now = time.time_ns()
+        for name, text in attachments.items():
+            self.writer.add_attachment(now, now, name, "text/plain", text.encode())
+
+    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
+        count = self.counts[topic]
+        self.writer.add_message(self.channels[topic], log_time_ns, data, publish_time_ns or log_time_ns, count)
+        self.counts[topic] = count + 1
+
+    def close(self) -> None:
+        self.writer.finish()
+        self._file.close()
+
+
+class Recorder:
+    def __init__(self, rt: NodeRuntime):
+        self.rt = rt
+        scenario = rt.scenario
+        self.dt_s = scenario.plant_dt_s
+        self.plant_period_ns = round(self.dt_s * 1e9)
+        self.periods = {"plant": (self.plant_period_ns, 1),
+                        "mpc": (self.plant_period_ns * scenario.mpc_period_ticks, scenario.mpc_period_ticks),
+                        "dmdc": (self.plant_period_ns * scenario.dmdc_period_ticks, scenario.dmdc_period_ticks)}  # fmt: skip
+        self.epoch_offset_ns = time.time_ns() - time.monotonic_ns()
+        self.t0_ns = None
+        self.next_step = {}
+        self.last_phase = None
+        self.gaps = []
+        config = rt.config
+        text = scenario_text(config.scenario_path)
+        self.file = McapRecording(
+            Path(config.run_dir) / "run.mcap",
+            {"run_id": config.run_id, "scenario": scenario.name, "controller": scenario.controller,
+             "noise_case": scenario.noise.case, "seed": str(scenario.noise.seed),
+             "plant_period_ns": str(self.plant_period_ns), "end_tick": str(config.end_tick),
+             "run_config": json.dumps(_config_dict(config))},
+            {"scenario.toml": text},
+        )  # fmt: skip
+        self.live = None
+        if config.live:
+            from rt_target.recording.live import LiveView
+
+            self.live = LiveView(config.live, scenario, Path(config.run_dir))
+
+    def epoch(self, monotonic_ns: int) -> int:
+        return monotonic_ns + self.epoch_offset_ns
+
+    def tick_time(self, tick: int) -> int:
+        return self.epoch(self.t0_ns + tick * self.plant_period_ns)
+
+    # ---------------------------------------------------------------- messages
+    def on_sample(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            header = decode(sample.payload.to_bytes(), _kind_of(key))[0]
+        except WireError as exc:
+            self.event({"node": "recorder", "kind": "dropped_message", "tick": -1, "detail": f"{key}: {exc}"})
+            return
+        data = sample.payload.to_bytes()
+        if header.kind == KIND_RECORD:
+            self.on_batch(data[20:])
+        elif header.kind == KIND_EVENT:
+            self.event(decode(data, KIND_EVENT)[1])
+        elif header.kind == KIND_MODEL:
+            update = decode(data, KIND_MODEL)[1]
+            if update.effective_tick >= 0:
+                self.file.write("/dmdc/model", self.tick_time(header.tick), schemas.model_message(update))
+
+    def on_batch(self, payload: bytes) -> None:
+        node, rows = decode_batch(payload)
+        first = int(rows["step"][0])
+        expected = self.next_step.get(node, 0)
+        if first != expected:
+            gap = {"node": "recorder", "kind": "gap", "tick": -1, "task": node, "from_step": expected, "to_step": first}
+            self.gaps.append(gap)
+            self.event(gap)
+        self.next_step[node] = first + len(rows["step"])
+        period_ns, ticks_per_step = self.periods[node]
+        if node == "plant":
+            for tick, message, end in zip(rows["step"].tolist(), schemas.plant_tick_messages(rows, self.dt_s),
+                                          rows["end_ns"].tolist()):  # fmt: skip
+                self.file.write("/plant/tick", self.tick_time(tick), message, self.epoch(end))
+            self._phase_events(rows)
+        if node == "mpc":
+            for i, message in schemas.command_messages(rows, ticks_per_step):
+                self.file.write("/mpc/command", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
+        for i, message in schemas.timing_messages(node, rows, period_ns, ticks_per_step):
+            self.file.write(f"/{node}/timing", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
+        if self.live is not None:
+            self.live.on_rows(node, rows)
+
+    def _phase_events(self, rows) -> None:
+        phases = rows["phase"].tolist()
+        ticks = rows["step"].tolist()
+        for tick, phase in zip(ticks, phases):
+            if phase != self.last_phase:
+                self.last_phase = phase
+                self.event({"node": "plant", "kind": "phase", "tick": tick, "phase": schemas.PHASE_NAMES[phase]})
+
+    def event(self, event: dict) -> None:
+        tick = int(event.get("tick", -1))
+        when = self.tick_time(tick) if tick >= 0 and self.t0_ns is not None else time.time_ns()
+        self.file.write("/events", when, schemas.event_message(event, self.dt_s))
+        if self.live is not None:
+            self.live.on_event(event)
+
+    def close(self) -> dict:
+        if self.live is not None:
+            self.live.close()
+        self.file.close()
+        return {"file": str(self.file.path), "messages": self.file.counts, "gaps": len(self.gaps)}
+
+
+def _kind_of(key: str) -> int:
+    leaf = key.rsplit("/", 1)[-1]
+    return {"record": KIND_RECORD, "event": KIND_EVENT, "model": KIND_MODEL}[leaf]
+
+
+def scenario_text(path: str | None) -> str:
+    from rt_target.scenario import default_scenario_text
+
+    if path is None:
+        return default_scenario_text()
+    try:
+        return Path(path).read_text()
+    except OSError:
+        return f"# built-in scenario {path}\n"
+
+
+def _config_dict(config) -> dict:
+    from dataclasses import asdict
+
+    return asdict(config)
+
+
+def run(config_path: str) -> int:
+    rt = NodeRuntime("recorder", config_path)
+    plant_cpu = rt.config.nodes["plant"].cpu
+    if plant_cpu is not None:
+        try:
+            pin_thread(other_cpus({plant_cpu}))
+        except OSError:
+            pass
+    os.nice(10)  # below the transport's own threads, which share the CPU
+    recorder = Recorder(rt)
+    session = rt.open_transport()
+    prefix = rt.topics.prefix
+    subscribers = [session.declare_subscriber(f"{prefix}/*/record"), session.declare_subscriber(f"{prefix}/*/event"),
+                   session.declare_subscriber(rt.topics.model)]  # fmt: skip
+    rt.realtime_report = {"applied": ["nice 10, off the plant's CPU"], "not_applied": []}
+
+    from_launcher: "queue.Queue[dict]" = queue.Queue()
+    rt.heartbeat.set_phase(rt.index, 1)
+    live_url = getattr(recorder.live, "url", None)
+    rt._emit({"ready": rt.name, "realtime": rt.realtime_report, "live_url": live_url})
+    start = json.loads(sys.stdin.readline() or "{}")
+    if "start_ns" not in start:
+        raise SystemExit("[recorder] the launcher went away before the start")
+    recorder.t0_ns = int(start["start_ns"])
+    rt.heartbeat.set_phase(rt.index, 2)
+    threading.Thread(target=_read_launcher, args=(from_launcher,), daemon=True).start()
+
+    finishing_since = None
+    last_arrival = time.monotonic()
+    beats = 0
+    while True:
+        got = 0
+        for subscriber in subscribers:
+            while (sample := subscriber.try_recv()) is not None:
+                recorder.on_sample(sample)
+                got += 1
+        while not from_launcher.empty():
+            message = from_launcher.get_nowait()
+            if "event" in message:
+                recorder.event(message["event"])
+            if message.get("finish") or message.get("eof"):
+                finishing_since = finishing_since or time.monotonic()
+        now = time.monotonic()
+        if got:
+            last_arrival = now
+        if rt.stop_requested and finishing_since is None:
+            finishing_since = now
+        if finishing_since is not None and now - max(last_arrival, finishing_since) > DRAIN_QUIET_S:
+            break
+        if recorder.live is not None:
+            recorder.live.flush()
+        beats += 1
+        rt.heartbeat.beat(rt.index, beats)
+        if not got:
+            time.sleep(IDLE_SLEEP_S)
+    summary = recorder.close()
+    rt.finish({}, summary)
+    return 0
+
+
+def _read_launcher(messages: "queue.Queue[dict]") -> None:
+    for line in sys.stdin:
+        try:
+            messages.put(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    messages.put({"eof": True})
