@@ -58,7 +58,7 @@ def cmd_sim(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from rt_target.launch import Launcher, RunFailed
+    from rt_target.launch import Launcher
     from rt_target.run_summary import build_summary
 
     status = report.StatusLine(sys.stderr)
@@ -84,14 +84,12 @@ def cmd_run(args) -> int:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
     try:
         result = launcher.run()
-    except RunFailed as exc:
-        status.clear()
-        print(f"rt-target run: error: {exc}", file=sys.stderr)
-        return 1
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     status.clear()
+    if result.failure:
+        print(f"rt-target run: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
         print(f"rt-target run: {line}", file=sys.stderr)
     if baseline:
@@ -106,8 +104,10 @@ def cmd_run(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(report.run_table(summary))
-    if result.interrupted:
-        return 130
+    if result.failure:
+        return 1
+    if result.interrupted:  # 128 + the signal, as a shell reports it
+        return 128 + getattr(signal.Signals, launcher.stop_reason or "SIGINT", signal.SIGINT).value
     failed = [n for n, code in result.exit_codes.items() if code != 0]
     return 1 if failed else 0
 

@@ -66,6 +66,7 @@ class LaunchResult:
     realtime: dict[str, dict]
     wall_s: float
     events: list[dict] = field(default_factory=list)
+    failure: str | None = None  # why the run failed, naming the node; None if it did not
 
 
 def _describe_status(code: int | None) -> str:
@@ -137,6 +138,7 @@ class Launcher:
         self.events: list[dict] = []
         self._stop = threading.Event()
         self._stop_reason = None
+        self.failure: str | None = None
 
     # -------------------------------------------------------------- processes
     def _spawn(self, name: str) -> NodeProcess:
@@ -231,6 +233,10 @@ class Launcher:
             recorder.process.terminate()
             recorder.process.wait(5)
 
+    @property
+    def stop_reason(self) -> str | None:
+        return self._stop_reason
+
     def request_stop(self, reason: str) -> None:
         self._stop_reason = reason
         self._stop.set()
@@ -240,6 +246,8 @@ class Launcher:
         started = time.monotonic()
         for name in self.node_names:
             self.nodes[name] = self._spawn(name)
+        pids = {"launcher": os.getpid(), **{n: p.process.pid for n, p in self.nodes.items()}}
+        (self.run_dir / "pids.json").write_text(json.dumps(pids) + "\n")
         try:
             self._wait_ready()
             recorder = self.nodes.get("recorder")
@@ -251,6 +259,8 @@ class Launcher:
                 node.send({"start_ns": t0_ns})
             self._event({"event": "start", "t0_ns": t0_ns})
             self._supervise(t0_ns)
+        except RunFailed as exc:  # the nodes are stopped; keep what they handed back
+            self.failure = str(exc)
         except BaseException:
             self._stop_all(grace_s=2.0)
             raise
@@ -264,7 +274,7 @@ class Launcher:
             {n: p.process.returncode for n, p in self.nodes.items()},
             self._stop_reason is not None,
             {n: (p.ready or {}).get("realtime", {}) for n, p in self.nodes.items()},
-            time.monotonic() - started, self.events,
+            time.monotonic() - started, self.events, self.failure,
         )  # fmt: skip
 
     def _fail(self, node: NodeProcess, what: str) -> None:
@@ -308,7 +318,10 @@ class Launcher:
                     if steps != last_steps:
                         progress[node.name] = (steps, now)
                     elif time.monotonic_ns() > t0_ns and now - since > self.stall_s and not self._stop.is_set():
-                        self._fail(node, f"stopped answering (no step for {now - since:.1f} s, at step {steps})")
+                        node.process.kill()  # stopped or hung: it cannot act on SIGTERM
+                        node.process.wait()
+                        self._fail(node, f"stopped answering (no step for {now - since:.1f} s, at step {steps}) "
+                                         f"and was killed")  # fmt: skip
                 elif code != 0 and not self._stop.is_set():
                     self._fail(node, f"died ({_describe_status(code)})")
                 elif code == 0 and node.done is None:

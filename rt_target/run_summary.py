@@ -58,6 +58,7 @@ def build_summary(result, compare: bool = True) -> dict:
         "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
         "duration_s": result.config.end_tick / scenario.rates.plant_hz,
         "interrupted": result.interrupted,
+        "failure": result.failure,
         "wall_s": result.wall_s,
         "tasks": {},
         "transfers": result.nodes,

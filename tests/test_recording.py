@@ -1,0 +1,116 @@
+"""run.mcap of a real run: decodable with the mcap library and its own schemas, complete,
+and readable after the recorder is killed."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from rt_target.recording.reader import read_recording
+
+SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("recorded")
+    proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", SHORT, "--out", str(out)],
+                          capture_output=True, text=True, timeout=180)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def conforms(value, schema) -> bool:
+    """The subset of JSON Schema our schemas use: type, properties, required, enum, items."""
+    kind = schema.get("type")
+    checks = {
+        "object": lambda v: isinstance(v, dict), "array": lambda v: isinstance(v, list),
+        "string": lambda v: isinstance(v, str), "boolean": lambda v: isinstance(v, bool),
+        "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+        "number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    }  # fmt: skip
+    if kind and not checks[kind](value):
+        return False
+    if "enum" in schema and value not in schema["enum"]:
+        return False
+    if kind == "object":
+        if any(key not in value for key in schema.get("required", [])):
+            return False
+        return all(conforms(value[k], s) for k, s in schema.get("properties", {}).items() if k in value)
+    if kind == "array" and "items" in schema:
+        return all(conforms(item, schema["items"]) for item in value)
+    return True
+
+
+def test_every_message_decodes_with_only_mcap_and_its_stored_schema(recorded_run):
+    out, _ = recorded_run
+    counts = {}
+    with open(out / "run.mcap", "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            data = json.loads(message.data)
+            assert conforms(data, json.loads(schema.data)), (channel.topic, data)
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts["/plant/tick"] == 6000 and counts["/dmdc/model"] == 1
+
+
+def test_rerun_mcap_check_finds_no_issue(recorded_run):
+    out, _ = recorded_run
+    rerun = Path(sys.executable).with_name("rerun")
+    proc = subprocess.run([str(rerun), "mcap", "check", str(out / "run.mcap")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_counts_equal_the_steps_each_task_ran_without_gaps(recorded_run):
+    out, summary = recorded_run
+    rec, messages = read_recording(out / "run.mcap")
+    assert not rec.truncated
+    ticks = [m.data["tick"] for m in messages["/plant/tick"]]
+    assert ticks == list(range(summary["tasks"]["plant"]["steps"]))
+    assert [m.data["step"] for m in messages["/plant/timing"]] == ticks
+    for task in ("mpc", "dmdc"):
+        with np.load(out / f"{task}.npz") as arrays:
+            ran = np.flatnonzero(arrays["timing_ran"]).tolist()
+        assert [m.data["step"] for m in messages[f"/{task}/timing"]] == ran
+        assert len(ran) == summary["tasks"][task]["steps"]
+    kinds = [m.data["kind"] for m in messages["/events"]]
+    assert [m.data["phase"] for m in messages["/events"] if m.data["kind"] == "phase"] == ["training", "validation", "control"]
+    assert "gap" not in kinds and "model_published" in kinds
+    assert summary["recording"]["gaps"] == 0
+
+
+def test_a_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "rt_target.cli", "run", "--out", str(out), "--duration", "20"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (out / "pids.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    pids = json.loads((out / "pids.json").read_text())
+    mcap = out / "run.mcap"
+    while time.monotonic() < deadline and not (mcap.exists() and mcap.stat().st_size > 400_000):
+        time.sleep(0.2)  # until the plant has flown a few seconds
+    killed_at = time.monotonic()
+    killed_ns = time.monotonic_ns()
+    os.kill(pids["recorder"], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "recorder died (killed by SIGKILL)" in err
+    assert time.monotonic() - killed_at < 10
+    rec, messages = read_recording(out / "run.mcap")
+    assert rec.truncated
+    ticks = [m.data["tick"] for m in messages["/plant/tick"]]
+    assert ticks == list(range(len(ticks))) and len(ticks) > 1000  # what survived is complete up to a point
+    # The plant stopped cleanly after the failure; of the ticks it had run when the
+    # recorder died, at most about one second is missing from the file.
+    summary = json.loads((out / "summary.json").read_text())
+    assert "recorder" in summary["failure"]
+    with np.load(out / "plant.npz") as plant:
+        ticks_at_kill = int(np.count_nonzero(plant["timing_end_ns"] < killed_ns))
+    assert ticks_at_kill - 1000 <= len(ticks) <= ticks_at_kill + 50
