@@ -6,6 +6,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 
 from rt_target import report
@@ -57,28 +58,35 @@ def cmd_sim(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
+def _make_launcher(args, scenario=None, duration_s=None, status=None):
     from rt_target.launch import Launcher
-    from rt_target.run_summary import build_summary
 
-    status = report.StatusLine(sys.stderr)
     try:
-        launcher = Launcher(
-            args.scenario, controller=args.controller, noise=args.noise, seed=args.seed,
-            duration_s=args.duration, out_dir=args.out, realtime=not args.no_realtime,
-            transport=args.transport, record=not args.no_record, live=args.live, status=status,
+        return Launcher(
+            scenario if scenario is not None else args.scenario, controller=getattr(args, "controller", None),
+            noise=getattr(args, "noise", None), seed=getattr(args, "seed", None),
+            duration_s=duration_s if duration_s is not None else getattr(args, "duration", None),
+            out_dir=args.out, realtime=not args.no_realtime, transport=args.transport,
+            record=not args.no_record, live=getattr(args, "live", None), status=status,
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _execute(launcher, status, cyclictest_s: float, compare: bool = True):
+    """Run a launcher with signal handling and an optional cyclictest baseline before
+    and after; returns (result, summary), summary.json written."""
+    from rt_target.run_summary import build_summary
+
     for warning in launcher.warnings:
-        print(f"rt-target run: {warning}", file=sys.stderr)
+        print(f"rt-target {launcher.command}: {warning}", file=sys.stderr)
     plant_cpu = launcher.config.nodes["plant"].cpu
     baseline = {}
-    if args.cyclictest and plant_cpu is not None:
+    if cyclictest_s and plant_cpu is not None:
         from rt_target.cyclictest import run_cyclictest
 
-        print(f"rt-target run: cyclictest for {args.cyclictest:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
-        baseline["before"] = run_cyclictest(plant_cpu, args.cyclictest)
+        print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
+        baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
@@ -89,27 +97,75 @@ def cmd_run(args) -> int:
             signal.signal(sig, handler)
     status.clear()
     if result.failure:
-        print(f"rt-target run: error: {result.failure}", file=sys.stderr)
+        print(f"rt-target {launcher.command}: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
-        print(f"rt-target run: {line}", file=sys.stderr)
+        print(f"rt-target {launcher.command}: {line}", file=sys.stderr)
     if baseline:
-        print(f"rt-target run: cyclictest for {args.cyclictest:g} s on CPU {plant_cpu} (after)", file=sys.stderr)
-        baseline["after"] = run_cyclictest(plant_cpu, args.cyclictest)
-    summary = build_summary(result)
+        print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (after)", file=sys.stderr)
+        baseline["after"] = run_cyclictest(plant_cpu, cyclictest_s)
+    summary = build_summary(result, compare=compare)
     if baseline:
         summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
-    out = Path(result.config.run_dir)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(report.run_table(summary))
+    (Path(result.config.run_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return result, summary
+
+
+def _exit_code(launcher, result) -> int:
     if result.failure:
         return 1
     if result.interrupted:  # 128 + the signal, as a shell reports it
         return 128 + getattr(signal.Signals, launcher.stop_reason or "SIGINT", signal.SIGINT).value
-    failed = [n for n, code in result.exit_codes.items() if code != 0]
-    return 1 if failed else 0
+    return 1 if any(code != 0 for code in result.exit_codes.values()) else 0
+
+
+def cmd_run(args) -> int:
+    status = report.StatusLine(sys.stderr)
+    launcher = _make_launcher(args, status=status)
+    launcher.command = "run"
+    result, summary = _execute(launcher, status, args.cyclictest)
+    print(json.dumps(summary, indent=2) if args.json else report.run_table(summary))
+    return _exit_code(launcher, result)
+
+
+def cmd_soak(args) -> int:
+    from rt_target import soak
+
+    try:
+        duration_s = soak.parse_duration(args.duration)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.max_misses < 0:
+        raise UsageError(f"--max-misses {args.max_misses}: must be >= 0")
+    out = Path(args.out) if args.out else Path("runs") / f"soak-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    args.out = str(out)
+    try:
+        layers = soak.write_soak_scenario(args.scenario, duration_s, out)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    load, load_command = None, None
+    if args.load:
+        try:
+            load, load_command = soak.start_load(duration_s)
+        except FileNotFoundError as exc:
+            raise UsageError(str(exc)) from None
+        print(f"rt-target soak: load: {load_command}", file=sys.stderr)
+    status = report.StatusLine(sys.stderr)
+    launcher = _make_launcher(args, scenario=layers, duration_s=duration_s, status=status)
+    launcher.command = "soak"
+    try:
+        result, summary = _execute(launcher, status, args.cyclictest, compare=False)
+    finally:
+        if load is not None:
+            load.terminate()
+            load.wait(10)
+    soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"))
+    path = soak.write_report(soak_report, out)
+    print(soak.soak_markdown(soak_report))
+    misses = sum(t["misses"] for t in soak_report["tasks"].values())
+    print(f"rt-target soak: {misses} misses in all (limit --max-misses {args.max_misses}); report {path}")
+    code = _exit_code(launcher, result)
+    return code if code else (1 if misses > args.max_misses else 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -150,6 +206,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "(auto: spawn when a display is available, else serve)")
     p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("soak", help="the real-time target for a long time; exit non-zero on too many misses")
+    p.add_argument("--duration", default="30m", metavar="D", help="how long: 30m, 1h, 600s ... (default 30m)")
+    p.add_argument("--max-misses", type=int, default=0, metavar="N", help="fail when all tasks miss more than N deadlines in all (default 0)")
+    p.add_argument("--load", action="store_true", help="run stress-ng on every CPU meanwhile")
+    p.add_argument("--scenario", metavar="FILE", help="scenario whose control phase is repeated (default: the built-in one)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/soak-<time>)")
+    p.add_argument("--transport", choices=("unix", "tcp"), default="unix", help=argparse.SUPPRESS)
+    p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
+    p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
+    p.add_argument("--cyclictest", type=float, metavar="S", default=30.0,
+                   help="cyclictest for S seconds on the plant's CPU before and after (default 30; 0: none)")
+    p.set_defaults(func=cmd_soak)
     return parser
 
 

@@ -36,7 +36,7 @@ class RunConfig:
     run_id: str
     run_dir: str
     private_dir: str  # sockets and the heartbeat file; short path for unix sockets
-    scenario_path: str | None
+    scenario_path: str | list[str] | None  # one file, or layers laid over the default in order
     controller: str
     noise_case: str
     seed: int

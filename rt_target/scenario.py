@@ -16,7 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from dmdc_node.options import INPUT_SAMPLINGS, NUISANCE_TERMS, SENSOR_ALIGNMENTS
+from dmdc_node.options import INPUT_SAMPLINGS, NUISANCE_TERMS, REGRESSIONS, SENSOR_ALIGNMENTS, STATE_ESTIMATORS
 from plant_node.excitation import SURFACES, Pulse, Sweep
 
 NOISE_CASES = ("clean", "medium", "high")
@@ -84,6 +84,11 @@ class DmdcConfig:
     input_sampling: str = "mean_and_slope"  # "instant" + "none" + no terms: the thesis's plain DMDc
     sensor_alignment: str = "sensor_matched"
     nuisance_terms: tuple[str, ...] = NUISANCE_TERMS
+    regression: str = "least_squares"  # or "instrumental_variables" (noise-robust)
+    state_estimator: str = "none"  # or "kalman": the MPC filters its measurements with the model
+    adaptive: bool = False  # keep updating the model online (dmdc_node/adaptive.py)
+    forgetting: float = 0.996  # per 0.1 s snapshot; memory 1 / (1 - forgetting) snapshots
+    update_every_s: float = 1.0  # how often an adaptive model is published
 
 
 @dataclass(frozen=True)
@@ -181,27 +186,32 @@ def builtin_scenarios() -> list[str]:
     )  # fmt: skip
 
 
-def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
-    """The default scenario, or a file (or a built-in scenario's name) laid over it."""
-    base = tomllib.loads(default_scenario_text())
-    if path is None:
-        return parse_scenario(base, source="<default>")
-    if isinstance(path, str) and path in builtin_scenarios() and not Path(path).exists():
-        text = resources.files("rt_target").joinpath(f"scenarios/{path}.toml").read_text()
-        return parse_scenario(_overlay(base, tomllib.loads(text), path), source=path)
-    path = Path(path)
+def load_scenario(path=None) -> Scenario:
+    """The default scenario, with a file (or a built-in scenario's name) laid over it; a
+    list of them is laid on in order, each over the result of the ones before."""
+    data = tomllib.loads(default_scenario_text())
+    layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
+    for layer in layers:
+        source, text = scenario_layer_text(layer)
+        try:
+            user = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+        data = _overlay(data, user, source)
+    return parse_scenario(data, source=" + ".join(map(str, layers)) or "<default>")
+
+
+def scenario_layer_text(layer) -> tuple[str, str]:
+    if isinstance(layer, str) and layer in builtin_scenarios() and not Path(layer).exists():
+        return layer, resources.files("rt_target").joinpath(f"scenarios/{layer}.toml").read_text()
+    path = Path(layer)
     try:
-        text = path.read_text()
+        return str(path), path.read_text()
     except OSError as exc:
         raise ScenarioError(
             f"{path}: cannot read scenario file ({exc.strerror}); built-in scenarios: "
             + ", ".join(["default", *builtin_scenarios()])
         ) from None
-    try:
-        user = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return parse_scenario(_overlay(base, user, str(path)), source=str(path))
 
 
 def _overlay(base: dict, user: dict, source: str, where: str = "") -> dict:
@@ -411,11 +421,25 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     if not (isinstance(terms, list) and all(t in NUISANCE_TERMS for t in terms) and len(set(terms)) == len(terms)):
         names = ", ".join(f'"{t}"' for t in NUISANCE_TERMS)
         dm.fail("nuisance_terms", terms, f"must be a list of distinct names from {names} ([] for none)")
+    adaptive = dm.raw("adaptive")
+    if not isinstance(adaptive, bool):
+        dm.fail("adaptive", adaptive, "must be true or false")
+    forgetting = dm.number("forgetting", positive=True)
+    if forgetting > 1:
+        dm.fail("forgetting", forgetting, "must be in (0, 1]: the weight an old snapshot keeps per new one (1: no forgetting)")
+    update_every_s = dm.number("update_every_s", positive=True)
+    if abs(update_every_s * rates.dmdc_hz - round(update_every_s * rates.dmdc_hz)) > 1e-9:
+        dm.fail("update_every_s", update_every_s, f"must be a whole number of DMDc periods (1/dmdc_hz = {1 / rates.dmdc_hz} s)")
     dmdc = DmdcConfig(
         int(dm.number("rank", integer=True, min_value=0)),
         dm.choice("input_sampling", INPUT_SAMPLINGS),
         dm.choice("sensor_alignment", SENSOR_ALIGNMENTS),
         tuple(terms),
+        dm.choice("regression", REGRESSIONS),
+        dm.choice("state_estimator", STATE_ESTIMATORS),
+        adaptive,
+        float(forgetting),
+        float(update_every_s),
     )
     dm.done()
 

@@ -81,14 +81,13 @@ class Recorder:
         self.last_phase = None
         self.gaps = []
         config = rt.config
-        text = scenario_text(config.scenario_path)
         self.file = McapRecording(
             Path(config.run_dir) / "run.mcap",
             {"run_id": config.run_id, "scenario": scenario.name, "controller": scenario.controller,
              "noise_case": scenario.noise.case, "seed": str(scenario.noise.seed),
              "plant_period_ns": str(self.plant_period_ns), "end_tick": str(config.end_tick),
              "run_config": json.dumps(_config_dict(config))},
-            {"scenario.toml": text},
+            scenario_attachments(config.scenario_path),
         )  # fmt: skip
         self.live = None
         if config.live:
@@ -170,15 +169,16 @@ def _kind_of(key: str) -> int:
     return {"record": KIND_RECORD, "event": KIND_EVENT, "model": KIND_MODEL}[leaf]
 
 
-def scenario_text(path: str | None) -> str:
-    from rt_target.scenario import default_scenario_text
+def scenario_attachments(path) -> dict[str, str]:
+    """The default scenario and every layer laid over it, so the file tells what ran."""
+    from rt_target.scenario import scenario_layer_text, default_scenario_text
 
-    if path is None:
-        return default_scenario_text()
-    try:
-        return Path(path).read_text()
-    except OSError:
-        return f"# built-in scenario {path}\n"
+    layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
+    texts = {"default.toml": default_scenario_text()}
+    for i, layer in enumerate(layers):
+        source, text = scenario_layer_text(layer)
+        texts[f"layer{i + 1}-{Path(source).name}"] = text
+    return texts
 
 
 def _config_dict(config) -> dict:

@@ -1,0 +1,55 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rt_target.scenario import load_scenario
+from rt_target.soak import episodes, parse_duration, soak_overlay
+
+
+def test_durations_parse_with_units_and_bad_ones_are_named():
+    assert parse_duration("30m") == 1800 and parse_duration("1h") == 3600 and parse_duration("90") == 90
+    assert parse_duration("2.5s") == 2.5
+    for bad in ("", "-3m", "5 weeks", "0"):
+        with pytest.raises(ValueError, match="--duration"):
+            parse_duration(bad)
+
+
+def test_the_soak_scenario_repeats_the_control_phase_until_the_end(tmp_path):
+    base = load_scenario()
+    layer = tmp_path / "soak.toml"
+    layer.write_text(soak_overlay(base, 135.0))
+    soak = load_scenario([str(layer)])
+    assert soak.phases.end_s == 135.0 and soak.phases.validation_end_s == base.phases.validation_end_s
+    period = base.phases.end_s - base.phases.validation_end_s
+    starts = [r.start_s for r in soak.rolls]
+    assert starts[: len(base.rolls)] == [r.start_s for r in base.rolls]
+    assert starts[len(base.rolls)] == base.rolls[0].start_s + period
+    assert all(r.start_s + r.duration_s <= 135.0 for r in soak.rolls)
+    with pytest.raises(ValueError, match="must reach the control phase"):
+        soak_overlay(base, 30.0)
+
+
+def test_misses_close_together_are_one_episode():
+    assert episodes([], 0.0025) == 0
+    assert episodes([1.000, 1.001, 1.002, 5.0, 5.001, 9.0], 0.0025) == 3
+
+
+def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
+    out = tmp_path / "soak"
+    proc = subprocess.run(
+        [sys.executable, "-m", "rt_target.cli", "soak", "--duration", "51s", "--out", str(out),
+         "--max-misses", "1000000", "--cyclictest", "0", "--no-record"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((out / "soak.json").read_text())
+    assert set(report["tasks"]) == {"plant", "mpc", "dmdc"}
+    assert report["tasks"]["plant"]["steps"] == 51_000
+    assert len(report["tasks"]["plant"]["miss_times_s"]) == report["tasks"]["plant"]["misses"]
+    assert "# Soak report" in (out / "soak.md").read_text()
+    gate = subprocess.run([sys.executable, "-m", "rt_target.cli", "soak", "--duration", "52s", "--max-misses", "-1"],
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert gate.returncode == 2 and "--max-misses -1" in gate.stderr
