@@ -8,6 +8,8 @@ frame at DMDc releases, and record the tick.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from plant_node.task import PlantTask
@@ -70,6 +72,12 @@ def run(config_path: str) -> int:
     frames = MeasurementFrame(scenario.dmdc_period_ticks, 6)
     log = PlantLog(n_ticks)
     missing_ticks: list[int] = []
+    # End-to-end delay, sample to command: when the plant sent the sample of each MPC
+    # release, and when the command computed from it reached the plant (the drain at
+    # the start of a tick; so within one plant period of its arrival).
+    n_mpc = -(-n_ticks // scenario.mpc_period_ticks)
+    sample_sent_ns = np.zeros(n_mpc, dtype=np.int64)
+    command_seen_ns = np.zeros(n_mpc, dtype=np.int64)
     late_ticks: list[int] = []
 
     session = rt.open_transport()
@@ -111,6 +119,9 @@ def run(config_path: str) -> int:
                 rt.event("late_command", k, due_tick=command.effective_tick)
             else:
                 pending[command.effective_tick] = command.command
+                slot = command.effective_tick // scenario.mpc_period_ticks - 1
+                if 0 <= slot < n_mpc:
+                    command_seen_ns[slot] = time.monotonic_ns()
         mpc_command = pending.pop(k, None)
         if uses_mpc and mpc_command is None and k >= control_start and mpc_rt.is_release(k):
             missing_ticks.append(k)
@@ -122,6 +133,7 @@ def run(config_path: str) -> int:
             if mpc_rt.is_release(k):
                 pub_sample.put(encode_sample(MpcSample(
                     k, record.phase, record.measurement.states, record.command, record.p_com, record.beta_com)))  # fmt: skip
+                sample_sent_ns[k // scenario.mpc_period_ticks] = time.monotonic_ns()
             frame = frames.push(k, record.measurement)
             if frame is not None:
                 pub_frame.put(encode_frame(DmdcFrame(k, record.phase, frame)))
@@ -131,7 +143,8 @@ def run(config_path: str) -> int:
     records.publish(log.ticks)
     arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},
               "missing_command_ticks": np.array(missing_ticks, dtype=np.int64),
-              "late_command_ticks": np.array(late_ticks, dtype=np.int64)}  # fmt: skip
+              "late_command_ticks": np.array(late_ticks, dtype=np.int64),
+              "sample_sent_ns": sample_sent_ns, "command_seen_ns": command_seen_ns}  # fmt: skip
     first_miss = min(missing_ticks + late_ticks, default=None)
     rt.finish(arrays, {"ticks": log.ticks, "missing_commands": len(missing_ticks), "late_commands": len(late_ticks),
                        "first_command_miss_tick": first_miss})  # fmt: skip
