@@ -1,6 +1,8 @@
 """Real runs of the real node processes, on a short scenario."""
 
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +80,18 @@ def test_two_runs_at_once_stay_apart(tmp_path):
         (step, effective), = summary["transfers"]["mpc"]["models_applied"]
         assert effective == 3100 and (step == 310 or summary["transfers"]["mpc"]["missing_samples"] > 0)
         assert_matches_lockstep(summary)
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("setpriv"), reason="needs root and setpriv to drop privileges")
+def test_without_real_time_privileges_it_says_what_was_not_applied_and_runs(tmp_path):
+    """CAP_SYS_NICE and CAP_IPC_LOCK dropped, a 64 KiB memlock limit: as on a user's machine."""
+    script = (f"ulimit -l 64; exec {sys.executable} -m rt_target.cli run --controller classic --duration 1 "
+              f"--no-record --out {tmp_path}")  # fmt: skip
+    proc = subprocess.run(["setpriv", "--bounding-set", "-sys_nice,-ipc_lock", "--inh-caps", "-sys_nice,-ipc_lock",
+                           "bash", "-c", script], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if "not applied" in line]
+    assert any("SCHED_FIFO" in line for line in lines) and any("mlockall" in line for line in lines)
+    assert all(line.endswith("running without it") for line in lines)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["tasks"]["plant"]["steps"] == 1000 and summary["bit_identical"]
