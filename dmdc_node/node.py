@@ -44,14 +44,12 @@ def run(config_path: str) -> int:
     scenario = rt.scenario
     task = DmdcTask(scenario)
     period_ticks = scenario.dmdc_period_ticks
-    n_steps = -(-rt.config.end_tick // period_ticks)
-    period_ns = period_ticks * 1_000_000_000 // scenario.rates.plant_hz
+    n_steps, period_ns = rt.task_timing(period_ticks)
 
     session = rt.open_transport()
     pub_model = session.declare_publisher(rt.topics.model, express=True)
     frames = Mailbox(session.declare_subscriber(rt.topics.frame), rt.decode, KIND_FRAME)
-    pub_record, pub_event = rt.recording_publishers()
-    rt.wait_for_subscribers({"model": pub_model, **({"record": pub_record, "event": pub_event} if pub_record else {})})
+    pub_record, _ = rt.publish_recording({"model": pub_model})
     warm_up(task, scenario, pub_model)
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()

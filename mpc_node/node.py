@@ -26,15 +26,13 @@ def run(config_path: str) -> int:
     scenario = rt.scenario
     task = MpcTask(scenario)
     period_ticks = scenario.mpc_period_ticks
-    n_steps = -(-rt.config.end_tick // period_ticks)
-    period_ns = period_ticks * 1_000_000_000 // scenario.rates.plant_hz
+    n_steps, period_ns = rt.task_timing(period_ticks)
 
     session = rt.open_transport()
     pub_command = session.declare_publisher(rt.topics.command, express=True)
     samples = Mailbox(session.declare_subscriber(rt.topics.sample), rt.decode, KIND_SAMPLE)
     models = Mailbox(session.declare_subscriber(rt.topics.model), rt.decode, KIND_MODEL, lambda m: m.effective_tick)
-    pub_record, pub_event = rt.recording_publishers()
-    rt.wait_for_subscribers({"command": pub_command, **({"record": pub_record, "event": pub_event} if pub_record else {})})
+    pub_record, _ = rt.publish_recording({"command": pub_command})
 
     # Warm up: one solve on the true model, thrown away, so that the first real solve
     # does not pay for loading and first-call costs.

@@ -86,10 +86,7 @@ def run(config_path: str) -> int:
         publishers["sample"] = session.declare_publisher(rt.topics.sample, express=True)
         publishers["frame"] = session.declare_publisher(rt.topics.frame, express=True)
     commands = session.declare_subscriber(rt.topics.command)
-    pub_record, pub_event = rt.recording_publishers()
-    if pub_record is not None:
-        publishers.update(record=pub_record, event=pub_event)
-    rt.wait_for_subscribers(publishers)
+    pub_record, _ = rt.publish_recording(publishers)
     pub_sample, pub_frame = publishers.get("sample"), publishers.get("frame")
 
     # Warm up before the clock starts and before memory is locked: first calls are slow,

@@ -168,6 +168,14 @@ def cmd_soak(args) -> int:
     return code if code else (1 if misses > args.max_misses else 0)
 
 
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """--scenario, --controller, --noise, --seed: what every command that flies takes."""
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML or a built-in name (default: the built-in one)")
+    p.add_argument("--controller", choices=("mpc", "classic"), help="override the scenario's controller")
+    p.add_argument("--noise", choices=NOISE_CASES, help="override the scenario's noise case")
+    p.add_argument("--seed", type=int, help="override the noise seed")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rt-target",
@@ -180,19 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_model)
 
     p = sub.add_parser("sim", help="run a scenario in lockstep, in simulated time")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the built-in one)")
-    p.add_argument("--controller", choices=("mpc", "classic"), help="override the scenario's controller")
-    p.add_argument("--noise", choices=NOISE_CASES, help="override the scenario's noise case")
-    p.add_argument("--seed", type=int, help="override the noise seed")
+    add_scenario_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--out", metavar="DIR", help="also write DIR/timeseries.csv and DIR/summary.json")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="the real-time run: plant, MPC and DMDc as pinned processes over zenoh")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the built-in one)")
-    p.add_argument("--controller", choices=("mpc", "classic"), help="override the scenario's controller")
-    p.add_argument("--noise", choices=NOISE_CASES, help="override the scenario's noise case")
-    p.add_argument("--seed", type=int, help="override the noise seed")
+    add_scenario_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: the whole scenario)")
     p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<time>-<id>)")
     p.add_argument("--transport", choices=("unix", "tcp"), default="unix",

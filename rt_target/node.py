@@ -46,6 +46,20 @@ class NodeRuntime:
         if self.loop is not None:
             self.loop.stop_requested = True
 
+    def task_timing(self, period_ticks: int) -> tuple[int, int]:
+        """(steps, period in ns) of a task that runs every `period_ticks` plant ticks."""
+        n_steps = -(-self.config.end_tick // period_ticks)
+        return n_steps, period_ticks * 1_000_000_000 // self.scenario.rates.plant_hz
+
+    def publish_recording(self, publishers: dict) -> tuple:
+        """Declare the record and event publishers (when the run records) and wait until every
+        publisher in `publishers`, and those, has a subscriber."""
+        pub_record, pub_event = self.recording_publishers()
+        if pub_record is not None:
+            publishers = {**publishers, "record": pub_record, "event": pub_event}
+        self.wait_for_subscribers(publishers)
+        return pub_record, pub_event
+
     def log(self, message: str) -> None:
         print(f"[{self.name}] {message}", file=sys.stderr, flush=True)
 
