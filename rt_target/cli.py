@@ -10,11 +10,8 @@ import time
 from pathlib import Path
 
 from rt_target import report
+from rt_target.errors import UsageError
 from rt_target.scenario import NOISE_CASES, ScenarioError, load_scenario
-
-
-class UsageError(Exception):
-    """A user's mistake: printed as one line, exit status 2, no traceback."""
 
 
 def _scenario_from_args(args):
@@ -221,6 +218,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cyclictest", type=float, metavar="S", default=30.0,
                    help="cyclictest for S seconds on the plant's CPU before and after (default 30; 0: none)")
     p.set_defaults(func=cmd_soak)
+
+    from rt_target.recording.cli import add_parsers as add_recording_commands
+
+    add_recording_commands(sub)
     return parser
 
 

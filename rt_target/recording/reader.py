@@ -14,7 +14,7 @@ from typing import Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 
@@ -57,10 +57,15 @@ def iter_messages(path: str | Path, recording: Recording | None = None) -> Itera
         except (McapError, ValueError, EOFError, OSError):  # no footer or summary: truncated
             summary = None
         if summary is not None:
-            for meta in reader.iter_metadata():
-                rec.metadata[meta.name] = dict(meta.metadata)
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                yield _decode(rec, schema, channel, message)
+            try:
+                for meta in reader.iter_metadata():
+                    rec.metadata[meta.name] = dict(meta.metadata)
+                for schema, channel, message in reader.iter_messages(log_time_order=False):
+                    yield _decode(rec, schema, channel, message)
+            except (McapError, ValueError, EOFError, OSError) as exc:  # a damaged chunk: its bytes do not decompress
+                if isinstance(exc, RecordingError):
+                    raise
+                raise RecordingError(f"{path}: damaged MCAP data ({type(exc).__name__}: {exc})") from None
             return
     rec.truncated = True
     yield from _stream(path, rec)
@@ -70,7 +75,7 @@ def _stream(path: Path, rec: Recording) -> Iterator[RecordedMessage]:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
-        records = StreamReader(f, skip_magic=False).records
+        records = StreamReader(f, skip_magic=False, validate_crcs=True).records
         while True:
             try:
                 record = next(records)
@@ -78,7 +83,9 @@ def _stream(path: Path, rec: Recording) -> Iterator[RecordedMessage]:
                 return
             except (McapError, ValueError, EOFError, OSError, Exception):  # the cut-off tail
                 return
-            if isinstance(record, Schema):
+            if isinstance(record, Metadata):
+                rec.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = record

@@ -153,7 +153,8 @@ class Recorder:
     def event(self, event: dict) -> None:
         tick = int(event.get("tick", -1))
         when = self.tick_time(tick) if tick >= 0 and self.t0_ns is not None else time.time_ns()
-        self.file.write("/events", when, schemas.event_message(event, self.dt_s))
+        run_time_s = (time.monotonic_ns() - self.t0_ns) / 1e9 if self.t0_ns is not None else None
+        self.file.write("/events", when, schemas.event_message(event, self.dt_s, run_time_s))
         if self.live is not None:
             self.live.on_event(event)
 

@@ -166,6 +166,8 @@ def model_message(update) -> bytes:
     }).encode()  # fmt: skip
 
 
-def event_message(event: dict, dt_s: float) -> bytes:
+def event_message(event: dict, dt_s: float, t_s: float | None = None) -> bytes:
+    """An event at a plant tick, or (tick -1: a launcher event) at run time `t_s` from t0."""
     tick = int(event.get("tick", -1))
-    return json.dumps({"node": "launcher", "kind": "note", **event, "tick": tick, "t_s": tick * dt_s}).encode()
+    when = tick * dt_s if tick >= 0 or t_s is None else t_s
+    return json.dumps({"node": "launcher", "kind": "note", **event, "tick": tick, "t_s": when}).encode()

@@ -1,0 +1,491 @@
+"""Live Rerun view of a run, fed by the recorder process, and the entity layout it shares with `replay`.
+
+`RerunLayout` turns the nodes' per-step columns into Rerun entities and sends them in
+batches (`send_columns`, every `FLUSH_S`), so its cost stays a few hundred microseconds
+per batch instead of ~34 us per logged value (NOTES.md). `LiveView` starts the viewer
+(a native one, or a web viewer served on loopback) and owns its process.
+
+Entities (timeline `sim_time`: plant tick x 1 ms, so live, replayed and lockstep runs line up):
+  outputs/p, outputs/beta       the true and measured output and its reference (deg/s, deg)
+  actuators/da, actuators/dr    the command in effect and the surface deflection (deg)
+  timing/<task>/tet             TET per step (us) and the task's period; the plant's as the
+                                largest TET of each 10 ms (so no spike is hidden)
+  timing/<task>/misses          a point at each deadline miss (at its TET) or skipped step
+  phase                         training / validation / control, as state changes
+  events                        misses, fallbacks, models, gaps, launcher events, as a text log
+The plant's 1 kHz signals are decimated to every 10th tick (the MPC's read ticks, 100 Hz):
+the actuators' fastest mode (~12 Hz) and the outputs are well resolved at 100 Hz.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rt_target.recording.schemas import PHASE_NAMES
+
+FLUSH_S = 0.1  # send what has been gathered at most this often
+PLANT_DECIMATION = 10  # plant ticks per logged sample
+MODES = ("auto", "spawn", "serve")
+START_TIMEOUT_S = 15.0
+STOP_TIMEOUT_S = 3.0
+DEG = 180.0 / np.pi
+
+_WARN_KINDS = {"missing_command", "late_command", "missing_sample", "missing_frame", "qp_fallback", "gap",
+               "node_failed", "killed", "dropped_message", "identification_refused", "stop_requested"}  # fmt: skip
+_BLUE, _ORANGE, _GREEN, _RED, _GREY = [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [150, 150, 150]
+
+
+class LiveViewError(RuntimeError):
+    """The viewer could not be started; the message says why."""
+
+
+# ====================================================================== layout
+class RerunLayout:
+    """Buffers per-step signals and sends them to a Rerun recording stream in batches."""
+
+    def __init__(self, rec, dt_s: float, periods_ns: dict[str, int], tasks=("plant", "mpc", "dmdc")):
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rec
+        self.dt_s = dt_s
+        self.periods_ns = periods_ns
+        self.tasks = [t for t in tasks if t in periods_ns]
+        self._buffers: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._texts: list[tuple[float, str, str]] = []
+        self._phases: list[tuple[float, str]] = []
+        self._last_phase = None
+        self._plant_tet_window: tuple[int, float] | None = None  # (window start tick, max TET so far)
+        self.last_sim_s = 0.0
+        self._last_flush = time.monotonic()
+        self.flush_count = 0
+        self.flush_cpu_s = 0.0  # CPU time spent in this object's sends (thread time)
+        self.samples_sent = 0
+        self._static()
+
+    # ---------------------------------------------------------- static parts
+    def _static(self) -> None:
+        rr, rec = self.rr, self.rec
+        series = {
+            "outputs/p": (["p (deg/s)", "p measured", "p_com"], [_BLUE, _GREY, _RED]),
+            "outputs/beta": (["beta (deg)", "beta measured", "beta_com"], [_BLUE, _GREY, _RED]),
+            "actuators/da": (["da command (deg)", "da deflection"], [_RED, _BLUE]),
+            "actuators/dr": (["dr command (deg)", "dr deflection"], [_RED, _BLUE]),
+        }
+        for entity, (names, colors) in series.items():
+            rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
+        for task in self.tasks:
+            label = "TET, max per 10 ms (us)" if task == "plant" else "TET (us)"
+            rec.log(f"timing/{task}/tet", rr.SeriesLines(names=[label, "period"], colors=[_BLUE, _RED]), static=True)
+            marker = rr.SeriesPoints(names=["deadline miss"], colors=[_RED], markers=["cross"], marker_sizes=[4.0])
+            rec.log(f"timing/{task}/misses", marker, static=True)
+
+    @staticmethod
+    def blueprint(tasks=("plant", "mpc", "dmdc")):
+        import rerun.blueprint as rrb
+
+        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET {t} (us), period in red") for t in tasks]
+        return rrb.Blueprint(
+            rrb.Vertical(
+                rrb.Horizontal(rrb.TimeSeriesView(origin="outputs/p", name="roll rate p vs p_com (deg/s)"),
+                               rrb.TimeSeriesView(origin="outputs/beta", name="sideslip beta vs beta_com (deg)")),
+                rrb.Horizontal(rrb.TimeSeriesView(origin="actuators/da", name="aileron: command vs deflection (deg)"),
+                               rrb.TimeSeriesView(origin="actuators/dr", name="rudder: command vs deflection (deg)")),
+                rrb.Horizontal(*tet_views),
+                rrb.Horizontal(rrb.StateTimelineView(origin="phase", name="phase"),
+                               rrb.TextLogView(origin="events", name="events"), column_shares=[1, 2]),
+                row_shares=[3, 3, 3, 2],
+            ),
+            collapse_panels=True,
+        )  # fmt: skip
+
+    # ---------------------------------------------------------- input
+    def _add(self, entity: str, t_s: np.ndarray, values: np.ndarray) -> None:
+        if t_s.size:
+            self._buffers.setdefault(entity, []).append((t_s, values))
+
+    def plant(self, ticks, phase, state, measurement, command, reference) -> None:
+        """Per-tick plant columns (radians): state[:, :8] = beta, p, r, phi, da, da_rate, dr,
+        dr_rate; measurement = beta, p, r, phi, da, dr; command = da, dr in effect;
+        reference = p_com, beta_com."""
+        ticks = np.asarray(ticks)
+        if ticks.size == 0:
+            return
+        phase = np.asarray(phase)
+        changes = np.flatnonzero(np.diff(phase, prepend=-1 if self._last_phase is None else self._last_phase))
+        for i in changes:
+            self._phases.append((float(ticks[i]) * self.dt_s, PHASE_NAMES[int(phase[i])]))
+        self._last_phase = int(phase[-1])
+        keep = ticks % PLANT_DECIMATION == 0
+        t_s = ticks[keep] * self.dt_s
+        s, m, c, r = state[keep], measurement[keep], command[keep], reference[keep]
+        self._add("outputs/p", t_s, np.column_stack([s[:, 1], m[:, 1], r[:, 0]]) * DEG)
+        self._add("outputs/beta", t_s, np.column_stack([s[:, 0], m[:, 0], r[:, 1]]) * DEG)
+        self._add("actuators/da", t_s, np.column_stack([c[:, 0], s[:, 4]]) * DEG)
+        self._add("actuators/dr", t_s, np.column_stack([c[:, 1], s[:, 6]]) * DEG)
+        self.last_sim_s = max(self.last_sim_s, float(ticks[-1]) * self.dt_s)
+
+    def timing(self, task: str, steps, release_ns, start_ns, end_ns, ran=None) -> None:
+        """Per-step timing of a task; `ran` False marks a skipped step (a miss with no TET)."""
+        if task not in self.periods_ns:
+            return
+        steps = np.asarray(steps)
+        if steps.size == 0:
+            return
+        period_ns = self.periods_ns[task]
+        ran = np.ones(steps.size, dtype=bool) if ran is None else np.asarray(ran, dtype=bool)
+        release_ns, start_ns, end_ns = (np.asarray(a, dtype=np.int64) for a in (release_ns, start_ns, end_ns))
+        tet_us = (end_ns - start_ns) / 1e3
+        step_s = period_ns / 1e9
+        period_us = period_ns / 1e3
+        missed = (end_ns > release_ns + period_ns) & ran
+        if missed.any() or (~ran).any():
+            bad = missed | ~ran
+            self._add(f"timing/{task}/misses", steps[bad] * step_s, np.where(ran[bad], tet_us[bad], period_us)[:, None])
+        if task == "plant":
+            t_s, tet = self._plant_windows(steps[ran], tet_us[ran])
+        else:
+            t_s, tet = steps[ran] * step_s, tet_us[ran]
+        self._add(f"timing/{task}/tet", t_s, np.column_stack([tet, np.full(tet.size, period_us)]))
+
+    def _plant_windows(self, ticks: np.ndarray, tet_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The largest TET of each window of PLANT_DECIMATION ticks, logged at its first tick
+        once the window is complete (a window a batch ends inside waits for the next batch)."""
+        out_t, out_v = [], []
+        if ticks.size == 0:
+            return np.zeros(0), np.zeros(0)
+        windows = ticks // PLANT_DECIMATION
+        bounds = np.flatnonzero(np.diff(windows)) + 1
+        starts = np.concatenate([[0], bounds])
+        ends = np.concatenate([bounds, [ticks.size]])
+        for a, b in zip(starts.tolist(), ends.tolist()):
+            w, peak = int(windows[a]), float(tet_us[a:b].max())
+            if self._plant_tet_window is not None:
+                pw, pmax = self._plant_tet_window
+                if pw == w:
+                    peak = max(peak, pmax)
+                else:
+                    out_t.append(pw * PLANT_DECIMATION * self.dt_s)
+                    out_v.append(pmax)
+            self._plant_tet_window = (w, peak)
+        if ticks[-1] % PLANT_DECIMATION == PLANT_DECIMATION - 1:  # the last window is complete
+            w, peak = self._plant_tet_window
+            out_t.append(w * PLANT_DECIMATION * self.dt_s)
+            out_v.append(peak)
+            self._plant_tet_window = None
+        return np.array(out_t), np.array(out_v)
+
+    def event(self, event: dict, t_s: float | None = None) -> None:
+        """An event; placed at its tick, else at `t_s`, else at the latest simulated time seen."""
+        kind = str(event.get("kind", event.get("event", "note")))
+        if kind == "phase":
+            return  # shown in the phase view, from the plant's own phase column
+        node = event.get("node", "launcher")
+        tick = int(event.get("tick", -1))
+        if tick >= 0:
+            t_s = tick * self.dt_s
+        elif t_s is None:
+            t_s = self.last_sim_s
+        detail = ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("node", "kind", "tick", "t_s", "event"))
+        text = f"{node}: {kind}" + (f" ({detail})" if detail else "") + (f" at tick {tick}" if tick >= 0 else "")
+        self._texts.append((t_s, text, "WARN" if kind in _WARN_KINDS else "INFO"))
+
+    # ---------------------------------------------------------- output
+    def due(self) -> bool:
+        return time.monotonic() - self._last_flush >= FLUSH_S
+
+    def flush(self, force: bool = False) -> None:
+        """Send everything gathered, if FLUSH_S has passed since the last send (or `force`)."""
+        if not force and not self.due():
+            return
+        cpu0 = time.thread_time()
+        rr, rec = self.rr, self.rec
+        for entity, parts in self._buffers.items():
+            t_s = np.concatenate([p[0] for p in parts])
+            values = np.concatenate([p[1] for p in parts])
+            width = values.shape[1]
+            rr.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=t_s)],
+                            columns=rr.Scalars.columns(scalars=values.ravel()).partition([width] * t_s.size),
+                            recording=rec)  # fmt: skip
+            self.samples_sent += values.size
+        self._buffers.clear()
+        if self._texts:
+            t, text, level = zip(*self._texts)
+            rr.send_columns("events", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
+                            columns=rr.TextLog.columns(text=list(text), level=list(level)), recording=rec)  # fmt: skip
+            self._texts.clear()
+        if self._phases:
+            t, names = zip(*self._phases)
+            rr.send_columns("phase", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
+                            columns=rr.StateChange.columns(state=list(names)), recording=rec)  # fmt: skip
+            self._phases.clear()
+        self._last_flush = time.monotonic()
+        self.flush_count += 1
+        self.flush_cpu_s += time.thread_time() - cpu0
+
+    def finish(self) -> None:
+        """Send the last partial plant TET window and everything still buffered."""
+        if self._plant_tet_window is not None:
+            w, peak = self._plant_tet_window
+            self._add("timing/plant/tet", np.array([w * PLANT_DECIMATION * self.dt_s]),
+                      np.array([[peak, self.periods_ns["plant"] / 1e3]]))  # fmt: skip
+            self._plant_tet_window = None
+        self.flush(force=True)
+
+
+def scenario_periods(scenario) -> dict[str, int]:
+    plant_ns = round(scenario.plant_dt_s * 1e9)
+    return {"plant": plant_ns, "mpc": plant_ns * scenario.mpc_period_ticks, "dmdc": plant_ns * scenario.dmdc_period_ticks}
+
+
+# ====================================================================== viewer process
+def rerun_binary() -> list[str]:
+    """The rerun viewer binary itself (the `rerun` console script is a Python wrapper that
+    runs it as a child, which a signal to the wrapper can leave behind)."""
+    override = os.environ.get("RERUN_CLI_PATH")
+    if override:
+        return [override]
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        if binary.exists():
+            return [str(binary)]
+    except ImportError:
+        pass
+    return [str(Path(sys.executable).with_name("rerun"))]
+
+
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+try:
+    _LIBC = ctypes.CDLL(None, use_errno=True)  # loaded here: the child below must not dlopen
+except OSError:  # pragma: no cover
+    _LIBC = None
+
+
+def _die_with_parent() -> None:
+    """Runs in the child between fork and exec: SIGTERM it when its parent dies."""
+    if _LIBC is not None:
+        _LIBC.prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+
+
+def _children(pid: int) -> list[int]:
+    """Every descendant of `pid` (from /proc)."""
+    parents: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        parents.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+class ViewerProcess:
+    """A rerun viewer or server we started: its PID, its ports, and how to end it."""
+
+    def __init__(self, args: list[str], grpc_port: int, log_path: Path | None, die_with_parent: bool):
+        self.args = args
+        self.grpc_port = grpc_port
+        self.mode = None  # "serve" or "spawn", set by start_viewer
+        self.log_path = log_path
+        log = open(log_path, "ab") if log_path else subprocess.DEVNULL
+        self.process = subprocess.Popen(
+            args, stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True,
+            preexec_fn=_die_with_parent if die_with_parent else None,
+        )  # fmt: skip
+        if log_path:
+            log.close()
+        self.pid = self.process.pid
+
+    def wait_listening(self, timeout_s: float = START_TIMEOUT_S) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not _listening(self.grpc_port):
+            code = self.process.poll()
+            if code is not None:
+                reason = _last_line(self.log_path)
+                raise LiveViewError(f"the rerun viewer exited at once (status {code})" + (f": {reason}" if reason else ""))
+            if time.monotonic() > deadline:
+                self.stop()
+                raise LiveViewError(f"the rerun viewer did not listen on 127.0.0.1:{self.grpc_port} "
+                                    f"within {timeout_s:.0f} s")  # fmt: skip
+            time.sleep(0.05)
+
+    def stop(self) -> None:
+        """SIGTERM to the process and its descendants, by PID; SIGKILL after STOP_TIMEOUT_S."""
+        if self.process.poll() is not None:
+            return
+        family = [self.pid, *_children(self.pid)]
+        for pid in family:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        try:
+            self.process.wait(STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        for pid in family[1:]:  # a descendant that outlived its parent's SIGTERM
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def _last_line(path: Path | None) -> str:
+    """The viewer's last log line, without its timestamp and colours."""
+    import re
+
+    try:
+        lines = [line for line in Path(path).read_text(errors="replace").splitlines() if line.strip()]
+    except (OSError, TypeError):
+        return ""
+    return re.sub(r"\x1b\[[0-9;]*m", "", lines[-1]).strip()[:300] if lines else ""
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def start_viewer(mode: str, log_path: Path | None = None) -> tuple[ViewerProcess, str | None]:
+    """Start a viewer bound to loopback: (process, URL for a browser, or None for a native one).
+
+    serve: `rerun --serve-web --bind 127.0.0.1 --port P --web-viewer-port W` (the Python
+    API's serve functions bind 0.0.0.0); ended by `stop()`, and by the kernel if we die.
+    spawn: a native viewer with its gRPC server on 127.0.0.1:P; it stays open for the user.
+    """
+    if mode == "auto":
+        mode = "spawn" if has_display() else "serve"
+    binary = rerun_binary()
+    grpc_port = free_loopback_port()
+    if mode == "serve":
+        for attempt in range(3):  # a free port can be taken before the server binds it
+            web_port = free_loopback_port()
+            args = [*binary, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+                    "--web-viewer-port", str(web_port)]  # fmt: skip
+            viewer = ViewerProcess(args, grpc_port, log_path, die_with_parent=True)
+            viewer.mode = "serve"
+            try:
+                viewer.wait_listening()
+                break
+            except LiveViewError:
+                if attempt == 2:
+                    raise
+                grpc_port = free_loopback_port()
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not _listening(web_port) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proxy = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
+        return viewer, f"http://127.0.0.1:{web_port}/?url={proxy}"
+    if mode == "spawn":
+        args = [*binary, "--bind", "127.0.0.1", "--port", str(grpc_port), "--expect-data-soon"]
+        viewer = ViewerProcess(args, grpc_port, log_path, die_with_parent=False)
+        viewer.mode = "spawn"
+        viewer.wait_listening()
+        return viewer, None
+    raise ValueError(f"live view mode {mode!r}: must be one of {', '.join(MODES)}")
+
+
+# ====================================================================== live view
+class LiveView:
+    """The recorder's live view: `on_rows(node, columns)` and `on_event(event)` gather,
+    `flush()` sends at most every FLUSH_S, `close()` sends the rest and ends the server.
+
+    mode "auto" spawns a native viewer when a display is available (DISPLAY or
+    WAYLAND_DISPLAY), else serves a web viewer; "spawn" and "serve" force one. `url` is the
+    web viewer's address in serve mode (the launcher prints it), None for a native viewer.
+    In spawn mode the viewer window stays open after the run, for the user to close."""
+
+    def __init__(self, mode: str, scenario, run_dir: Path, *, recording_id: str | None = None,
+                 application_id: str = "rt_target"):  # fmt: skip
+        import rerun as rr
+
+        if mode not in MODES:
+            raise ValueError(f"live view mode {mode!r}: must be one of {', '.join(MODES)}")
+        self.requested_mode = mode
+        run_dir = Path(run_dir)
+        log_path = run_dir / "rerun.log"
+        try:
+            self.viewer, self.url = start_viewer(mode, log_path)
+        except LiveViewError as exc:
+            if self.requested_mode == "serve" or (mode == "auto" and not has_display()):
+                raise
+            # no usable display after all: a web viewer is the next best thing (its URL is printed)
+            print(f"[live] the native viewer did not start ({exc}); serving a web viewer instead", file=sys.stderr)
+            self.viewer, self.url = start_viewer("serve", log_path)
+        self.mode = "serve" if self.url else "spawn"
+        self.periods_ns = scenario_periods(scenario)
+        tasks = ("plant",) if getattr(scenario, "controller", "mpc") == "classic" else ("plant", "mpc", "dmdc")
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id or run_dir.name)
+        self.rec.connect_grpc(f"rerun+http://127.0.0.1:{self.viewer.grpc_port}/proxy",
+                              default_blueprint=RerunLayout.blueprint(tasks))  # fmt: skip
+        self.layout = RerunLayout(self.rec, scenario.plant_dt_s, self.periods_ns, tasks)
+        self.closed = False
+        self._cpu_start = time.process_time()
+
+    @property
+    def server_pid(self) -> int:
+        return self.viewer.pid
+
+    def on_rows(self, node: str, columns: dict) -> None:
+        """A record batch's columns (rt_target.recording.records.COLUMNS[node] plus `step`)."""
+        layout = self.layout
+        if node == "plant":
+            layout.plant(columns["step"], columns["phase"], columns["state"], columns["measurement"],
+                         columns["command"], columns["reference"])  # fmt: skip
+            layout.timing("plant", columns["step"], columns["release_ns"], columns["start_ns"], columns["end_ns"])
+        elif node in ("mpc", "dmdc"):
+            layout.timing(node, columns["step"], columns["release_ns"], columns["start_ns"], columns["end_ns"],
+                          columns["ran"])  # fmt: skip
+
+    def on_event(self, event: dict) -> None:
+        self.layout.event(event)
+
+    def flush(self) -> None:
+        self.layout.flush()
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.layout.finish()
+            self.rec.flush(timeout_sec=5.0)
+            self.rec.disconnect()
+        finally:
+            if self.mode == "serve":
+                self.viewer.stop()
+        used = self.layout.flush_cpu_s
+        print(f"[live] {self.layout.flush_count} sends, {self.layout.samples_sent} values, "
+              f"{used * 1e3:.1f} ms CPU in sends (this thread)", file=sys.stderr)  # fmt: skip

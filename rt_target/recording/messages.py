@@ -1,0 +1,278 @@
+"""A recording's messages turned back into the arrays the nodes had, for `tet` and `replay`.
+
+`load` reads a run.mcap whole or truncated (rt_target.recording.reader) and turns every
+way a file can fail to parse into one `RecordingError` with the reason. The rest rebuilds
+per-task timing logs, the plant's per-tick columns and the scenario from the messages.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Metadata
+from mcap.stream_reader import StreamReader
+
+from rt_target.recording.reader import RecordedMessage, Recording, RecordingError, read_recording
+from rt_target.recording.schemas import PHASE_NAMES
+
+TASKS = ("plant", "mpc", "dmdc")
+TIMING_TOPICS = {task: f"/{task}/timing" for task in TASKS}
+
+
+@dataclass
+class Loaded:
+    """One recording: file facts, messages by topic (in file order), metadata, attachments."""
+
+    recording: Recording
+    topics: dict[str, list[RecordedMessage]]
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+
+    @property
+    def path(self) -> Path:
+        return self.recording.path
+
+    @property
+    def truncated(self) -> bool:
+        return self.recording.truncated
+
+    def count(self, topic: str) -> int:
+        return len(self.topics.get(topic, ()))
+
+    @property
+    def run(self) -> dict[str, str]:
+        return self.metadata.get("run", {})
+
+    def run_config(self) -> dict:
+        try:
+            return json.loads(self.run.get("run_config", "{}"))
+        except json.JSONDecodeError:
+            return {}
+
+    def events(self) -> list[dict]:
+        return [m.data for m in self.topics.get("/events", ())]
+
+    def gaps(self) -> list[dict]:
+        """Record batches the recorder never received (it writes a `gap` event for each)."""
+        return [e for e in self.events() if e.get("kind") == "gap"]
+
+    def last_log_time_s(self) -> float | None:
+        """Seconds of the run the file holds: up to the end of its last plant tick, or the
+        span of its log times for a file without plant ticks."""
+        ticks = self.topics.get("/plant/tick")
+        if ticks:
+            return (ticks[-1].data["tick"] + 1) * float(self.run.get("plant_period_ns", 1e6)) / 1e9
+        times = [m.log_time_ns for msgs in self.topics.values() for m in (msgs[0], msgs[-1])]
+        return (max(times) - min(times)) / 1e9 if times else None
+
+
+# The ways a damaged file shows up inside the mcap library (bad lengths, bad CRCs,
+# broken compression, records cut short).
+_PARSE_ERRORS = (McapError, ValueError, EOFError, OSError, struct.error, KeyError, IndexError, UnicodeDecodeError)
+try:  # the compression libraries' own errors, when they are installed
+    import zstandard
+
+    _PARSE_ERRORS += (zstandard.ZstdError,)
+except ImportError:  # pragma: no cover
+    pass
+
+
+def load(path: str | Path) -> Loaded:
+    """Read a recording; RecordingError (one line, naming the file) if it cannot be read."""
+    path = Path(path)
+    if path.is_dir():
+        raise RecordingError(f"{path}: is a directory; give the run's run.mcap")
+    try:
+        recording, topics = read_recording(path)
+    except RecordingError:
+        raise
+    except _PARSE_ERRORS as exc:
+        raise RecordingError(f"{path}: damaged, not a readable MCAP recording ({type(exc).__name__}: {exc})") from None
+    metadata, attachments = _file_head(path)
+    metadata.update(recording.metadata)
+    return Loaded(recording, topics, metadata, attachments)
+
+
+def _file_head(path: Path) -> tuple[dict, dict]:
+    """Metadata and attachments, which the recorder writes before the first chunk, so that
+    even a truncated file has them (the summary of an intact file indexes the same records)."""
+    metadata: dict[str, dict[str, str]] = {}
+    attachments: dict[str, bytes] = {}
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, skip_magic=False, emit_chunks=True).records:
+                if isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Attachment):
+                    attachments[record.name] = bytes(record.data)
+                elif type(record).__name__ in ("Chunk", "Message", "Channel", "Schema"):
+                    break
+    except _PARSE_ERRORS:
+        pass
+    return metadata, attachments
+
+
+# ---------------------------------------------------------------- timing
+@dataclass
+class TaskTiming:
+    """A task's timing log as `rt_target.loop.TimingLog.arrays()` had it: one slot per step
+    up to the last step that ran, `ran` False for the steps that did not (skipped)."""
+
+    task: str
+    period_ns: int
+    release_ns: np.ndarray
+    wake_ns: np.ndarray
+    start_ns: np.ndarray
+    end_ns: np.ndarray
+    ran: np.ndarray
+    ticks_per_step: int
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.flatnonzero(self.ran)
+
+    def stats(self) -> dict:
+        from rt_target.loop import timing_stats
+
+        return timing_stats(self.release_ns, self.wake_ns, self.start_ns, self.end_ns, self.ran, self.period_ns)
+
+
+def task_timing(task: str, messages: list[RecordedMessage], plant_period_ns: int | None = None) -> TaskTiming:
+    """Rebuild a task's timing log from its /<task>/timing messages.
+
+    A step with no message did not run: the MPC's overrun policy "skip" drops steps whose
+    release has passed, and `timing_stats` counts those as misses, so the `ran` mask is
+    rebuilt from the step numbers. The period is read off the releases themselves, which
+    are exact (t0 + offset + step x period, integer nanoseconds)."""
+    if not messages:
+        raise RecordingError(f"no /{task}/timing messages")
+    by_step = {}
+    for m in messages:
+        by_step[int(m.data["step"])] = m.data
+    steps = np.array(sorted(by_step), dtype=np.int64)
+    n = int(steps[-1]) + 1
+    columns = {k: np.zeros(n, dtype=np.int64) for k in ("release_ns", "wake_ns", "start_ns", "end_ns")}
+    for key, column in columns.items():
+        column[steps] = [by_step[s][key] for s in steps.tolist()]
+    ran = np.zeros(n, dtype=bool)
+    ran[steps] = True
+    ticks = {int(by_step[s]["tick"]) // int(s) for s in steps.tolist() if s > 0}
+    ticks_per_step = ticks.pop() if len(ticks) == 1 else (1 if task == "plant" else 0)
+    period_ns = _period_from_releases(task, steps, columns["release_ns"][steps])
+    if period_ns is None:
+        if not (plant_period_ns and ticks_per_step):
+            raise RecordingError(f"/{task}/timing: one step only, and its period is not in the file")
+        period_ns = plant_period_ns * ticks_per_step
+    return TaskTiming(task, period_ns, columns["release_ns"], columns["wake_ns"], columns["start_ns"],
+                      columns["end_ns"], ran, ticks_per_step)  # fmt: skip
+
+
+def _period_from_releases(task: str, steps: np.ndarray, releases: np.ndarray) -> int | None:
+    if steps.size < 2:
+        return None
+    span = int(steps[-1] - steps[0])
+    period, rest = divmod(int(releases[-1] - releases[0]), span)
+    if rest or np.any(releases - releases[0] != (steps - steps[0]) * period):
+        raise RecordingError(f"/{task}/timing: the releases are not on one fixed period (a damaged recording?)")
+    return period
+
+
+def all_task_timing(loaded: Loaded) -> dict[str, TaskTiming]:
+    plant_period = int(loaded.run.get("plant_period_ns", 0)) or None
+    return {
+        task: task_timing(task, loaded.topics[topic], plant_period)
+        for task, topic in TIMING_TOPICS.items()
+        if loaded.topics.get(topic)
+    }
+
+
+# ---------------------------------------------------------------- plant ticks
+def plant_columns(messages: list[RecordedMessage]) -> dict[str, np.ndarray]:
+    """The plant's per-tick signals from /plant/tick, sorted by tick (radians)."""
+    rows = sorted((m.data for m in messages), key=lambda d: d["tick"])
+    n = len(rows)
+    out = {
+        "tick": np.fromiter((d["tick"] for d in rows), np.int64, n),
+        "phase": np.fromiter((PHASE_NAMES.index(d["phase"]) for d in rows), np.int8, n),
+        "measurement": np.array([[d["measurement"][k] for k in ("beta", "p", "r", "phi", "da", "dr")] for d in rows],
+                                dtype=float).reshape(n, 6),  # fmt: skip
+        "state": np.array([[d["state"][k] for k in ("beta", "p", "r", "phi")] for d in rows], dtype=float).reshape(n, 4),
+        "deflection": np.array([[d["deflection"][k] for k in ("da", "da_rate", "dr", "dr_rate")] for d in rows],
+                               dtype=float).reshape(n, 4),  # fmt: skip
+        "command": np.array([[d["command"]["da"], d["command"]["dr"]] for d in rows], dtype=float).reshape(n, 2),
+        "from_mpc": np.fromiter((d["command"]["from_mpc"] for d in rows), bool, n),
+        "reference": np.array([[d["reference"]["p_com"], d["reference"]["beta_com"]] for d in rows],
+                              dtype=float).reshape(n, 2),  # fmt: skip
+    }
+    return out
+
+
+# ---------------------------------------------------------------- scenario
+def _layer_order(name: str) -> int:
+    head = name.split("-", 1)[0]
+    return int(head[len("layer"):]) if head[len("layer"):].isdigit() else 0
+
+
+def scenario_layers(loaded: Loaded, directory: Path, with_default: bool = True) -> list[Path]:
+    """Write the scenario files attached to the recording into `directory`, in the order
+    they were laid over the default: the recorded default.toml first (so the run's own
+    defaults apply, not today's), then layer1-..., layer2-...; an older recording's single
+    scenario.toml alone. [] for a file with none (the built-in default)."""
+    names = sorted((n for n in loaded.attachments if n.startswith("layer")), key=_layer_order)
+    if "scenario.toml" in loaded.attachments:
+        names = ["scenario.toml"]
+    elif with_default and "default.toml" in loaded.attachments:
+        names = ["default.toml", *names]
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, name in enumerate(names):
+        path = directory / f"{i}-{Path(name).name}"
+        path.write_bytes(loaded.attachments[name])
+        paths.append(path)
+    return paths
+
+
+def run_options(loaded: Loaded) -> tuple:
+    """(controller, noise case, seed) the run was started with."""
+    config = loaded.run_config()
+    seed = config.get("seed", loaded.run.get("seed"))
+    return (config.get("controller") or loaded.run.get("controller"),
+            config.get("noise_case") or loaded.run.get("noise_case"), None if seed is None else int(seed))  # fmt: skip
+
+
+def load_layers(paths: list[Path], options: tuple):
+    from rt_target.scenario import load_scenario
+
+    layers = [str(p) for p in paths]
+    scenario = load_scenario(None if not layers else layers[0] if len(layers) == 1 else layers)
+    return scenario.with_run_options(*options)
+
+
+def recorded_scenario(loaded: Loaded, directory: Path | None = None):
+    """(scenario, the layer files it was loaded from) of the run: the scenario files
+    attached to the recording and the run's options (controller, noise, seed) from its
+    metadata. The files go to `directory` (a temporary one, removed, if None)."""
+    from rt_target.scenario import ScenarioError
+
+    def attempt(where: Path):
+        try:
+            paths = scenario_layers(loaded, where)
+            return load_layers(paths, run_options(loaded)), paths
+        except ScenarioError:
+            # a recorded default.toml with keys this version no longer has: today's default instead
+            paths = scenario_layers(loaded, where, with_default=False)
+            return load_layers(paths, run_options(loaded)), paths
+
+    try:
+        if directory is not None:
+            return attempt(directory)
+        with tempfile.TemporaryDirectory(prefix="rt-scenario-") as tmp:
+            return attempt(Path(tmp))[0], []
+    except (ScenarioError, OSError, ValueError) as exc:
+        raise RecordingError(f"{loaded.path}: the recorded scenario cannot be loaded ({exc})") from None

@@ -1,0 +1,115 @@
+"""`rt-target replay`: into a Rerun file, and the real MPC re-run against a recording."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_tet import rt_target, short_recording
+
+RERUN = str(Path(sys.executable).with_name("rerun"))
+
+
+@pytest.fixture(scope="session")
+def recording(tmp_path_factory) -> Path:
+    return short_recording(tmp_path_factory)
+
+
+def test_replay_as_fast_as_possible_writes_an_rrd_that_rerun_verifies(recording, tmp_path):
+    rrd = tmp_path / "replay.rrd"
+    code, out, err = rt_target("replay", recording / "run.mcap", "--speed", "max", "--save", rrd)
+    assert code == 0, err
+    assert "saved to" in out and rrd.stat().st_size > 10_000
+    verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
+    stats = subprocess.run([RERUN, "rrd", "stats", str(rrd)], capture_output=True, text=True, timeout=60)
+    for entity in ("/outputs/p", "/outputs/beta", "/actuators/da", "/actuators/dr", "/timing/plant/tet",
+                   "/timing/mpc/tet", "/timing/dmdc/tet", "/phase", "/events"):  # fmt: skip
+        assert f"{entity}:" in stats.stdout, entity
+
+
+def test_replay_plays_every_recorded_row_once_in_log_time_order(recording):
+    from rt_target.recording.messages import load
+    from rt_target.recording.replay import Player
+
+    loaded = load(recording / "run.mcap")
+    player = Player(loaded)
+
+    class Capture:
+        def __init__(self):
+            self.ticks, self.steps, self.events = [], {}, []
+
+        def plant(self, ticks, *columns):
+            self.ticks.extend(ticks.tolist())
+
+        def timing(self, task, steps, *columns):
+            self.steps.setdefault(task, []).extend(steps.tolist())
+
+        def event(self, event, t_s=None):
+            self.events.append(event)
+
+    capture = Capture()
+    player.attach(capture)
+    for cutoff in np.linspace(player.first_ns, player.last_ns, 37):
+        player.advance_to(cutoff)
+    assert player.done
+    assert capture.ticks == [m.data["tick"] for m in loaded.topics["/plant/tick"]]
+    for task in ("plant", "mpc", "dmdc"):
+        n = player.timing[task].ran.size
+        assert capture.steps[task] == list(range(n)), task
+    assert len(capture.events) == loaded.count("/events")
+
+
+def _disturbed(result) -> bool:
+    """The re-run itself skipped a step or lacked a sample during the compared steps (the
+    machine stalled it): its state then differs, through no fault of the recording."""
+    first = result["first_step"] or 0
+    lacked = set(result["rerun_missing_sample_ticks"]) - set(result["samples_withheld"])
+    return any(s >= first for s in result["rerun_skipped_steps"]) or any(t >= first * 10 for t in lacked)
+
+
+def test_rerun_of_the_mpc_against_a_clean_recording_equals_it_bit_for_bit(recording, tmp_path):
+    for attempt in range(2):  # a second try only when the machine stalled the re-run itself
+        code, out, err = rt_target("replay", recording / "run.mcap", "--rerun-node", "mpc", "--out", tmp_path,
+                                   "--json")  # fmt: skip
+        result = json.loads(out) if out.startswith("{") else {}
+        if code == 0 or not result or not _disturbed(result):
+            break
+    assert code == 0, err + out
+    assert result["equal"]
+    assert result["compared"] == result["recorded_commands"] == result["rerun_commands"] >= 150
+    assert result["bit_identical"] == result["compared"] and result["different"] == 0
+    assert [m["dmdc_step"] for m in result["models_sent"]] == [30]
+    saved = json.loads((tmp_path / "comparison.json").read_text())
+    assert saved["equal"] and (tmp_path / "mpc.npz").exists()
+
+
+def test_comparison_is_bit_for_bit():
+    from rt_target.recording.replay import Comparison
+
+    recorded = {399: (0.1, -0.2, False), 400: (0.3, 0.4, False)}
+    assert Comparison(recorded, dict(recorded)).result()["equal"]
+    one_ulp = dict(recorded)
+    one_ulp[400] = (np.nextafter(0.3, 1.0), 0.4, False)
+    result = Comparison(recorded, one_ulp).result()
+    assert not result["equal"] and result["different"] == 1 and result["first_different_step"] == 400
+    missing = {399: recorded[399]}
+    result = Comparison(recorded, missing).result()
+    assert not result["equal"] and result["only_recorded_steps"] == [400]
+    assert not Comparison({}, {}).result()["equal"]  # nothing compared is no proof
+
+
+def test_replay_mistakes_get_one_line_and_exit_2(recording, tmp_path):
+    code, _, err = rt_target("replay", recording / "run.mcap", "--rerun-node", "mpc", "--speed", "4")
+    assert code == 2 and "Traceback" not in err
+    assert err.strip().startswith("rt-target replay: error: --speed 4 with --rerun-node") and len(err.splitlines()) == 1
+    bogus = tmp_path / "x.mcap"
+    bogus.write_bytes(b"\x00" * 100)
+    code, _, err = rt_target("replay", bogus, "--speed", "max", "--save", tmp_path / "x.rrd")
+    assert code == 2 and err.strip().splitlines() == [
+        f"rt-target replay: error: {bogus}: not an MCAP file (it does not start with the MCAP magic bytes)"
+    ]
+    code, _, err = rt_target("replay", recording / "run.mcap", "--speed", "fast", "--save", tmp_path / "x.rrd")
+    assert code == 2 and "'fast': a factor > 0" in err
