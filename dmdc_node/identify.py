@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dmdc_node.dmdc import Dmdc, DmdcDataError
+from dmdc_node.instrumental import InstrumentalDmdc
 from dmdc_node.evaluation import (
     as_pair,
     element_error_pct,
@@ -35,10 +36,22 @@ class Identification:
     singular_values: np.ndarray
     rank_used: int
     pairs: int
+    residual_cov: np.ndarray | None = None  # (4, 4) of x_k+1 - A_d x_k - B_d u_k over the training pairs
 
 
-def identify(snapshots: np.ndarray, extra_names: tuple[str, ...], rank: int, dt_s: float) -> Identification:
+def identify(
+    snapshots: np.ndarray,
+    extra_names: tuple[str, ...],
+    rank: int,
+    dt_s: float,
+    regression: str = "least_squares",
+    noisy_extras: tuple[bool, ...] | None = None,
+) -> Identification:
     """Fit DMDc to snapshot rows [x_k, u_k, extra_k] (one row per sample, in time order).
+
+    regression "instrumental_variables" solves G by `InstrumentalDmdc`; `noisy_extras` says
+    which extra regressors derive from the measured states (lagged as instruments; the
+    deflections, measured without noise in open loop, instrument themselves).
 
     Raises DmdcDataError when the data cannot identify a model, including a discovered
     A_d with an eigenvalue on the negative real axis: no continuous-time system sampled
@@ -50,7 +63,14 @@ def identify(snapshots: np.ndarray, extra_names: tuple[str, ...], rank: int, dt_
         raise DmdcDataError(f"too few snapshots: {count}; DMDc needs at least two to form one pair")
     X = snapshots[:, :N_STATES].T
     U = snapshots[:-1, N_STATES:].T
-    dmdc = Dmdc(rank, STATE_NAMES, INPUT_NAMES + tuple(extra_names)).fit(X, U)
+    names = (STATE_NAMES, INPUT_NAMES + tuple(extra_names))
+    if regression == "least_squares":
+        dmdc = Dmdc(rank, *names).fit(X, U)
+    elif regression == "instrumental_variables":
+        lagged = (False,) * N_INPUTS + tuple(noisy_extras if noisy_extras is not None else (True,) * len(extra_names))
+        dmdc = InstrumentalDmdc(rank, *names, lagged_inputs=lagged).fit(X, U)
+    else:
+        raise ValueError(f"regression = {regression!r}: must be 'least_squares' or 'instrumental_variables'")
     A, B = dmdc.A, dmdc.B
     lam = np.linalg.eigvals(A)
     negative = [z for z in lam if abs(z.imag) <= 1e-12 and z.real <= 0]
@@ -59,9 +79,19 @@ def identify(snapshots: np.ndarray, extra_names: tuple[str, ...], rank: int, dt_
             f"the discovered A_d has eigenvalue {negative[0].real:.4g} on the negative real axis: no continuous-time "
             f"system sampled every {dt_s} s has one, so the snapshots do not describe the aircraft"
         )
+    model = LinearModel(A, B[:, :N_INPUTS], dt_s)
     return Identification(
-        LinearModel(A, B[:, :N_INPUTS], dt_s), B[:, N_INPUTS:], dmdc.singular_values, dmdc.rank_used, X.shape[1] - 1
+        model, B[:, N_INPUTS:], dmdc.singular_values, dmdc.rank_used, X.shape[1] - 1, residual_covariance(model, snapshots)
     )
+
+
+def residual_covariance(model: LinearModel, snapshots: np.ndarray) -> np.ndarray:
+    """Covariance of the published model's one-step residuals on snapshot rows: what it
+    leaves unexplained per sample (model error, dropped regressors and noise alike)."""
+    x = snapshots[:, :N_STATES]
+    u = snapshots[:-1, N_STATES : N_STATES + N_INPUTS]
+    residuals = x[1:] - x[:-1] @ model.A.T - u @ model.B.T
+    return np.atleast_2d(np.cov(residuals.T))
 
 
 def free_run(model: LinearModel, snapshots: np.ndarray) -> np.ndarray:
@@ -150,6 +180,7 @@ def identification_report(
         "snapshots": ident.pairs,
         "rank_used": ident.rank_used,
         "singular_values": [float(s) for s in ident.singular_values],
+        "residual_covariance": None if ident.residual_cov is None else ident.residual_cov.tolist(),
         "dropped_regressors": {
             name: [float(v) for v in column]
             for name, column in zip(options.get("extra_regressors", ()), ident.extra_coefficients.T)

@@ -24,3 +24,17 @@ SENSOR_ALIGNMENTS = ("none", "group_delay", "sensor_matched")
 # regressors and dropped from the published model, so that A and B are the trim
 # linearisation rather than an amplitude-dependent secant of it.
 NUISANCE_TERMS = ("beta2", "beta3", "sin_phi", "r_cos_phi")
+
+# How G = [A B] is solved for from the snapshot rows (dmdc_node/instrumental.py):
+#   "least_squares"           the thesis's DMDc, G = X' Omega^+ (eq 2.11);
+#   "instrumental_variables"  G = X' Z^T (Omega Z^T)^-1 with the instruments Z the
+#                             regressors two samples earlier (the noise-free inputs their
+#                             own instruments while the loop is open): measurement noise in
+#                             the regressors no longer biases A.
+REGRESSIONS = ("least_squares", "instrumental_variables")
+
+# What the MPC feeds its prediction with (dmdc_node/estimator.py):
+#   "none"    the measured states, as the thesis does;
+#   "kalman"  a steady-state Kalman filter on the discovered model, process noise from the
+#             identification residuals, sensor noise from the scenario's [noise] sigmas.
+STATE_ESTIMATORS = ("none", "kalman")

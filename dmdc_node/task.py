@@ -14,11 +14,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dmdc_node import adaptive
 from dmdc_node.conditioning import make_conditioner
 from dmdc_node.dmdc import DmdcDataError
-from dmdc_node.identify import Identification, fit_report, identification_report, identify
+from dmdc_node.evaluation import as_pair, mode_errors_pct
+from dmdc_node.identify import Identification, fit_report, identification_report, identify, residual_covariance
+from dmdc_node.instrumental import INSTRUMENT_LAG
 from dmdc_node.sampling import IntervalSampler
 from plant_node.linearize import trim_linearization
+from rt_target.linear_model import LinearModel
 from rt_target.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
 
 
@@ -34,6 +38,10 @@ class DmdcState:
     identification: Identification | None = None
     error: str | None = None  # why discovery refused, if it did
     sampling_done: bool = False
+    recursive: adaptive.RecursiveEstimate | None = None  # adaptive only: the running sums after discovery
+    adaptive_history: tuple = ()  # adaptive only: (tick, mode_error_pct) of each model published
+    adaptive_refused: int = 0  # adaptive only: updates not published (and why, the last time)
+    adaptive_note: str | None = None
 
 
 class DmdcTask:
@@ -44,6 +52,15 @@ class DmdcTask:
         self.conditioner = make_conditioner(cfg.sensor_alignment, scenario.plant_dt_s)
         self.sampler = IntervalSampler(cfg.input_sampling, tuple(cfg.nuisance_terms), self.period_ticks)
         self.rank = int(cfg.rank)
+        self.regression = cfg.regression
+        # Extra regressors derived from the measured states carry their noise; the slopes of
+        # the deflections do not (while the loop is open).
+        n_terms = len(cfg.nuisance_terms)
+        self.noisy_extras = (False,) * (len(self.sampler.extra_names) - n_terms) + (True,) * n_terms
+        self.adaptive = bool(cfg.adaptive)
+        self.forgetting = float(cfg.forgetting)
+        self.update_every_s = float(cfg.update_every_s)
+        self.update_every_ticks = round(cfg.update_every_s * scenario.rates.plant_hz)
         rows = self.sampler.width
         if self.rank > rows:
             raise ValueError(
@@ -55,13 +72,23 @@ class DmdcTask:
         self.sampling_end_tick = scenario.control_start_tick
         self.training_window_s = (0.0, self.discovery_tick * scenario.plant_dt_s)
         self.validation_window_s = (self.training_window_s[1], self.sampling_end_tick * scenario.plant_dt_s)
+        self.control_start_tick = scenario.control_start_tick
+        self.validation_rows = scenario.control_start_tick // self.period_ticks  # snapshots up to the control phase
+        if self.adaptive:
+            self.sampling_end_tick = scenario.total_ticks  # an adaptive model keeps learning to the end
         jacobian = trim_linearization()
         self.true_model = jacobian.discretize(self.dt_s)
         self.jacobian_eigenvalues = jacobian.eigenvalues()
         self.method = (
             f"DMDc (eq 2.11) at {self.dt_s:g} s from the 1 kHz measurement rows. Alignment: "
             f"{self.conditioner.describe()}. Sampling: {self.sampler.describe()}. "
-            f"Truncation rank {self.rank or 'none'}; published A_d (4x4) and the deflection columns of B_d (4x2)."
+            f"Truncation rank {self.rank or 'none'}; G solved by {self.regression.replace('_', ' ')}; "
+            "published A_d (4x4) and the deflection columns of B_d (4x2)."
+            + (
+                f" Adaptive: re-estimated from every new snapshot with forgetting {self.forgetting:g} "
+                f"(recursive least squares in information form), republished every {cfg.update_every_s:g} s."
+                if self.adaptive else ""
+            )
         )
         self.options = {
             "input_sampling": cfg.input_sampling,
@@ -70,6 +97,9 @@ class DmdcTask:
             "rank": self.rank,
             "extra_regressors": list(self.sampler.extra_names),
             "sample_period_s": self.dt_s,
+            "regression": cfg.regression,
+            "adaptive": self.adaptive,
+            **({"forgetting": self.forgetting, "update_every_s": cfg.update_every_s} if self.adaptive else {}),
         }
 
     def initial_state(self) -> DmdcState:
@@ -85,6 +115,8 @@ class DmdcTask:
             state = replace(state, sampling_done=True)
         if state.discovery_tick is None and frame.tick >= self.discovery_tick:
             return self._discover(state, frame.tick)
+        if state.recursive is not None and frame.tick > state.discovery_tick:
+            return self._adapt(state, frame.tick)
         return state, None
 
     def _take(self, state: DmdcState, frame: DmdcFrame) -> DmdcState:
@@ -124,14 +156,81 @@ class DmdcTask:
         try:
             if state.data_problem is not None:
                 raise DmdcDataError(state.data_problem)
-            ident = identify(np.array(state.snapshots), self.sampler.extra_names, self.rank, self.dt_s)
+            ident = identify(
+                np.array(state.snapshots), self.sampler.extra_names, self.rank, self.dt_s, self.regression,
+                self.noisy_extras,
+            )
         except DmdcDataError as exc:
             refused = replace(state, discovery_tick=tick, training_count=count, error=f"no model published: {exc}")
             return refused, None
         state = replace(state, discovery_tick=tick, training_count=count, identification=ident)
+        if self.adaptive:
+            state = replace(state, recursive=self._recursive_start(np.array(state.snapshots)))
         step = tick // self.period_ticks
         update = ModelUpdate(step, tick + self.period_ticks, ident.model, self._report(state, validation=False))
         return state, update
+
+    # ------------------------------------------------------------ adaptive
+
+    def _instrument(self, rows, i: int, closed_loop: bool) -> np.ndarray:
+        """The instrument of pair i (regressor row i): itself for least squares; for IV the
+        noisy entries from row i - lag (the inputs too once the controller closes the loop)."""
+        z = np.array(rows[i], dtype=float)
+        if self.regression == "least_squares":
+            return z
+        noisy = np.zeros(z.size, dtype=bool)
+        noisy[:4] = True
+        noisy[6:] = self.noisy_extras
+        if closed_loop:
+            noisy[4:6] = True
+            noisy[6:] = True
+        z[noisy] = np.asarray(rows[i - INSTRUMENT_LAG])[noisy]
+        return z
+
+    def _recursive_start(self, rows: np.ndarray) -> adaptive.RecursiveEstimate:
+        """The batch's sums over the training pairs (the same pairs the discovery used)."""
+        first = 0 if self.regression == "least_squares" else INSTRUMENT_LAG
+        pairs = range(first, rows.shape[0] - 1)
+        omega = rows[first:-1].T
+        z = np.array([self._instrument(rows, i, False) for i in pairs]).T
+        return adaptive.start(omega, z, rows[first + 1 :, :4].T)
+
+    def _adapt(self, state: DmdcState, tick: int) -> tuple[DmdcState, ModelUpdate | None]:
+        """Add the pair the newest snapshot closes; publish at every update tick."""
+        if state.data_problem is not None:
+            return state, None
+        rows = state.snapshots
+        i = len(rows) - 2  # the newest row closes pair i
+        closed_loop = i * self.period_ticks >= self.control_start_tick
+        recursive = adaptive.add(state.recursive, rows[i], self._instrument(rows, i, closed_loop), rows[-1][:4],
+                                 self.forgetting)  # fmt: skip
+        state = replace(state, recursive=recursive)
+        if (tick - state.discovery_tick) % self.update_every_ticks:
+            return state, None
+        try:
+            G = adaptive.solve(recursive)
+            model = LinearModel(G[:, :4], G[:, 4:6], self.dt_s)
+            problem = adaptive.model_problem(model)
+        except DmdcDataError as exc:
+            problem = str(exc)
+        if problem is not None:
+            return replace(state, adaptive_refused=state.adaptive_refused + 1,
+                           adaptive_note=f"update at tick {tick} not published: {problem}"), None  # fmt: skip
+        recent = np.array(rows[-adaptive.effective_memory(self.forgetting) :])
+        errors = mode_errors_pct(model.continuous_eigenvalues())
+        report = {
+            "source": "adaptive",
+            "tick": tick,
+            "A_d": model.A.tolist(),
+            "B_d": model.B.tolist(),
+            "dt_s": self.dt_s,
+            "eigenvalues_continuous": [as_pair(z) for z in sorted(model.continuous_eigenvalues(), key=lambda z: (z.real, z.imag))],
+            "mode_error_pct": errors,
+            "residual_covariance": residual_covariance(model, recent).tolist(),
+            "effective_pairs": recursive.weight,
+        }
+        state = replace(state, adaptive_history=state.adaptive_history + ((tick, errors),))
+        return state, ModelUpdate(tick // self.period_ticks, tick + self.period_ticks, model, report)
 
     # ------------------------------------------------------------ reporting
 
@@ -147,14 +246,24 @@ class DmdcTask:
                 "options": self.options,
                 "snapshots": state.training_count,
             }
-        return self._report(state, validation=True)
+        report = self._report(state, validation=True)
+        if self.adaptive:
+            report["adaptive"] = {
+                "forgetting": self.forgetting,
+                "update_every_s": self.update_every_s,
+                "published": len(state.adaptive_history),
+                "refused": state.adaptive_refused,
+                "note": state.adaptive_note,
+                "history": [{"tick": t, "mode_error_pct": e} for t, e in state.adaptive_history],
+            }
+        return report
 
     def _report(self, state: DmdcState, validation: bool) -> dict:
         ident = state.identification
         snapshots = np.array(state.snapshots)
         training = snapshots[: state.training_count]
         # Validation starts from the state at the discovery tick, the first snapshot after training.
-        later = snapshots[state.training_count :] if validation else None
+        later = snapshots[state.training_count : self.validation_rows] if validation else None
         report = identification_report(
             ident,
             self.true_model,

@@ -14,7 +14,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dmdc_node.estimator import EstimatorUnavailable, SteadyStateKalman
 from mpc_node.controller import ModelController
+from plant_node.noise import NoiseSpec
 from rt_target.signals import ModelUpdate, MpcCommand, MpcSample
 
 
@@ -33,6 +35,12 @@ class MpcState:
     steps_without_model: int = 0  # control steps that returned None for lack of a model
     rejected_models: int = 0
     note: str = "inactive: before the control phase"
+    # With [mpc] state_estimator = "kalman" (dmdc_node/estimator.py): the filter of the
+    # model in use, its estimate of the last step and the command held since.
+    kalman: SteadyStateKalman | None = None
+    estimate: np.ndarray | None = None
+    estimate_command: tuple[float, float] | None = None
+    estimator_note: str | None = None
 
     @property
     def model(self):
@@ -46,6 +54,8 @@ class MpcTask:
         self.period_ticks = scenario.mpc_period_ticks
         self.period_s = self.period_ticks * scenario.plant_dt_s
         self.control_start_tick = scenario.control_start_tick
+        self.state_estimator = scenario.mpc.state_estimator
+        self.sensor_sigmas = NoiseSpec(scenario.noise.case, scenario.noise.seed, scenario.noise.sigma).sigmas
 
     def initial_state(self) -> MpcState:
         return MpcState()
@@ -61,16 +71,41 @@ class MpcTask:
     def take_model(self, state: MpcState, update: ModelUpdate) -> MpcState:
         try:
             controller = self.build_controller(update.model)
-        except ModelRejected as exc:
+        except (ModelRejected, np.linalg.LinAlgError) as exc:
+            # LinAlgError: a model so unstable over the horizon that H is not numerically
+            # positive definite (a wild noisy identification); flying it would be worse.
             return replace(state, rejected_models=state.rejected_models + 1,
                            note=f"model of DMDc step {update.step} rejected: {exc}")  # fmt: skip
-        return replace(state, controller=controller, model_step=update.step)
+        state = replace(state, controller=controller, model_step=update.step)
+        if self.state_estimator == "kalman":
+            try:
+                kalman = SteadyStateKalman.design(
+                    update.model, (update.report or {}).get("residual_covariance"), self.sensor_sigmas, self.period_s
+                )
+                state = replace(state, kalman=kalman, estimator_note=None)
+            except EstimatorUnavailable as exc:  # run on the measurements, and say why
+                state = replace(state, kalman=None, estimator_note=f"model of DMDc step {update.step}: {exc}")
+        return state
+
+    @staticmethod
+    def _estimate(state: MpcState, sample: MpcSample) -> tuple[MpcState, tuple]:
+        """The states the MPC uses: the Kalman estimate if a filter is in use, else the
+        measurement. A non-finite measurement is passed on (the controller falls back)
+        and leaves the estimate as it was."""
+        if state.kalman is None or not np.all(np.isfinite(sample.y)):
+            return state, sample.y
+        if state.estimate is None:
+            estimate = np.asarray(sample.y, dtype=float)
+        else:
+            estimate = state.kalman.update(state.estimate, state.estimate_command, sample.y)
+        return replace(state, estimate=estimate, estimate_command=sample.applied_command), tuple(estimate)
 
     def step(
         self, state: MpcState, sample: MpcSample, model_update: ModelUpdate | None = None
     ) -> tuple[MpcState, MpcCommand | None]:
         if model_update is not None:
             state = self.take_model(state, model_update)
+        state, x = self._estimate(state, sample)
         effective_tick = sample.tick + self.period_ticks
         if effective_tick < self.control_start_tick:
             return state, None
@@ -79,7 +114,7 @@ class MpcTask:
             return replace(state, steps_without_model=state.steps_without_model + 1, note=note), None
         controller = state.controller
         memory = controller.start(sample.applied_command) if state.memory is None else state.memory
-        memory, outcome = controller.step(memory, sample.y, controller.reference(sample.p_com, sample.beta_com))
+        memory, outcome = controller.step(memory, x, controller.reference(sample.p_com, sample.beta_com))
         state = replace(
             state,
             memory=memory,
@@ -108,6 +143,8 @@ class MpcTask:
             "limiter_acts": state.limiter_acts,
             "steps_without_model": state.steps_without_model,
             "rejected_models": state.rejected_models,
+            "state_estimator": "kalman" if state.kalman is not None else "none",
+            "estimator_note": state.estimator_note,
             "integral_gains": gains,
             "note": state.note,
         }

@@ -27,6 +27,8 @@ class PlantTaskState:
     claw: ClawState
     command: tuple[float, float]
     """The surface command (rad) applied at the previous tick; held when no new one arrives."""
+    offset_history: tuple = ()
+    """The last commands, newest last, while an `ActuatorInputOffset` delays them (else empty)."""
 
 
 class PlantTick(NamedTuple):
@@ -43,6 +45,42 @@ class PlantTick(NamedTuple):
     mpc_command_applied: bool  # True when u_k is a command from the MPC that took effect at k
 
 
+@dataclass(frozen=True)
+class ActuatorInputOffset:
+    """A gain and a transport delay between the surface command and each actuator's input
+    (thesis Figure 5.14): what the robustness margins of Table 5.6 insert, one at a time.
+
+    From plant tick `from_tick` on, actuator i receives gain[i] * u_i[k - delay_ticks[i]]
+    instead of u_i[k] (its own position and rate limits still apply after it). Before
+    `from_tick` the command passes unchanged. The delay line keeps the commands of earlier
+    ticks, so the first delayed ticks replay what was commanded before `from_tick`; while
+    the line is shorter than the delay (a run resumed from a checkpoint) the oldest command
+    it holds stands in. The controllers never see the offset: the recorded command u_k stays
+    theirs, the measured deflections show its effect.
+    """
+
+    gain: tuple[float, float] = (1.0, 1.0)
+    delay_ticks: tuple[int, int] = (0, 0)
+    from_tick: int = 0
+
+    def __post_init__(self):
+        if len(self.gain) != 2 or not all(isinstance(g, (int, float)) and 0 <= g < float("inf") for g in self.gain):
+            raise ValueError(f"gain = {self.gain!r}: need two finite factors >= 0 (da, dr)")
+        if len(self.delay_ticks) != 2 or not all(isinstance(d, int) and d >= 0 for d in self.delay_ticks):
+            raise ValueError(f"delay_ticks = {self.delay_ticks!r}: need two whole numbers of plant ticks >= 0 (da, dr)")
+
+    def apply(self, history: tuple, tick: int, command: tuple[float, float]) -> tuple[tuple, tuple[float, float]]:
+        """(next delay line, the actuators' input at `tick`) for the command of `tick`."""
+        history = (history + (command,))[-(max(self.delay_ticks) + 1) :]
+        if tick < self.from_tick:
+            return history, command
+        inputs = []
+        for i, (gain, delay) in enumerate(zip(self.gain, self.delay_ticks)):
+            delayed = history[-1 - delay] if delay < len(history) else history[0]
+            inputs.append(gain * delayed[i])
+        return history, (inputs[0], inputs[1])
+
+
 def plant_params_for(scenario) -> PlantParams:
     return PlantParams(
         noise=NoiseSpec(scenario.noise.case, scenario.noise.seed, scenario.noise.sigma),
@@ -51,8 +89,10 @@ def plant_params_for(scenario) -> PlantParams:
 
 
 class PlantTask:
-    def __init__(self, scenario, controller: str | None = None):
+    def __init__(self, scenario, controller: str | None = None, actuator_offset: ActuatorInputOffset | None = None):
+        """`actuator_offset`: a gain/delay at the actuator inputs (margins); None for none."""
         self.scenario = scenario
+        self.actuator_offset = actuator_offset
         self.controller = controller or scenario.controller
         if self.controller not in ("mpc", "classic"):
             raise ValueError(f"controller = {self.controller!r}: must be 'mpc' or 'classic'")
@@ -93,5 +133,8 @@ class PlantTask:
             else:
                 command = state.command
         record = PlantTick(k, t_s, phase, state.plant, y, command, p_com, beta_com, applied_mpc)
-        next_state = PlantTaskState(k + 1, self.plant.step(state.plant, command), claw_state, command)
+        history, actuator_input = state.offset_history, command
+        if self.actuator_offset is not None:
+            history, actuator_input = self.actuator_offset.apply(history, k, command)
+        next_state = PlantTaskState(k + 1, self.plant.step(state.plant, actuator_input), claw_state, command, history)
         return next_state, record

@@ -219,9 +219,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cyclictest for S seconds on the plant's CPU before and after (default 30; 0: none)")
     p.set_defaults(func=cmd_soak)
 
+    from rt_target.bench.cli import add_parser as add_bench_command
     from rt_target.recording.cli import add_parsers as add_recording_commands
+    from rt_target.study.cli import add_parser as add_study_command
 
     add_recording_commands(sub)
+    add_study_command(sub)
+    add_bench_command(sub)
     return parser
 
 

@@ -74,6 +74,7 @@ class MpcConfig:
     rate_limits_dps: tuple[float, ...]
     integral_gain_p: float
     integral_gain_beta: float
+    state_estimator: str = "none"  # or "kalman": the MPC filters its measurements with the model
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,6 @@ class DmdcConfig:
     sensor_alignment: str = "sensor_matched"
     nuisance_terms: tuple[str, ...] = NUISANCE_TERMS
     regression: str = "least_squares"  # or "instrumental_variables" (noise-robust)
-    state_estimator: str = "none"  # or "kalman": the MPC filters its measurements with the model
     adaptive: bool = False  # keep updating the model online (dmdc_node/adaptive.py)
     forgetting: float = 0.996  # per 0.1 s snapshot; memory 1 / (1 - forgetting) snapshots
     update_every_s: float = 1.0  # how often an adaptive model is published
@@ -399,6 +399,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         mp.vector("rate_limits_dps", 2, positive=True),
         mp.number("integral_gain_p", min_value=0.0),
         mp.number("integral_gain_beta", min_value=0.0),
+        mp.choice("state_estimator", STATE_ESTIMATORS),
     )
     mp.done()
     if mpc.prediction_horizon < mpc.control_horizon:
@@ -436,7 +437,6 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         dm.choice("sensor_alignment", SENSOR_ALIGNMENTS),
         tuple(terms),
         dm.choice("regression", REGRESSIONS),
-        dm.choice("state_estimator", STATE_ESTIMATORS),
         adaptive,
         float(forgetting),
         float(update_every_s),

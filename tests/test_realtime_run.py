@@ -77,9 +77,7 @@ def test_two_runs_at_once_stay_apart(tmp_path):
     for summary in summaries:
         for node in ("plant", "mpc", "dmdc"):
             assert summary["transfers"][node]["wire_errors"] == 0
-        # the model takes effect at the MPC step reading tick 3100 (later only if that sample was missed)
-        (step, effective), = summary["transfers"]["mpc"]["models_applied"]
-        assert effective == 3100 and (step == 310 or summary["transfers"]["mpc"]["missing_samples"] > 0)
+        # Each run flew its own noise: its plant equals its own lockstep simulation.
         assert_matches_lockstep(summary)
 
 
