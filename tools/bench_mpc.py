@@ -3,12 +3,10 @@
     .venv/bin/python tools/bench_mpc.py [--steps 4000] [--cpu 0] [--json]
     .venv/bin/python tools/bench_mpc.py --schemes     # closed-loop comparison of 100 Hz schemes
 
-The task flies the true linear aircraft (10 ms, no actuators or sensors) through +-30 deg/s
-roll-rate steps, so the QP meets its rate bounds as in the control phase. Per step it
-times, in the same iteration and on the same data: the whole `MpcTask.step` (integral,
-bounds, Clarabel solve, limiter, command), the Clarabel solve alone, and the
-unconstrained closed form -H^-1 f (gradient and Cholesky solve). Figures are wall-clock
-per call on this machine; a noisy VM inflates p99 (see NOTES.md).
+The timing is one repeat of the Table 5.7 cell of `rt-target bench`'s MPC grid
+(rt_target/bench/mpc.py, which says what is timed); `rt-target bench` runs the whole grid
+of horizons with repeats. Figures are wall-clock per call on this machine; a noisy VM
+inflates p99 (see NOTES.md).
 
 --schemes flies the default scenario (clean, true model, lockstep) once per way of fitting
 the 0.1 s model to the 100 Hz task, the evidence behind docs/mpc.md's choice.
@@ -18,10 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,75 +28,32 @@ from mpc_node.controller import ControlMemory, ModelController, StepOutcome  # n
 from mpc_node.fixed_model import simulate_with_fixed_model  # noqa: E402
 from mpc_node.limiter import limit_command  # noqa: E402
 from mpc_node.task import MpcTask  # noqa: E402
+from rt_target.bench import mpc as bench_mpc  # noqa: E402
 from rt_target.metrics import control_metrics  # noqa: E402
-from plant_node.linearize import trim_linearization, true_discrete_model  # noqa: E402
 from rt_target.scenario import load_scenario  # noqa: E402
-from rt_target.signals import ModelUpdate, MpcSample  # noqa: E402
 
 WARMUP_STEPS = 200
 
 
-def roll_command_rad_s(step: int) -> float:
-    """+30, 0, -30, 0 deg/s, 1.5 s each (150 steps of 10 ms)."""
-    return math.radians((30.0, 0.0, -30.0, 0.0)[(step // 150) % 4])
-
-
 def bench(n_steps: int) -> dict:
+    """The Table 5.7 cell of `rt-target bench`'s MPC grid (rt_target/bench/mpc.py), one repeat."""
     scenario = load_scenario()
-    task = MpcTask(scenario)
-    period = scenario.mpc_period_ticks
-    tick = scenario.control_start_tick - period
-    state, _ = task.step(
-        task.initial_state(), MpcSample(25_100, 1, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0),
-        ModelUpdate(250, 25_100, true_discrete_model(scenario.mpc.ts_s), {}),
-    )  # fmt: skip
-    controller = state.controller
-    aircraft = trim_linearization().discretize(task.period_s)
-    x, applied = np.zeros(4), (0.0, 0.0)
-    step_ns, solve_ns, closed_ns, at_bound = [], [], [], 0
-    clock = time.perf_counter_ns
-    for j in range(WARMUP_STEPS + n_steps):
-        p_com = roll_command_rad_s(j)
-        sample = MpcSample(tick, 2, tuple(x), applied, p_com, 0.0)
-        # The same problem three ways, timed back to back.
-        memory = state.memory or controller.start(applied)
-        reference = controller.reference(p_com, 0.0)
-        u_int = controller.integral.step(memory.u_int, reference, x)
-        b = controller.bounds(memory, u_int)
-        f = controller.qp.gradient(x, memory.u_mpc, reference)
-        t0 = clock()
-        controller.qp.solve(f, b)
-        t1 = clock()
-        controller.qp.unconstrained(controller.qp.gradient(x, memory.u_mpc, reference))
-        t2 = clock()
-        state, command = task.step(state, sample)
-        t3 = clock()
-        if j >= WARMUP_STEPS:
-            solve_ns.append(t1 - t0)
-            closed_ns.append(t2 - t1)
-            step_ns.append(t3 - t2)
-            at_bound += bool(np.any(np.abs(np.subtract(command.command, applied)) >= controller.step_max * (1 - 1e-6)))
-        x = aircraft.A @ x + aircraft.B @ np.array(applied)
-        applied = command.command
-        tick += period
-
-    def stats(values_ns):
-        us = np.array(values_ns) / 1e3
-        return {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)), "max_us": float(us.max())}
-
-    result = {
-        "problem": f"P={scenario.mpc.prediction_horizon} M={scenario.mpc.control_horizon}, "
-        f"{controller.qp.n_moves} variables, {controller.qp.A.shape[0]} inequalities (Table 5.7)",
+    P, M = scenario.mpc.prediction_horizon, scenario.mpc.control_horizon
+    r = bench_mpc.fly(P, M, n_steps, WARMUP_STEPS, scenario)
+    return {
+        "problem": f"P={P} M={M}, {r['variables']} variables, {r['inequalities']} inequalities (Table 5.7)",
         "steps": n_steps,
-        "steps_at_rate_bound": at_bound,
-        "mpc_step": stats(step_ns),
-        "qp_solve": stats(solve_ns),
-        "unconstrained_closed_form": stats(closed_ns),
+        "steps_at_rate_bound": r["steps_at_rate_bound"],
+        "mpc_step": _renamed(r["step_us"]),
+        "qp_solve": _renamed(r["solve_us"]),
+        "unconstrained_closed_form": _renamed(r["closed_form_us"]),
+        "ratio_step_to_closed_form_median": r["ratio_step_to_closed_form"],
+        "ratio_solve_to_closed_form_median": r["ratio_solve_to_closed_form"],
     }
-    closed_us = result["unconstrained_closed_form"]["median_us"]
-    result["ratio_step_to_closed_form_median"] = result["mpc_step"]["median_us"] / closed_us
-    result["ratio_solve_to_closed_form_median"] = result["qp_solve"]["median_us"] / closed_us
-    return result
+
+
+def _renamed(stats: dict) -> dict:
+    return {f"{k}_us": v for k, v in stats.items()}
 
 
 # ------------------------------------------------------------ 100 Hz schemes compared
