@@ -67,6 +67,8 @@ def timing_stats(release_ns, wake_ns, start_ns, end_ns, ran, period_ns) -> dict:
     wait_us = (start_ns[ran] - wake_ns[ran]) / 1e3
     late = end_ns[ran] > release_ns[ran] + period_ns
     skipped = int(np.count_nonzero(~ran))
+    missed_steps = np.flatnonzero(~ran | (end_ns > release_ns + period_ns))
+    late_wakes = np.flatnonzero(ran & (wake_ns - release_ns > period_ns))
 
     def pct(values):
         if values.size == 0:
@@ -84,7 +86,18 @@ def timing_stats(release_ns, wake_ns, start_ns, end_ns, ran, period_ns) -> dict:
         "input_wait_us": pct(wait_us),
         "tet_over_period_max": float(tet_us.max() * 1e3 / period_ns) if tet_us.size else None,
         "miss_steps": [int(i) for i in np.flatnonzero(ran)[late][:1000]],
+        # Comparable with cyclictest: wake-ups later than a period, and episodes (misses
+        # or late wake-ups in consecutive steps count once: one stall, several periods).
+        "miss_episodes": episodes(missed_steps),
+        "late_wakeups": int(late_wakes.size),
+        "late_wakeup_episodes": episodes(late_wakes),
     }
+
+
+def episodes(steps: np.ndarray) -> int:
+    """Runs of consecutive step indices in a sorted array."""
+    steps = np.asarray(steps)
+    return int(steps.size and 1 + np.count_nonzero(np.diff(steps) > 1))
 
 
 class FixedRateLoop:

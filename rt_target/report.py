@@ -187,8 +187,9 @@ def run_table(summary: dict) -> str:
         + (" (interrupted)" if summary.get("interrupted") else ""),
         "",
         f"  {'task':<7}{'core':>5}{'rate':>7}{'steps':>8}{'TET p50':>9}{'p99':>7}{'max':>7}"
-        f"{'latency p50':>13}{'p99':>7}{'max':>7}{'misses':>8}",
-        f"  {'':<7}{'':>5}{'Hz':>7}{'':>8}{'us':>9}{'us':>7}{'us':>7}{'us':>13}{'us':>7}{'us':>7}",
+        f"{'latency p50':>13}{'p99':>7}{'max':>7}{'misses':>14}{'late wake-ups':>15}",
+        f"  {'':<7}{'':>5}{'Hz':>7}{'':>8}{'us':>9}{'us':>7}{'us':>7}{'us':>13}{'us':>7}{'us':>7}"
+        f"{'(episodes)':>14}{'(episodes)':>15}",
     ]
     for name, t in summary["tasks"].items():
         core = summary["cores"].get(name)
@@ -196,15 +197,16 @@ def run_table(summary: dict) -> str:
             f"  {name:<7}{'-' if core is None else core:>5}{t['rate_hz']:>7.0f}{t['steps']:>8}"
             f"{_us(t['tet_us'], 'p50'):>9}{_us(t['tet_us'], 'p99'):>7}{_us(t['tet_us'], 'max'):>7}"
             f"{_us(t['latency_us'], 'p50'):>13}{_us(t['latency_us'], 'p99'):>7}{_us(t['latency_us'], 'max'):>7}"
-            f"{t['misses']:>8}"
+            f"{str(t['misses']) + ' (' + str(t['miss_episodes']) + ')':>14}"
+            f"{str(t['late_wakeups']) + ' (' + str(t['late_wakeup_episodes']) + ')':>15}"
         )
     for when, ct in (summary.get("cyclictest") or {}).items():
         if isinstance(ct, dict) and ct.get("available"):
             lat = ct["latency_us"]
             lines.append(
                 f"  {'cyclic':<7}{summary['cyclictest']['cpu']:>5}{1e6 / ct['interval_us']:>7.0f}{ct['samples']:>8}"
-                f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7}{ct['later_than_period']:>8}"
-                f"   cyclictest {when} the run (misses: wake-ups later than one period)"
+                f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7.0f}{'':>14}"
+                f"{str(ct['later_than_period']) + ' (' + str(ct.get('late_episodes', '?')) + ')':>15}   cyclictest {when} the run"
             )
     transfers = summary.get("transfers", {})
     plant = transfers.get("plant", {})
@@ -228,5 +230,7 @@ def run_table(summary: dict) -> str:
         match = summary["lockstep_match"]
         verdict = "bit for bit" if summary.get("bit_identical") else f"first difference at tick {summary.get('first_differing_tick')}"
         lines.append(f"  lockstep match: max |difference| {match:.3g} over {summary['compared_ticks']} plant ticks ({verdict})")
-    lines += ["", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]
+    lines += ["", "  misses: steps not finished by their next release; late wake-ups: steps woken more than a",
+              "  period after their release, as cyclictest counts them; episodes: runs of consecutive steps",
+              "", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]
     return "\n".join(lines)

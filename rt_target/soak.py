@@ -83,21 +83,13 @@ def miss_times(run_dir: Path, task: str) -> list[float]:
     return (steps * (period / 1e9)).tolist()
 
 
-def episodes(times_s: list[float], gap_s: float) -> int:
-    """Misses closer together than `gap_s` count as one episode (one stall, several periods)."""
-    if not times_s:
-        return 0
-    t = np.asarray(times_s)
-    return int(1 + np.count_nonzero(np.diff(t) > gap_s))
-
-
 def soak_report(summary: dict, run_dir: Path, load_command: str | None, cyclictest: dict | None) -> dict:
     tasks = {}
     for task, t in summary["tasks"].items():
         times = miss_times(run_dir, task)
-        period_s = 1.0 / t["rate_hz"]
         tasks[task] = {
-            "steps": t["steps"], "misses": t["misses"], "miss_episodes": episodes(times, 2.5 * period_s),
+            "steps": t["steps"], "misses": t["misses"], "miss_episodes": t["miss_episodes"],
+            "late_wakeups": t["late_wakeups"], "late_wakeup_episodes": t["late_wakeup_episodes"],
             "tet_us_max": t["tet_us"]["max"], "tet_us_p99": t["tet_us"]["p99"],
             "latency_us_max": t["latency_us"]["max"], "latency_us_p99": t["latency_us"]["p99"],
             "miss_times_s": times,
@@ -118,23 +110,24 @@ def soak_markdown(report: dict) -> str:
         f"- Load: {'`' + report['load'] + '`' if report['load'] else 'none (an otherwise idle machine)'}.",
         f"- Run directory: `{report['run_dir']}` (run.mcap, summary.json, soak.json).",
         "",
-        "| task | steps | misses (steps) | miss episodes | TET p99 / max [us] | latency p99 / max [us] |",
-        "|---|---|---|---|---|---|",
+        "| task | steps | misses (steps) | miss episodes | wake-ups later than a period (episodes) | TET p99 / max [us] | latency p99 / max [us] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for task, t in report["tasks"].items():
         lines.append(
-            f"| {task} | {t['steps']} | {t['misses']} | {t['miss_episodes']} | {t['tet_us_p99']:.0f} / {t['tet_us_max']:.0f} "
-            f"| {t['latency_us_p99']:.0f} / {t['latency_us_max']:.0f} |"
+            f"| {task} | {t['steps']} | {t['misses']} | {t['miss_episodes']} | {t['late_wakeups']} ({t['late_wakeup_episodes']}) "
+            f"| {t['tet_us_p99']:.0f} / {t['tet_us_max']:.0f} | {t['latency_us_p99']:.0f} / {t['latency_us_max']:.0f} |"
         )
     ct = report.get("cyclictest") or {}
     if ct:
         lines += ["", "cyclictest at 1 kHz on the plant's CPU, for comparison (the floor this machine gives a C program):", "",
-                  "| when | samples | latency p50 / p99 / max [us] | wake-ups later than 1 ms |", "|---|---|---|---|"]  # fmt: skip
+                  "| when | samples | latency p50 / p99 / max [us] | wake-ups later than 1 ms (episodes) |", "|---|---|---|---|"]  # fmt: skip
         for when in ("before", "after"):
             c = ct.get(when) or {}
             if c.get("available"):
                 lat = c["latency_us"]
-                lines.append(f"| {when} | {c['samples']} | {lat['p50']:.0f} / {lat['p99']:.0f} / {lat['max']} | {c['later_than_period']} |")
+                lines.append(f"| {when} | {c['samples']} | {lat['p50']:.0f} / {lat['p99']:.0f} / {lat['max']:.0f} "
+                             f"| {c['later_than_period']} ({c['late_episodes']}) |")  # fmt: skip
     plant = report["tasks"].get("plant")
     if plant and plant["miss_times_s"]:
         per_minute = np.bincount((np.asarray(plant["miss_times_s"]) // 60).astype(int))

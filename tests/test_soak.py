@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 from rt_target.scenario import load_scenario
-from rt_target.soak import episodes, parse_duration, soak_overlay
+from rt_target.loop import episodes
+from rt_target.soak import parse_duration, soak_overlay
 
 
 def test_durations_parse_with_units_and_bad_ones_are_named():
@@ -32,9 +33,9 @@ def test_the_soak_scenario_repeats_the_control_phase_until_the_end(tmp_path):
         soak_overlay(base, 30.0)
 
 
-def test_misses_close_together_are_one_episode():
-    assert episodes([], 0.0025) == 0
-    assert episodes([1.000, 1.001, 1.002, 5.0, 5.001, 9.0], 0.0025) == 3
+def test_misses_in_consecutive_steps_are_one_episode():
+    assert episodes([]) == 0
+    assert episodes([1000, 1001, 1002, 5000, 5001, 9000]) == 3
 
 
 def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
