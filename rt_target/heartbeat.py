@@ -13,11 +13,13 @@ import numpy as np
 
 from rt_target.transport import NODES
 
-FIELDS = ("steps", "phase", "alive")  # phase: 0 setting up, 1 ready, 2 looping, 3 finished
+FIELDS = ("steps", "phase", "alive")  # phase: 0 setting up, 1 ready, 2 looping, 3 writing, 4 finished
 
 
 class Heartbeat:
-    SETTING_UP, READY, LOOPING, FINISHED = 0, 1, 2, 3
+    # WRITING: the loop is over and the node saves its logs, which after a long soak
+    # takes seconds without a step; the launcher must not take that for a hang.
+    SETTING_UP, READY, LOOPING, WRITING, FINISHED = 0, 1, 2, 3, 4
 
     def __init__(self, path: str | Path, create: bool = False):
         path = Path(path)

@@ -35,6 +35,7 @@ from rt_target.scenario import Scenario, load_scenario
 from rt_target.transport import NODES, Endpoints
 
 READY_TIMEOUT_S = 60.0
+WRITING_TIMEOUT_S = 600.0  # saving the logs of a many-hour soak, with no step meanwhile
 START_MARGIN_NS = 300_000_000  # time for every node to read its start line before t0
 
 
@@ -301,7 +302,7 @@ class Launcher:
             time.sleep(0.02)
 
     def _supervise(self, t0_ns: int) -> None:
-        progress = {name: (0, time.monotonic()) for name in self.nodes}
+        progress = {name: ((0, Heartbeat.SETTING_UP), time.monotonic()) for name in self.nodes}
         total_s = self.config.end_tick / self.scenario.rates.plant_hz
         last_status = 0.0
         while True:
@@ -313,15 +314,18 @@ class Launcher:
                 index = NODES.index(node.name)
                 if code is None:
                     running += 1
-                    steps = self.heartbeat.steps(index)
-                    last_steps, since = progress[node.name]
-                    if steps != last_steps:
-                        progress[node.name] = (steps, now)
-                    elif time.monotonic_ns() > t0_ns and now - since > self.stall_s and not self._stop.is_set():
-                        node.process.kill()  # stopped or hung: it cannot act on SIGTERM
-                        node.process.wait()
-                        self._fail(node, f"stopped answering (no step for {now - since:.1f} s, at step {steps}) "
-                                         f"and was killed")  # fmt: skip
+                    steps, phase = self.heartbeat.steps(index), self.heartbeat.phase(index)
+                    last, since = progress[node.name]
+                    if (steps, phase) != last:
+                        progress[node.name] = ((steps, phase), now)
+                    elif time.monotonic_ns() > t0_ns and not self._stop.is_set():
+                        writing = phase == Heartbeat.WRITING
+                        if now - since > (WRITING_TIMEOUT_S if writing else self.stall_s):
+                            node.process.kill()  # stopped or hung: it cannot act on SIGTERM
+                            node.process.wait()
+                            doing = "writing its logs" if writing else f"at step {steps}"
+                            self._fail(node, f"stopped answering (no progress for {now - since:.1f} s, {doing}) "
+                                             f"and was killed")  # fmt: skip
                 elif code != 0 and not self._stop.is_set():
                     self._fail(node, f"died ({_describe_status(code)})")
                 elif code == 0 and node.done is None:

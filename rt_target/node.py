@@ -138,6 +138,7 @@ class NodeRuntime:
     def finish(self, arrays: dict[str, np.ndarray], summary: dict) -> None:
         summary = {**summary, "wire_errors": self.wire_errors, "stopped_early": self.stop_requested}
         path = Path(self.config.run_dir) / f"{self.name}.npz"
+        self.heartbeat.set_phase(self.index, Heartbeat.WRITING)
         np.savez(path, **arrays)
         self.heartbeat.set_phase(self.index, Heartbeat.FINISHED)
         self._emit({"done": self.name, "summary": summary, "file": str(path)})

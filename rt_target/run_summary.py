@@ -3,6 +3,7 @@ comparison with the lockstep simulation of the same scenario."""
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +14,20 @@ from rt_target.metrics import control_metrics
 from rt_target.trace import Trace
 
 
-def load_node_arrays(run_dir: Path, node: str) -> dict | None:
+class UnreadableLog(Exception):
+    """A node's log file is missing pieces (for instance the node was killed writing it)."""
+
+
+def load_node_arrays(run_dir: Path, node: str, keys=None) -> dict | None:
+    """A node's logged arrays (only `keys`, when given: an npz member is read on demand)."""
     path = Path(run_dir) / f"{node}.npz"
     if not path.exists():
         return None
-    with np.load(path) as data:
-        return {k: data[k] for k in data.files}
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in (data.files if keys is None else keys)}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise UnreadableLog(f"{path.name} cannot be read ({exc})") from None
 
 
 def task_timing(arrays: dict) -> dict:
@@ -71,7 +80,11 @@ def build_summary(result, compare: bool = True) -> dict:
     for node in result.nodes:
         if node == "recorder":
             continue
-        arrays = load_node_arrays(run_dir, node)
+        try:
+            arrays = load_node_arrays(run_dir, node)
+        except UnreadableLog as exc:  # the rest of the summary, and run.mcap, still stand
+            summary.setdefault("unreadable_logs", {})[node] = f"{exc}; its steps are in run.mcap (rt-target tet)"
+            continue
         if arrays is None:
             continue
         summary["tasks"][node] = task_timing(arrays)
