@@ -70,9 +70,10 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
         raise UsageError(str(exc)) from None
 
 
-def _execute(launcher, status, cyclictest_s: float, compare: bool = True):
-    """Run a launcher with signal handling and an optional cyclictest baseline before
-    and after; returns (result, summary), summary.json written."""
+def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside: bool = False):
+    """Run a launcher with signal handling, an optional cyclictest baseline before and
+    after and an optional cyclictest beside the plant; returns (result, summary),
+    summary.json written."""
     from rt_target.run_summary import build_summary
 
     for warning in launcher.warnings:
@@ -84,6 +85,13 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True):
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
+    witness = None
+    if beside and plant_cpu is not None:
+        from rt_target.cyclictest import CyclictestBeside
+
+        plant_priority = launcher.config.nodes["plant"].fifo_priority
+        witness = CyclictestBeside(plant_cpu, priority=min(99, (plant_priority or 80) + 1))
+        witness.start()
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
@@ -93,11 +101,13 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True):
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     status.clear()
+    if witness is not None:
+        baseline["during"] = _beside_report(witness.stop(), Path(result.config.run_dir))
     if result.failure:
         print(f"rt-target {launcher.command}: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
         print(f"rt-target {launcher.command}: {line}", file=sys.stderr)
-    if baseline:
+    if "before" in baseline:
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (after)", file=sys.stderr)
         baseline["after"] = run_cyclictest(plant_cpu, cyclictest_s)
     summary = build_summary(result, compare=compare)
@@ -105,6 +115,26 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True):
         summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
     (Path(result.config.run_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return result, summary
+
+
+def _beside_report(beside: dict, run_dir: Path) -> dict:
+    """What cyclictest beside the plant saw, and which plant misses it saw too."""
+    from rt_target.cyclictest import attribute_misses
+    from rt_target.run_summary import UnreadableLog, load_node_arrays
+
+    if not beside.get("available"):
+        return beside
+    (run_dir / "cyclictest_beside.json").write_text(json.dumps(beside) + "\n")  # every spike, for later study
+    try:
+        log = load_node_arrays(run_dir, "plant", [f"timing_{k}" for k in ("release_ns", "end_ns", "ran", "period_ns")])
+    except UnreadableLog:
+        log = None
+    if log is None:
+        return beside
+    attribution = attribute_misses(log["timing_release_ns"], log["timing_end_ns"], log["timing_ran"],
+                                   int(log["timing_period_ns"]), beside)  # fmt: skip
+    kept = {k: v for k, v in beside.items() if k not in ("spike_end_ns", "spike_latency_us")}
+    return {**kept, **attribution}
 
 
 def _exit_code(launcher, result) -> int:
@@ -119,7 +149,7 @@ def cmd_run(args) -> int:
     status = report.StatusLine(sys.stderr)
     launcher = _make_launcher(args, status=status)
     launcher.command = "run"
-    result, summary = _execute(launcher, status, args.cyclictest)
+    result, summary = _execute(launcher, status, args.cyclictest, beside=args.beside)
     print(json.dumps(summary, indent=2) if args.json else report.run_table(summary))
     return _exit_code(launcher, result)
 
@@ -151,7 +181,7 @@ def cmd_soak(args) -> int:
     launcher = _make_launcher(args, scenario=layers, duration_s=duration_s, status=status)
     launcher.command = "soak"
     try:
-        result, summary = _execute(launcher, status, args.cyclictest, compare=False)
+        result, summary = _execute(launcher, status, args.cyclictest, compare=False, beside=args.beside)
     finally:
         if load is not None:
             load.terminate()
@@ -199,6 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
     p.add_argument("--cyclictest", type=float, metavar="S", default=0,
                    help="also run cyclictest for S seconds on the plant's CPU before and after, for comparison")
+    p.add_argument("--beside", action="store_true",
+                   help="also run cyclictest beside the plant on its CPU, one priority above it, for the "
+                        "whole run, and tell which plant misses it suffered too (the machine's) and which not (ours)")
     p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
     p.add_argument("--live", nargs="?", const="auto", choices=("auto", "spawn", "serve"),
                    help="stream to Rerun while running: spawn a viewer, or serve one on loopback "
@@ -217,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
     p.add_argument("--cyclictest", type=float, metavar="S", default=30.0,
                    help="cyclictest for S seconds on the plant's CPU before and after (default 30; 0: none)")
+    p.add_argument("--beside", action="store_true",
+                   help="also run cyclictest beside the plant on its CPU, one priority above it, for the "
+                        "whole run, and tell which plant misses it suffered too (the machine's) and which not (ours)")
     p.set_defaults(func=cmd_soak)
 
     from rt_target.bench.cli import add_parser as add_bench_command

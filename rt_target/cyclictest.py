@@ -9,6 +9,7 @@ wake-ups in a row count once: one stall of the machine, several periods long).
 from __future__ import annotations
 
 import shutil
+import signal
 import subprocess
 
 import numpy as np
@@ -54,3 +55,111 @@ def summarize(latency_us: np.ndarray, interval_us: int) -> dict:
         "later_than_period": int(late.size),
         "late_episodes": episodes(late),
     }
+
+
+class CyclictestBeside:
+    """cyclictest on the plant's CPU for the whole run, one priority step above the plant.
+
+    Higher priority so that it sees only what the machine does to that CPU (a vCPU stall,
+    an interrupt storm) and never the plant itself: a long plant step cannot delay it. Each
+    wake-up later than `spike_us` is kept with its CLOCK_MONOTONIC time (`--spike`), so
+    every plant miss can be set beside what cyclictest suffered at the same moment. It
+    costs the plant a few microseconds of preemption per millisecond.
+    """
+
+    def __init__(self, cpu: int, priority: int, interval_us: int = 1000, spike_us: int = 250):
+        self.cpu, self.priority, self.interval_us, self.spike_us = cpu, priority, interval_us, spike_us
+        self.process: subprocess.Popen | None = None
+        self.reason: str | None = None
+        self.command: str | None = None
+
+    def start(self) -> None:
+        exe = shutil.which("cyclictest")
+        if exe is None:
+            self.reason = "cyclictest not found (apt-get install rt-tests)"
+            return
+        cmd = [exe, "-m", "-q", "-p", str(self.priority), "-i", str(self.interval_us), "-a", str(self.cpu),
+               "-t", "1", f"--spike={self.spike_us}", "--spike-nodes=1000000"]  # fmt: skip
+        self.command = " ".join(cmd)
+        self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def stop(self) -> dict:
+        """Stop it (SIGINT: cyclictest then prints its spikes) and return what it saw."""
+        if self.process is None:
+            return {"available": False, "reason": self.reason or "not started"}
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        try:
+            out, err = self.process.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            out, err = self.process.communicate()
+        samples, max_us = parse_quiet_summary(out)
+        if samples is None:
+            reason = (err.strip().splitlines() or [f"exit status {self.process.returncode}"])[-1]
+            return {"available": False, "reason": reason, "command": self.command}
+        spikes = parse_spikes(out)
+        return {
+            "available": True, "command": self.command, "priority": self.priority, "interval_us": self.interval_us,
+            "spike_us": self.spike_us, "samples": samples, "max_us": max_us,
+            "spike_end_ns": spikes[:, 0].tolist(), "spike_latency_us": spikes[:, 1].tolist(),
+        }  # fmt: skip
+
+
+def parse_spikes(text: str) -> np.ndarray:
+    """(CLOCK_MONOTONIC wake-up time in ns, latency in us) of each `T: 0 Spike: L: TS: t_us` line."""
+    rows = []
+    for line in text.splitlines():
+        if "Spike:" in line and "TS:" in line:
+            latency = line.split("Spike:")[1].split(":")[0]
+            rows.append((int(line.split("TS:")[1]) * 1000, int(latency)))
+    return np.asarray(rows, dtype=np.int64).reshape(-1, 2)
+
+
+def parse_quiet_summary(text: str) -> tuple[int | None, float | None]:
+    """Cycles and max latency from the `T: 0 (pid) P:.. I:.. C: n Min: .. Max: m` line."""
+    for line in text.splitlines():
+        if " C:" in line and "Max:" in line:
+            cycles = int(line.split(" C:")[1].split()[0])
+            return cycles, float(line.split("Max:")[1].split()[0])
+    return None, None
+
+
+def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> dict:
+    """Set each plant miss episode beside cyclictest's stalls on the same CPU.
+
+    A miss episode (consecutive missed steps) spans from the first step's release to the
+    last one's end. A cyclictest wake-up late by L us at time t shows the CPU was taken
+    from t - L to t. An episode is the machine's when such a window overlaps it, with one
+    period of slack either side (cyclictest wakes only once a period); otherwise it is
+    ours to remove, and its time is listed.
+    """
+    release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
+    missed = np.flatnonzero(~ran | (end_ns > release_ns + period_ns))
+    runs = np.split(missed, np.flatnonzero(np.diff(missed) > 1) + 1) if missed.size else []
+    stall_end = np.asarray(beside["spike_end_ns"], dtype=np.int64)
+    stall_start = stall_end - np.asarray(beside["spike_latency_us"], dtype=np.int64) * 1000
+    order = np.argsort(stall_end)
+    stall_start, stall_end = stall_start[order], stall_end[order]
+    # Earliest start among the stalls ending at or after each one: an episode overlaps a
+    # stall iff some stall ending after the episode began started before it finished.
+    earliest_start_after = np.minimum.accumulate(stall_start[::-1])[::-1]
+    ours = []
+    for steps in runs:
+        first, last = steps[0], steps[-1]
+        begin = release_ns[first] - period_ns
+        finish = max(end_ns[last], release_ns[last] + period_ns) + period_ns
+        i = np.searchsorted(stall_end, begin)
+        if i == stall_end.size or earliest_start_after[i] > finish:
+            ours.append(round(float(first * period_ns / 1e9), 3))
+    during = (stall_end >= release_ns[0]) & (stall_end <= release_ns[-1] + period_ns) if release_ns.size else stall_end < 0
+    return {
+        "plant_miss_episodes": len(runs),
+        "shared_with_cyclictest": len(runs) - len(ours),
+        "plant_only": len(ours),
+        "plant_only_at_s": ours[:1000],
+        "cyclictest_spikes_during_loop": int(np.count_nonzero(during)),
+        "cyclictest_later_than_period_during_loop": int(
+            np.count_nonzero(during & (np.asarray(beside["spike_latency_us"])[order] > period_ns / 1000))
+        ),
+    }  # fmt: skip

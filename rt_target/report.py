@@ -146,18 +146,25 @@ def sim_table(data: dict) -> str:
 
 
 class StatusLine:
-    """A live one-line status on a terminal; silent otherwise."""
+    """A live one-line status on a terminal; elsewhere (a log file, CI) a plain line a minute,
+    so that a long soak shows it is alive."""
 
-    def __init__(self, stream=sys.stderr):
+    def __init__(self, stream=sys.stderr, log_every_s: float = 60.0):
         self.stream = stream
         self._tty = stream.isatty()
         self._shown = False
+        self.log_every_s = log_every_s
+        self._last_logged = time.monotonic()
 
     def __call__(self, text: str) -> None:
         if self._tty:
             self.stream.write("\r" + text.ljust(60))
             self.stream.flush()
             self._shown = True
+        elif time.monotonic() - self._last_logged >= self.log_every_s:
+            self._last_logged = time.monotonic()
+            self.stream.write(f"{time.strftime('%H:%M:%S')} {text.strip()}\n")
+            self.stream.flush()
 
     def clear(self) -> None:
         if self._shown:
@@ -178,6 +185,24 @@ def realtime_lines(realtime: dict) -> list[str]:
 def _us(stats: dict, key: str) -> str:
     v = stats.get(key)
     return "-" if v is None else f"{v:.0f}"
+
+
+def beside_lines(beside: dict | None) -> list[str]:
+    """What cyclictest beside the plant saw, and whose the plant's misses were."""
+    if not beside:
+        return []
+    if not beside.get("available"):
+        return [f"  cyclictest beside the plant: not run ({beside.get('reason')})"]
+    if "plant_miss_episodes" not in beside:
+        return [f"  cyclictest beside the plant: {beside['samples']} wake-ups, max {beside['max_us']:.0f} us"]
+    ours = beside["plant_only_at_s"]
+    return [
+        f"  cyclictest beside the plant (its CPU, priority {beside['priority']}): {beside['samples']} wake-ups, "
+        f"max {beside['max_us']:.0f} us, {beside['cyclictest_later_than_period_during_loop']} later than a period",
+        f"  plant miss episodes: {beside['plant_miss_episodes']}; cyclictest stalled at the same time (the machine's): "
+        f"{beside['shared_with_cyclictest']}; the plant's alone (ours): {beside['plant_only']}"
+        + (" at " + ", ".join(f"{t:.3f}" for t in ours[:10]) + (" ..." if len(ours) > 10 else "") + " s" if ours else ""),
+    ]
 
 
 def run_table(summary: dict) -> str:
@@ -201,6 +226,8 @@ def run_table(summary: dict) -> str:
             f"{str(t['late_wakeups']) + ' (' + str(t['late_wakeup_episodes']) + ')':>15}"
         )
     for when, ct in (summary.get("cyclictest") or {}).items():
+        if when == "during":
+            continue
         if isinstance(ct, dict) and ct.get("available"):
             lat = ct["latency_us"]
             lines.append(
@@ -208,6 +235,9 @@ def run_table(summary: dict) -> str:
                 f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7.0f}{'':>14}"
                 f"{str(ct['later_than_period']) + ' (' + str(ct.get('late_episodes', '?')) + ')':>15}   cyclictest {when} the run"
             )
+    for node, problem in (summary.get("unreadable_logs") or {}).items():
+        lines.append(f"  {node}: {problem}")
+    lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
     transfers = summary.get("transfers", {})
     plant = transfers.get("plant", {})
     if summary["controller"] == "mpc" and plant:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_target.report import beside_lines
 from rt_target.scenario import Scenario, load_scenario
 
 DURATION = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*(s|m|min|h)?\s*$")
@@ -119,7 +120,7 @@ def soak_markdown(report: dict) -> str:
             f"| {t['tet_us_p99']:.0f} / {t['tet_us_max']:.0f} | {t['latency_us_p99']:.0f} / {t['latency_us_max']:.0f} |"
         )
     ct = report.get("cyclictest") or {}
-    if ct:
+    if "before" in ct:
         lines += ["", "cyclictest at 1 kHz on the plant's CPU, for comparison (the floor this machine gives a C program):", "",
                   "| when | samples | latency p50 / p99 / max [us] | wake-ups later than 1 ms (episodes) |", "|---|---|---|---|"]  # fmt: skip
         for when in ("before", "after"):
@@ -128,6 +129,10 @@ def soak_markdown(report: dict) -> str:
                 lat = c["latency_us"]
                 lines.append(f"| {when} | {c['samples']} | {lat['p50']:.0f} / {lat['p99']:.0f} / {lat['max']:.0f} "
                              f"| {c['later_than_period']} ({c['late_episodes']}) |")  # fmt: skip
+    during = ct.get("during")
+    if during:
+        lines += ["", "cyclictest beside the plant, on its CPU, one priority above it, for the whole soak:", "",
+                  *(line.strip() for line in beside_lines(during))]  # fmt: skip
     plant = report["tasks"].get("plant")
     if plant and plant["miss_times_s"]:
         per_minute = np.bincount((np.asarray(plant["miss_times_s"]) // 60).astype(int))

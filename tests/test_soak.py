@@ -1,4 +1,6 @@
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -42,15 +44,26 @@ def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
     out = tmp_path / "soak"
     proc = subprocess.run(
         [sys.executable, "-m", "rt_target.cli", "soak", "--duration", "51s", "--out", str(out),
-         "--max-misses", "1000000", "--cyclictest", "0", "--no-record"],
+         "--max-misses", "1000000", "--cyclictest", "0", "--no-record", "--beside"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     report = json.loads((out / "soak.json").read_text())
     assert set(report["tasks"]) == {"plant", "mpc", "dmdc"}
-    assert report["tasks"]["plant"]["steps"] == 51_000
-    assert len(report["tasks"]["plant"]["miss_times_s"]) == report["tasks"]["plant"]["misses"]
+    plant = report["tasks"]["plant"]
+    assert plant["steps"] == 51_000
+    assert len(plant["miss_times_s"]) == plant["misses"]
     assert "# Soak report" in (out / "soak.md").read_text()
+    beside = report["cyclictest"]["during"]
+    if shutil.which("cyclictest") is None:
+        assert "not found" in beside["reason"]
+    else:
+        assert beside["available"] or os.geteuid() != 0, beside  # without root it may lack SCHED_FIFO
+    if beside.get("available"):
+        assert beside["plant_miss_episodes"] == plant["miss_episodes"]
+        assert beside["shared_with_cyclictest"] + beside["plant_only"] == plant["miss_episodes"]
+        assert beside["samples"] > 40_000  # it ran beside the plant for the whole loop
+        assert "cyclictest beside the plant" in (out / "soak.md").read_text()
     gate = subprocess.run([sys.executable, "-m", "rt_target.cli", "soak", "--duration", "52s", "--max-misses", "-1"],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert gate.returncode == 2 and "--max-misses -1" in gate.stderr

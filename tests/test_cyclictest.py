@@ -1,0 +1,54 @@
+"""cyclictest beside the plant: its output read right, and each plant miss told the
+machine's (cyclictest stalled then too) or ours (it did not)."""
+
+import numpy as np
+
+from rt_target.cyclictest import attribute_misses, parse_quiet_summary, parse_spikes
+
+PERIOD_NS = 1_000_000
+
+QUIET_OUTPUT = """# /dev/cpu_dma_latency set to 0us
+T: 0 ( 4242) P:81 I:1000 C:  30000 Min:      3 Act:    9 Avg:   21 Max:    7123
+
+T: 0 Spike:    7123: TS:   1000012345
+T: 0 Spike:     301: TS:   1000500000
+spikes = 2
+
+"""
+
+
+def plant_timing(n_steps, missed_steps, t0_ns=1_000_000_000_000):
+    release = t0_ns + np.arange(n_steps, dtype=np.int64) * PERIOD_NS
+    end = release + 30_000
+    end[missed_steps] = release[missed_steps] + PERIOD_NS + 200_000
+    return release, end, np.ones(n_steps, dtype=bool)
+
+
+def test_spikes_and_summary_are_read_from_cyclictest_output():
+    spikes = parse_spikes(QUIET_OUTPUT)
+    assert spikes.tolist() == [[1000012345000, 7123], [1000500000000, 301]]
+    assert parse_quiet_summary(QUIET_OUTPUT) == (30000, 7123.0)
+    assert parse_quiet_summary("cyclictest: no permission") == (None, None)
+
+
+def test_a_miss_during_a_cyclictest_stall_is_the_machines_and_one_without_is_ours():
+    t0 = 1_000_000_000_000
+    release, end, ran = plant_timing(10_000, [1000, 1001, 1002, 6000])
+    # cyclictest woke 5 ms late right after steps 1000..1002: the CPU was gone for them too.
+    stall_end = t0 + 1003 * PERIOD_NS + 500_000
+    beside = {"spike_end_ns": [stall_end, t0 + 3000 * PERIOD_NS], "spike_latency_us": [5000, 1200]}
+    found = attribute_misses(release, end, ran, PERIOD_NS, beside)
+    assert found["plant_miss_episodes"] == 2
+    assert found["shared_with_cyclictest"] == 1
+    assert found["plant_only"] == 1 and found["plant_only_at_s"] == [6.0]
+    assert found["cyclictest_spikes_during_loop"] == 2 and found["cyclictest_later_than_period_during_loop"] == 2
+
+
+def test_a_stall_far_from_a_miss_does_not_excuse_it():
+    t0 = 1_000_000_000_000
+    release, end, ran = plant_timing(10_000, [5000])
+    for gap_ms in (3, 50):
+        beside = {"spike_end_ns": [t0 + (5000 - gap_ms) * PERIOD_NS], "spike_latency_us": [800]}
+        assert attribute_misses(release, end, ran, PERIOD_NS, beside)["plant_only"] == 1
+    none = attribute_misses(release, end, ran, PERIOD_NS, {"spike_end_ns": [], "spike_latency_us": []})
+    assert none["plant_only"] == 1 and none["shared_with_cyclictest"] == 0
