@@ -39,6 +39,24 @@ WRITING_TIMEOUT_S = 600.0  # saving the logs of a many-hour soak, with no step m
 START_MARGIN_NS = 300_000_000  # time for every node to read its start line before t0
 
 
+class ProgressWatch:
+    """Tells a hung node from a busy one by its heartbeat: no new step for `stall_s` while
+    looping, or no end to saving its logs within WRITING_TIMEOUT_S."""
+
+    def __init__(self, stall_s: float):
+        self.stall_s = stall_s
+        self._last: dict[str, tuple[tuple[int, int], float]] = {}
+
+    def quiet_for(self, node: str, steps: int, phase: int, now: float) -> float | None:
+        """Seconds without progress, once that is longer than the phase allows; else None."""
+        seen, since = self._last.get(node, (None, now))
+        if (steps, phase) != seen:
+            self._last[node] = ((steps, phase), now)
+            return None
+        limit = WRITING_TIMEOUT_S if phase == Heartbeat.WRITING else self.stall_s
+        return now - since if now - since > limit else None
+
+
 class RunFailed(Exception):
     """A node failed; the message names it and its exit status."""
 
@@ -302,7 +320,7 @@ class Launcher:
             time.sleep(0.02)
 
     def _supervise(self, t0_ns: int) -> None:
-        progress = {name: ((0, Heartbeat.SETTING_UP), time.monotonic()) for name in self.nodes}
+        watch = ProgressWatch(self.stall_s)
         total_s = self.config.end_tick / self.scenario.rates.plant_hz
         last_status = 0.0
         while True:
@@ -315,17 +333,13 @@ class Launcher:
                 if code is None:
                     running += 1
                     steps, phase = self.heartbeat.steps(index), self.heartbeat.phase(index)
-                    last, since = progress[node.name]
-                    if (steps, phase) != last:
-                        progress[node.name] = ((steps, phase), now)
-                    elif time.monotonic_ns() > t0_ns and not self._stop.is_set():
-                        writing = phase == Heartbeat.WRITING
-                        if now - since > (WRITING_TIMEOUT_S if writing else self.stall_s):
-                            node.process.kill()  # stopped or hung: it cannot act on SIGTERM
-                            node.process.wait()
-                            doing = "writing its logs" if writing else f"at step {steps}"
-                            self._fail(node, f"stopped answering (no progress for {now - since:.1f} s, {doing}) "
-                                             f"and was killed")  # fmt: skip
+                    quiet_s = watch.quiet_for(node.name, steps, phase, now)
+                    if quiet_s is not None and time.monotonic_ns() > t0_ns and not self._stop.is_set():
+                        node.process.kill()  # stopped or hung: it cannot act on SIGTERM
+                        node.process.wait()
+                        doing = "writing its logs" if phase == Heartbeat.WRITING else f"at step {steps}"
+                        self._fail(node, f"stopped answering (no progress for {quiet_s:.1f} s, {doing}) "
+                                         f"and was killed")  # fmt: skip
                 elif code != 0 and not self._stop.is_set():
                     self._fail(node, f"died ({_describe_status(code)})")
                 elif code == 0 and node.done is None:

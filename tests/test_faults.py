@@ -75,3 +75,30 @@ def test_ctrl_c_or_sigterm_ends_the_run_cleanly_with_a_complete_recording(tmp_pa
     ticks = [m.data["tick"] for m in messages["/plant/tick"]]
     assert ticks == list(range(summary["tasks"]["plant"]["steps"]))  # every tick the plant ran is on record
     assert "Real-time run" in out  # the table is still printed
+
+
+def test_a_node_saving_its_logs_is_busy_not_hung():
+    from rt_target.heartbeat import Heartbeat
+    from rt_target.launch import WRITING_TIMEOUT_S, ProgressWatch
+
+    watch = ProgressWatch(stall_s=1.0)
+    assert watch.quiet_for("plant", 100, Heartbeat.LOOPING, now=0.0) is None
+    assert watch.quiet_for("plant", 100, Heartbeat.LOOPING, now=0.9) is None
+    assert watch.quiet_for("plant", 100, Heartbeat.LOOPING, now=1.2) == pytest.approx(1.2)  # hung in its loop
+    # The last step done, it saves its logs: 700 MB after a 30-minute soak, seconds of no steps.
+    assert watch.quiet_for("plant", 101, Heartbeat.WRITING, now=2.0) is None
+    assert watch.quiet_for("plant", 101, Heartbeat.WRITING, now=32.0) is None
+    assert watch.quiet_for("plant", 101, Heartbeat.WRITING, now=3.0 + WRITING_TIMEOUT_S) is not None
+
+
+def test_a_node_log_cut_short_is_named_not_a_traceback(tmp_path):
+    import numpy as np
+
+    from rt_target.run_summary import UnreadableLog, load_node_arrays
+
+    np.savez(tmp_path / "plant.npz", timing_end_ns=np.arange(100_000))
+    whole = (tmp_path / "plant.npz").read_bytes()
+    (tmp_path / "plant.npz").write_bytes(whole[: len(whole) // 2])  # killed while writing
+    with pytest.raises(UnreadableLog, match=r"plant\.npz cannot be read"):
+        load_node_arrays(tmp_path, "plant")
+    assert load_node_arrays(tmp_path, "mpc") is None
