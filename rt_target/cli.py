@@ -85,13 +85,7 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
-    witness = None
-    if beside and plant_cpu is not None:
-        from rt_target.cyclictest import CyclictestBeside
-
-        plant_priority = launcher.config.nodes["plant"].fifo_priority
-        witness = CyclictestBeside(plant_cpu, priority=min(99, (plant_priority or 80) + 1))
-        witness.start()
+    witnesses = _start_beside(launcher) if beside else {}
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
@@ -101,8 +95,8 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     status.clear()
-    if witness is not None:
-        baseline["during"] = _beside_report(witness.stop(), Path(result.config.run_dir))
+    if witnesses:
+        baseline["during"] = _beside_report({cpu: w.stop() for cpu, w in witnesses.items()}, launcher.config)
     if result.failure:
         print(f"rt-target {launcher.command}: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
@@ -117,24 +111,56 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
     return result, summary
 
 
-def _beside_report(beside: dict, run_dir: Path) -> dict:
-    """What cyclictest beside the plant saw, and which plant misses it saw too."""
+def _start_beside(launcher) -> dict:
+    """cyclictest on every CPU a real-time task runs on, one priority above all of ours there
+    (the tasks, and the transport's I/O threads off the plant's CPU)."""
+    from rt_target.cyclictest import CyclictestBeside
+    from rt_target.run_config import IO_THREAD_PRIORITY
+
+    nodes = launcher.config.nodes
+    plant_cpu = nodes["plant"].cpu
+    top: dict[int, int] = {}
+    for name in launcher.node_names:
+        settings = nodes[name]
+        if settings.cpu is not None and settings.fifo_priority is not None:
+            io = IO_THREAD_PRIORITY if settings.cpu != plant_cpu else 0
+            top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
+    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1)) for cpu, prio in sorted(top.items())}
+    for witness in witnesses.values():
+        witness.start()
+    return witnesses
+
+
+def _beside_report(by_cpu: dict, config) -> dict:
+    """What cyclictest saw on each CPU, and each task's misses told the machine's or ours."""
     from rt_target.cyclictest import attribute_misses
     from rt_target.run_summary import UnreadableLog, load_node_arrays
 
-    if not beside.get("available"):
-        return beside
-    (run_dir / "cyclictest_beside.json").write_text(json.dumps(beside) + "\n")  # every spike, for later study
-    try:
-        log = load_node_arrays(run_dir, "plant", [f"timing_{k}" for k in ("release_ns", "end_ns", "ran", "period_ns")])
-    except UnreadableLog:
-        log = None
-    if log is None:
-        return beside
-    attribution = attribute_misses(log["timing_release_ns"], log["timing_end_ns"], log["timing_ran"],
-                                   int(log["timing_period_ns"]), beside)  # fmt: skip
-    kept = {k: v for k, v in beside.items() if k not in ("spike_end_ns", "spike_latency_us")}
-    return {**kept, **attribution}
+    run_dir = Path(config.run_dir)
+    (run_dir / "cyclictest_beside.json").write_text(json.dumps(by_cpu) + "\n")  # every spike, for later study
+    cpus = {cpu: {k: v for k, v in seen.items() if k not in ("spike_end_ns", "spike_latency_us")}
+            for cpu, seen in by_cpu.items()}  # fmt: skip
+    tasks = {}
+    for task in ("plant", "mpc", "dmdc"):
+        cpu = config.nodes[task].cpu if task in config.nodes else None
+        if cpu not in by_cpu or not by_cpu[cpu].get("available"):
+            continue
+        try:
+            log = load_node_arrays(run_dir, task, [f"timing_{k}" for k in ("release_ns", "end_ns", "ran", "period_ns")])
+        except UnreadableLog:
+            continue
+        if log is None:
+            continue
+        timing = (log["timing_release_ns"], log["timing_end_ns"], log["timing_ran"], int(log["timing_period_ns"]))
+        told = {"cpu": cpu, **attribute_misses(*timing, by_cpu[cpu])}
+        # Ours, but at a stall of another CPU: reached through something shared (a lock, the GIL).
+        ours = set(told["ours_at_s"])
+        for other, seen in by_cpu.items():
+            if other != cpu and seen.get("available") and ours:
+                ours &= set(attribute_misses(*timing, seen)["ours_at_s"])
+        told["ours_while_another_cpu_stalled"] = len(told["ours_at_s"]) - len(ours)
+        tasks[task] = told
+    return {"cpus": {str(cpu): seen for cpu, seen in cpus.items()}, "tasks": tasks}
 
 
 def _exit_code(launcher, result) -> int:

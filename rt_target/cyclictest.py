@@ -126,40 +126,41 @@ def parse_quiet_summary(text: str) -> tuple[int | None, float | None]:
 
 
 def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> dict:
-    """Set each plant miss episode beside cyclictest's stalls on the same CPU.
+    """Set each miss episode of a task beside cyclictest's stalls on the task's CPU.
 
-    A miss episode (consecutive missed steps) spans from the first step's release to the
-    last one's end. A cyclictest wake-up late by L us at time t shows the CPU was taken
-    from t - L to t. An episode is the machine's when such a window overlaps it, with one
-    period of slack either side (cyclictest wakes only once a period); otherwise it is
-    ours to remove, and its time is listed.
+    A miss episode (consecutive missed steps) spans from its first step's release to its
+    last step's end. cyclictest, waking every `interval_us`, reports a stall that covers
+    one of its wake-ups as a wake-up late by L at time t: the CPU was taken from at most
+    one interval before t - L until t. An episode that overlaps such a window is the
+    machine's; one that overlaps none is ours to remove, and its time is listed.
     """
     release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
     missed = np.flatnonzero(~ran | (end_ns > release_ns + period_ns))
     runs = np.split(missed, np.flatnonzero(np.diff(missed) > 1) + 1) if missed.size else []
+    latency_us = np.asarray(beside["spike_latency_us"], dtype=np.int64)
     stall_end = np.asarray(beside["spike_end_ns"], dtype=np.int64)
-    stall_start = stall_end - np.asarray(beside["spike_latency_us"], dtype=np.int64) * 1000
+    stall_start = stall_end - (latency_us + int(beside["interval_us"])) * 1000
     order = np.argsort(stall_end)
-    stall_start, stall_end = stall_start[order], stall_end[order]
+    stall_start, stall_end, latency_us = stall_start[order], stall_end[order], latency_us[order]
     # Earliest start among the stalls ending at or after each one: an episode overlaps a
     # stall iff some stall ending after the episode began started before it finished.
     earliest_start_after = np.minimum.accumulate(stall_start[::-1])[::-1]
     ours = []
     for steps in runs:
         first, last = steps[0], steps[-1]
-        begin = release_ns[first] - period_ns
-        finish = max(end_ns[last], release_ns[last] + period_ns) + period_ns
+        begin, finish = release_ns[first], max(end_ns[last], release_ns[last] + period_ns)
         i = np.searchsorted(stall_end, begin)
         if i == stall_end.size or earliest_start_after[i] > finish:
             ours.append(round(float(first * period_ns / 1e9), 3))
-    during = (stall_end >= release_ns[0]) & (stall_end <= release_ns[-1] + period_ns) if release_ns.size else stall_end < 0
+    if release_ns.size:
+        during = (stall_end >= release_ns[0]) & (stall_end <= release_ns[-1] + period_ns)
+    else:
+        during = np.zeros(stall_end.size, dtype=bool)
     return {
-        "plant_miss_episodes": len(runs),
-        "shared_with_cyclictest": len(runs) - len(ours),
-        "plant_only": len(ours),
-        "plant_only_at_s": ours[:1000],
-        "cyclictest_spikes_during_loop": int(np.count_nonzero(during)),
-        "cyclictest_later_than_period_during_loop": int(
-            np.count_nonzero(during & (np.asarray(beside["spike_latency_us"])[order] > period_ns / 1000))
-        ),
-    }  # fmt: skip
+        "miss_episodes": len(runs),
+        "machine": len(runs) - len(ours),
+        "ours": len(ours),
+        "ours_at_s": ours[:1000],
+        "cyclictest_spikes": int(np.count_nonzero(during)),
+        "cyclictest_later_than_1ms": int(np.count_nonzero(during & (latency_us > 1000))),
+    }

@@ -188,21 +188,26 @@ def _us(stats: dict, key: str) -> str:
 
 
 def beside_lines(beside: dict | None) -> list[str]:
-    """What cyclictest beside the plant saw, and whose the plant's misses were."""
+    """What cyclictest beside the tasks saw, and whose each task's misses were."""
     if not beside:
         return []
-    if not beside.get("available"):
-        return [f"  cyclictest beside the plant: not run ({beside.get('reason')})"]
-    if "plant_miss_episodes" not in beside:
-        return [f"  cyclictest beside the plant: {beside['samples']} wake-ups, max {beside['max_us']:.0f} us"]
-    ours = beside["plant_only_at_s"]
-    return [
-        f"  cyclictest beside the plant (its CPU, priority {beside['priority']}): {beside['samples']} wake-ups, "
-        f"max {beside['max_us']:.0f} us, {beside['cyclictest_later_than_period_during_loop']} later than a period",
-        f"  plant miss episodes: {beside['plant_miss_episodes']}; cyclictest stalled at the same time (the machine's): "
-        f"{beside['shared_with_cyclictest']}; the plant's alone (ours): {beside['plant_only']}"
-        + (" at " + ", ".join(f"{t:.3f}" for t in ours[:10]) + (" ..." if len(ours) > 10 else "") + " s" if ours else ""),
-    ]
+    lines = []
+    for cpu, seen in beside["cpus"].items():
+        if not seen.get("available"):
+            lines.append(f"  cyclictest beside the tasks on CPU {cpu}: not run ({seen.get('reason')})")
+        else:
+            lines.append(f"  cyclictest beside the tasks on CPU {cpu} (SCHED_FIFO {seen['priority']}, every "
+                         f"{seen['interval_us']} us): {seen['samples']} wake-ups, max {seen['max_us']:.0f} us")  # fmt: skip
+    for task, a in beside["tasks"].items():
+        ours = a["ours_at_s"]
+        lines.append(
+            f"  {task} miss episodes: {a['miss_episodes']}; with cyclictest stalled on CPU {a['cpu']} at the same "
+            f"time (the machine's): {a['machine']}; without (ours): {a['ours']}"
+            + (" at " + ", ".join(f"{t:.3f}" for t in ours[:8]) + (" ..." if len(ours) > 8 else "") + " s" if ours else "")
+            + (f"; {a['ours_while_another_cpu_stalled']} of those while another CPU stalled"
+               if a.get("ours_while_another_cpu_stalled") else "")
+        )
+    return lines
 
 
 def run_table(summary: dict) -> str:

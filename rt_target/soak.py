@@ -98,7 +98,7 @@ def soak_report(summary: dict, run_dir: Path, load_command: str | None, cyclicte
     return {
         "duration_s": summary["duration_s"], "run_dir": str(run_dir), "load": load_command,
         "what_ran": "one real-time run; the control phase's roll manoeuvres repeated after the validation phase",
-        "tasks": tasks, "cyclictest": cyclictest, "transfers": summary.get("transfers"),
+        "tasks": tasks, "cores": summary.get("cores"), "cyclictest": cyclictest, "transfers": summary.get("transfers"),
         "interrupted": summary.get("interrupted"), "failure": summary.get("failure"),
     }  # fmt: skip
 
@@ -131,7 +131,7 @@ def soak_markdown(report: dict) -> str:
                              f"| {c['later_than_period']} ({c['late_episodes']}) |")  # fmt: skip
     during = ct.get("during")
     if during:
-        lines += ["", "cyclictest beside the plant, on its CPU, one priority above it, for the whole soak:", "",
+        lines += ["", "cyclictest beside the tasks for the whole soak, on each of their CPUs, one priority above all of ours there:", "",
                   *(line.strip() for line in beside_lines(during))]  # fmt: skip
     plant = report["tasks"].get("plant")
     if plant and plant["miss_times_s"]:

@@ -36,19 +36,29 @@ def test_a_miss_during_a_cyclictest_stall_is_the_machines_and_one_without_is_our
     release, end, ran = plant_timing(10_000, [1000, 1001, 1002, 6000])
     # cyclictest woke 5 ms late right after steps 1000..1002: the CPU was gone for them too.
     stall_end = t0 + 1003 * PERIOD_NS + 500_000
-    beside = {"spike_end_ns": [stall_end, t0 + 3000 * PERIOD_NS], "spike_latency_us": [5000, 1200]}
+    beside = {"interval_us": 1000, "spike_end_ns": [stall_end, t0 + 3000 * PERIOD_NS], "spike_latency_us": [5000, 1200]}
     found = attribute_misses(release, end, ran, PERIOD_NS, beside)
-    assert found["plant_miss_episodes"] == 2
-    assert found["shared_with_cyclictest"] == 1
-    assert found["plant_only"] == 1 and found["plant_only_at_s"] == [6.0]
-    assert found["cyclictest_spikes_during_loop"] == 2 and found["cyclictest_later_than_period_during_loop"] == 2
+    assert found["miss_episodes"] == 2
+    assert found["machine"] == 1
+    assert found["ours"] == 1 and found["ours_at_s"] == [6.0]
+    assert found["cyclictest_spikes"] == 2 and found["cyclictest_later_than_1ms"] == 2
 
 
 def test_a_stall_far_from_a_miss_does_not_excuse_it():
     t0 = 1_000_000_000_000
     release, end, ran = plant_timing(10_000, [5000])
-    for gap_ms in (3, 50):
-        beside = {"spike_end_ns": [t0 + (5000 - gap_ms) * PERIOD_NS], "spike_latency_us": [800]}
-        assert attribute_misses(release, end, ran, PERIOD_NS, beside)["plant_only"] == 1
-    none = attribute_misses(release, end, ran, PERIOD_NS, {"spike_end_ns": [], "spike_latency_us": []})
-    assert none["plant_only"] == 1 and none["shared_with_cyclictest"] == 0
+    for gap_ms in (1, 50):  # a stall that ended before the missed step was released
+        beside = {"interval_us": 1000, "spike_end_ns": [t0 + (5000 - gap_ms) * PERIOD_NS - 1], "spike_latency_us": [800]}
+        assert attribute_misses(release, end, ran, PERIOD_NS, beside)["ours"] == 1
+    none = attribute_misses(release, end, ran, PERIOD_NS, {"interval_us": 1000, "spike_end_ns": [], "spike_latency_us": []})
+    assert none["ours"] == 1 and none["machine"] == 0
+
+
+def test_a_stall_that_began_up_to_one_interval_before_its_first_late_wake_up_counts():
+    t0 = 1_000_000_000_000
+    release, end, ran = plant_timing(10_000, [5000])
+    # cyclictest's wake-up due 300 us after the step's end was 400 us late: the stall may have
+    # begun as much as one interval before that wake-up, inside the missed step.
+    wake_due = end[5000] + 300_000
+    beside = {"interval_us": 1000, "spike_end_ns": [wake_due + 400_000], "spike_latency_us": [400]}
+    assert attribute_misses(release, end, ran, PERIOD_NS, beside)["machine"] == 1

@@ -54,16 +54,20 @@ def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
     assert plant["steps"] == 51_000
     assert len(plant["miss_times_s"]) == plant["misses"]
     assert "# Soak report" in (out / "soak.md").read_text()
-    beside = report["cyclictest"]["during"]
-    if shutil.which("cyclictest") is None:
-        assert "not found" in beside["reason"]
-    else:
-        assert beside["available"] or os.geteuid() != 0, beside  # without root it may lack SCHED_FIFO
-    if beside.get("available"):
-        assert beside["plant_miss_episodes"] == plant["miss_episodes"]
-        assert beside["shared_with_cyclictest"] + beside["plant_only"] == plant["miss_episodes"]
-        assert beside["samples"] > 40_000  # it ran beside the plant for the whole loop
-        assert "cyclictest beside the plant" in (out / "soak.md").read_text()
     gate = subprocess.run([sys.executable, "-m", "rt_target.cli", "soak", "--duration", "52s", "--max-misses", "-1"],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert gate.returncode == 2 and "--max-misses -1" in gate.stderr
+    beside = report["cyclictest"]["during"]
+    if os.geteuid() != 0:  # the tasks themselves were not pinned: nothing to stand beside
+        return
+    seen = beside["cpus"][str(report["cores"]["plant"])]
+    if shutil.which("cyclictest") is None:
+        assert "not found" in seen["reason"]
+        return
+    assert seen["available"], seen
+    assert seen["samples"] > 40_000  # it ran beside the plant for the whole loop
+    for task in ("plant", "mpc", "dmdc"):
+        told = beside["tasks"][task]
+        assert told["miss_episodes"] == report["tasks"][task]["miss_episodes"]
+        assert told["machine"] + told["ours"] == told["miss_episodes"] and len(told["ours_at_s"]) == told["ours"]
+    assert "with cyclictest stalled on CPU" in (out / "soak.md").read_text()
