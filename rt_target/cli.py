@@ -72,7 +72,7 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
 
 def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside: bool = False):
     """Run a launcher with signal handling, an optional cyclictest baseline before and
-    after and an optional cyclictest beside the plant; returns (result, summary),
+    after and an optional cyclictest beside the tasks; returns (result, summary),
     summary.json written."""
     from rt_target.run_summary import build_summary
 
@@ -85,7 +85,12 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
-    witnesses = _start_beside(launcher) if beside else {}
+    if beside:
+        from rt_target.beside import start_beside
+
+        witnesses = start_beside(launcher)
+    else:
+        witnesses = {}
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
@@ -96,7 +101,9 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
             signal.signal(sig, handler)
     status.clear()
     if witnesses:
-        baseline["during"] = _beside_report({cpu: w.stop() for cpu, w in witnesses.items()}, launcher.config)
+        from rt_target.beside import beside_report
+
+        baseline["during"] = beside_report({cpu: w.stop() for cpu, w in witnesses.items()}, launcher.config)
     if result.failure:
         print(f"rt-target {launcher.command}: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
@@ -109,58 +116,6 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
         summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
     (Path(result.config.run_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return result, summary
-
-
-def _start_beside(launcher) -> dict:
-    """cyclictest on every CPU a real-time task runs on, one priority above all of ours there
-    (the tasks, and the transport's I/O threads off the plant's CPU)."""
-    from rt_target.cyclictest import CyclictestBeside
-    from rt_target.run_config import IO_THREAD_PRIORITY
-
-    nodes = launcher.config.nodes
-    plant_cpu = nodes["plant"].cpu
-    top: dict[int, int] = {}
-    for name in launcher.node_names:
-        settings = nodes[name]
-        if settings.cpu is not None and settings.fifo_priority is not None:
-            io = IO_THREAD_PRIORITY if settings.cpu != plant_cpu else 0
-            top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
-    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1)) for cpu, prio in sorted(top.items())}
-    for witness in witnesses.values():
-        witness.start()
-    return witnesses
-
-
-def _beside_report(by_cpu: dict, config) -> dict:
-    """What cyclictest saw on each CPU, and each task's misses told the machine's or ours."""
-    from rt_target.cyclictest import attribute_misses
-    from rt_target.run_summary import UnreadableLog, load_node_arrays
-
-    run_dir = Path(config.run_dir)
-    (run_dir / "cyclictest_beside.json").write_text(json.dumps(by_cpu) + "\n")  # every spike, for later study
-    cpus = {cpu: {k: v for k, v in seen.items() if k not in ("spike_end_ns", "spike_latency_us")}
-            for cpu, seen in by_cpu.items()}  # fmt: skip
-    tasks = {}
-    for task in ("plant", "mpc", "dmdc"):
-        cpu = config.nodes[task].cpu if task in config.nodes else None
-        if cpu not in by_cpu or not by_cpu[cpu].get("available"):
-            continue
-        try:
-            log = load_node_arrays(run_dir, task, [f"timing_{k}" for k in ("release_ns", "end_ns", "ran", "period_ns")])
-        except UnreadableLog:
-            continue
-        if log is None:
-            continue
-        timing = (log["timing_release_ns"], log["timing_end_ns"], log["timing_ran"], int(log["timing_period_ns"]))
-        told = {"cpu": cpu, **attribute_misses(*timing, by_cpu[cpu])}
-        # Ours, but at a stall of another CPU: reached through something shared (a lock, the GIL).
-        ours = set(told["ours_at_s"])
-        for other, seen in by_cpu.items():
-            if other != cpu and seen.get("available") and ours:
-                ours &= set(attribute_misses(*timing, seen)["ours_at_s"])
-        told["ours_while_another_cpu_stalled"] = len(told["ours_at_s"]) - len(ours)
-        tasks[task] = told
-    return {"cpus": {str(cpu): seen for cpu, seen in cpus.items()}, "tasks": tasks}
 
 
 def _exit_code(launcher, result) -> int:
@@ -256,8 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cyclictest", type=float, metavar="S", default=0,
                    help="also run cyclictest for S seconds on the plant's CPU before and after, for comparison")
     p.add_argument("--beside", action="store_true",
-                   help="also run cyclictest beside the plant on its CPU, one priority above it, for the "
-                        "whole run, and tell which plant misses it suffered too (the machine's) and which not (ours)")
+                   help="also run cyclictest on each task's CPU for the whole run, one priority above all of ours "
+                        "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")
     p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
     p.add_argument("--live", nargs="?", const="auto", choices=("auto", "spawn", "serve"),
                    help="stream to Rerun while running: spawn a viewer, or serve one on loopback "
@@ -277,8 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cyclictest", type=float, metavar="S", default=30.0,
                    help="cyclictest for S seconds on the plant's CPU before and after (default 30; 0: none)")
     p.add_argument("--beside", action="store_true",
-                   help="also run cyclictest beside the plant on its CPU, one priority above it, for the "
-                        "whole run, and tell which plant misses it suffered too (the machine's) and which not (ours)")
+                   help="also run cyclictest on each task's CPU for the whole run, one priority above all of ours "
+                        "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")
     p.set_defaults(func=cmd_soak)
 
     from rt_target.bench.cli import add_parser as add_bench_command

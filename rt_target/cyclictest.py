@@ -135,6 +135,9 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> d
     machine's; one that overlaps none is ours to remove, and its time is listed.
     """
     release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
+    if ran.any():  # a skipped step logs no release; releases are t0 + k * period, so derive them
+        first_ran = int(np.argmax(ran))
+        release_ns = release_ns[first_ran] + (np.arange(ran.size) - first_ran) * period_ns
     missed = np.flatnonzero(~ran | (end_ns > release_ns + period_ns))
     runs = np.split(missed, np.flatnonzero(np.diff(missed) > 1) + 1) if missed.size else []
     latency_us = np.asarray(beside["spike_latency_us"], dtype=np.int64)

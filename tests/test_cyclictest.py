@@ -62,3 +62,16 @@ def test_a_stall_that_began_up_to_one_interval_before_its_first_late_wake_up_cou
     wake_due = end[5000] + 300_000
     beside = {"interval_us": 1000, "spike_end_ns": [wake_due + 400_000], "spike_latency_us": [400]}
     assert attribute_misses(release, end, ran, PERIOD_NS, beside)["machine"] == 1
+
+
+def test_a_skipped_step_is_placed_at_its_release_though_it_logged_none():
+    t0 = 1_000_000_000_000
+    period = 10 * PERIOD_NS  # the MPC's, whose overrun policy skips
+    release = t0 + np.arange(1000, dtype=np.int64) * period
+    end = release + 500_000
+    ran = np.ones(1000, dtype=bool)
+    ran[500], release[500], end[500] = False, 0, 0  # skipped: nothing logged
+    stall_end = t0 + 500 * period + 3 * PERIOD_NS  # the CPU was gone over the skipped step's slot
+    beside = {"interval_us": 1000, "spike_end_ns": [stall_end], "spike_latency_us": [2000]}
+    found = attribute_misses(release, end, ran, period, beside)
+    assert found["miss_episodes"] == 1 and found["machine"] == 1

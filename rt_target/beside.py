@@ -1,0 +1,58 @@
+"""cyclictest beside the tasks of a real-time run, for the whole run: each task's misses
+told the machine's (cyclictest, above all of ours on that CPU, stalled at the same time)
+or ours (it did not)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rt_target.cyclictest import CyclictestBeside, attribute_misses
+from rt_target.run_config import IO_THREAD_PRIORITY
+from rt_target.run_summary import UnreadableLog, load_node_arrays
+
+
+def start_beside(launcher) -> dict:
+    """cyclictest on every CPU a real-time task runs on, one priority above all of ours there
+    (the tasks, and the transport's I/O threads off the plant's CPU)."""
+    nodes = launcher.config.nodes
+    plant_cpu = nodes["plant"].cpu
+    top: dict[int, int] = {}
+    for name in launcher.node_names:
+        settings = nodes[name]
+        if settings.cpu is not None and settings.fifo_priority is not None:
+            io = IO_THREAD_PRIORITY if settings.cpu != plant_cpu else 0
+            top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
+    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1)) for cpu, prio in sorted(top.items())}
+    for witness in witnesses.values():
+        witness.start()
+    return witnesses
+
+
+def beside_report(by_cpu: dict, config) -> dict:
+    """What cyclictest saw on each CPU, and each task's misses told the machine's or ours."""
+    run_dir = Path(config.run_dir)
+    (run_dir / "cyclictest_beside.json").write_text(json.dumps(by_cpu) + "\n")  # every spike, for later study
+    cpus = {cpu: {k: v for k, v in seen.items() if k not in ("spike_end_ns", "spike_latency_us")}
+            for cpu, seen in by_cpu.items()}  # fmt: skip
+    tasks = {}
+    for task in ("plant", "mpc", "dmdc"):
+        cpu = config.nodes[task].cpu if task in config.nodes else None
+        if cpu not in by_cpu or not by_cpu[cpu].get("available"):
+            continue
+        try:
+            log = load_node_arrays(run_dir, task, [f"timing_{k}" for k in ("release_ns", "end_ns", "ran", "period_ns")])
+        except UnreadableLog:
+            continue
+        if log is None:
+            continue
+        timing = (log["timing_release_ns"], log["timing_end_ns"], log["timing_ran"], int(log["timing_period_ns"]))
+        told = {"cpu": cpu, **attribute_misses(*timing, by_cpu[cpu])}
+        # Ours, but at a stall of another CPU: reached through something shared (a lock, the GIL).
+        ours = set(told["ours_at_s"])
+        for other, seen in by_cpu.items():
+            if other != cpu and seen.get("available") and ours:
+                ours &= set(attribute_misses(*timing, seen)["ours_at_s"])
+        told["ours_while_another_cpu_stalled"] = len(told["ours_at_s"]) - len(ours)
+        tasks[task] = told
+    return {"cpus": {str(cpu): seen for cpu, seen in cpus.items()}, "tasks": tasks}
