@@ -21,6 +21,8 @@ from rt_target.heartbeat import Heartbeat
 from rt_target.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
 from rt_target.run_config import IO_THREAD_PRIORITY, RunConfig
 from rt_target.transport import NODES, Topics, open_session
+
+TASK_NODES = ("plant", "mpc", "dmdc")  # the ones on fixed-rate loops (the recorder is not)
 from rt_target.wire import WireError, decode, encode_event
 
 
@@ -139,11 +141,24 @@ class NodeRuntime:
         summary = {**summary, "wire_errors": self.wire_errors, "stopped_early": self.stop_requested}
         path = Path(self.config.run_dir) / f"{self.name}.npz"
         self.heartbeat.set_phase(self.index, Heartbeat.WRITING)
+        self._wait_for_the_other_loops()
         np.savez(path, **arrays)
         self.heartbeat.set_phase(self.index, Heartbeat.FINISHED)
         self._emit({"done": self.name, "summary": summary, "file": str(path)})
         if self.session is not None:
             self.session.close()  # an open session with subscribers can hang the exit (NOTES.md)
+
+    def _wait_for_the_other_loops(self, timeout_s: float = 2.0) -> None:
+        """Tear nothing down while another task still flies. Closing a session sets every
+        peer's transport threads working, and on the shared CPU those outrank the MPC: the
+        DMDc, done 100 ms before the end, woke the MPC's last step 10 ms late (measured,
+        twice, at the same tick)."""
+        others = [NODES.index(n) for n in TASK_NODES if n != self.name]
+        deadline = time.monotonic() + timeout_s
+        while not self.stop_requested and time.monotonic() < deadline:
+            if all(self.heartbeat.phase(i) != Heartbeat.LOOPING for i in others):
+                return
+            time.sleep(0.001)
 
     @staticmethod
     def _emit(obj: dict) -> None:
