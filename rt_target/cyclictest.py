@@ -58,13 +58,13 @@ def summarize(latency_us: np.ndarray, interval_us: int) -> dict:
 
 
 class CyclictestBeside:
-    """cyclictest on the plant's CPU for the whole run, one priority step above the plant.
+    """cyclictest on one CPU for the whole run, one priority step above all of ours there.
 
     Higher priority so that it sees only what the machine does to that CPU (a vCPU stall,
-    an interrupt storm) and never the plant itself: a long plant step cannot delay it. Each
+    an interrupt storm) and never our threads: a long step of ours cannot delay it. Each
     wake-up later than `spike_us` is kept with its CLOCK_MONOTONIC time (`--spike`), so
-    every plant miss can be set beside what cyclictest suffered at the same moment. It
-    costs the plant a few microseconds of preemption per millisecond.
+    every miss can be set beside what cyclictest suffered at the same moment. It costs
+    the tasks a few microseconds of preemption per millisecond.
     """
 
     def __init__(self, cpu: int, priority: int, interval_us: int = 1000, spike_us: int = 250):

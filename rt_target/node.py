@@ -21,9 +21,9 @@ from rt_target.heartbeat import Heartbeat
 from rt_target.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
 from rt_target.run_config import IO_THREAD_PRIORITY, RunConfig
 from rt_target.transport import NODES, Topics, open_session
+from rt_target.wire import WireError, decode, encode_event
 
 TASK_NODES = ("plant", "mpc", "dmdc")  # the ones on fixed-rate loops (the recorder is not)
-from rt_target.wire import WireError, decode, encode_event
 
 
 class NodeRuntime:
@@ -151,8 +151,8 @@ class NodeRuntime:
     def _wait_for_the_other_loops(self, timeout_s: float = 2.0) -> None:
         """Tear nothing down while another task still flies. Closing a session sets every
         peer's transport threads working, and on the shared CPU those outrank the MPC: the
-        DMDc, done 100 ms before the end, woke the MPC's last step 10 ms late (measured,
-        twice, at the same tick)."""
+        DMDc, done 100 ms before the end, woke the MPC's last step 10 ms late (in three
+        default runs of four, always at the same tick)."""
         others = [NODES.index(n) for n in TASK_NODES if n != self.name]
         deadline = time.monotonic() + timeout_s
         while not self.stop_requested and time.monotonic() < deadline:
