@@ -67,7 +67,7 @@ class CyclictestBeside:
     the tasks a few microseconds of preemption per millisecond.
     """
 
-    def __init__(self, cpu: int, priority: int, interval_us: int = 1000, spike_us: int = 250):
+    def __init__(self, cpu: int, priority: int, interval_us: int = 200, spike_us: int = 200):
         self.cpu, self.priority, self.interval_us, self.spike_us = cpu, priority, interval_us, spike_us
         self.process: subprocess.Popen | None = None
         self.reason: str | None = None
@@ -133,6 +133,7 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> d
     one of its wake-ups as a wake-up late by L at time t: the CPU was taken from at most
     one interval before t - L until t. An episode that overlaps such a window is the
     machine's; one that overlaps none is ours to remove, and its time is listed.
+    `chance_of_a_false_excuse` says how often a miss would be the machine's by coincidence.
     """
     release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
     if ran.any():  # a skipped step logs no release; releases are t0 + k * period, so derive them
@@ -157,8 +158,13 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> d
             ours.append(round(float(first * period_ns / 1e9), 3))
     if release_ns.size:
         during = (stall_end >= release_ns[0]) & (stall_end <= release_ns[-1] + period_ns)
+        span_ns = release_ns[-1] + period_ns - release_ns[0]
     else:
         during = np.zeros(stall_end.size, dtype=bool)
+        span_ns = 0
+    # How often a one-period miss would be credited to the machine by coincidence alone:
+    # the share of the loop's time within one period before a stall window's end.
+    covered = _union_length(stall_start[during] - period_ns, stall_end[during])
     return {
         "miss_episodes": len(runs),
         "machine": len(runs) - len(ours),
@@ -166,4 +172,19 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> d
         "ours_at_s": ours[:1000],
         "cyclictest_spikes": int(np.count_nonzero(during)),
         "cyclictest_later_than_1ms": int(np.count_nonzero(during & (latency_us > 1000))),
+        "chance_of_a_false_excuse": round(covered / span_ns, 4) if span_ns else None,
     }
+
+
+def _union_length(starts: np.ndarray, ends: np.ndarray) -> int:
+    """Total length covered by intervals [start, end] that may overlap."""
+    order = np.argsort(starts)
+    total, reach = 0, None
+    for start, end in zip(starts[order].tolist(), ends[order].tolist()):
+        if reach is None or start > reach:
+            total += end - start
+            reach = end
+        elif end > reach:
+            total += end - reach
+            reach = end
+    return total

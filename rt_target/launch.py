@@ -22,7 +22,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -30,7 +29,8 @@ from pathlib import Path
 
 from rt_target.heartbeat import Heartbeat
 from rt_target.realtime import available_cpus
-from rt_target.run_config import DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings, RunConfig
+from rt_target.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings, RunConfig,
+                                  make_private_dir)
 from rt_target.scenario import Scenario, load_scenario
 from rt_target.transport import NODES, Endpoints
 
@@ -137,7 +137,7 @@ class Launcher:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = Path(out_dir) if out_dir else Path("runs") / f"{stamp}-{self.run_id}"
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.private_dir = tempfile.mkdtemp(prefix=f"rt-{self.run_id}-")
+        self.private_dir = make_private_dir(f"rt-{self.run_id}-")
         node_settings, self.warnings = plan_nodes(self.scenario, realtime)
         self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "mpc", "dmdc"]
         if record or live:

@@ -206,6 +206,8 @@ def beside_lines(beside: dict | None) -> list[str]:
             + (" at " + ", ".join(f"{t:.3f}" for t in ours[:8]) + (" ..." if len(ours) > 8 else "") + " s" if ours else "")
             + (f"; {a['ours_while_another_cpu_stalled']} of those while another CPU stalled"
                if a.get("ours_while_another_cpu_stalled") else "")
+            + (f" (a miss would be excused by coincidence {100 * a['chance_of_a_false_excuse']:.1f} % of the time)"
+               if a.get("chance_of_a_false_excuse") is not None and a["miss_episodes"] else "")
         )
     return lines
 

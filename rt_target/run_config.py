@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -66,3 +68,15 @@ class RunConfig:
         data = json.loads(Path(path).read_text())
         data["nodes"] = {k: NodeSettings(**v) for k, v in data["nodes"].items()}
         return cls(**data)
+
+
+def make_private_dir(prefix: str) -> str:
+    """A run's private directory (its heartbeat and its unix sockets), in memory when it can be.
+
+    The heartbeat is a shared file mapping that every loop writes each step. On a disk file
+    system (here /tmp is ext4) the kernel write-protects its page at every writeback, and
+    the loop's next write then faults and may wait for the journal. tmpfs has no writeback.
+    """
+    shm = Path("/dev/shm")
+    in_memory = shm.is_dir() and os.access(shm, os.W_OK | os.X_OK)
+    return tempfile.mkdtemp(prefix=prefix, dir=str(shm) if in_memory else None)

@@ -2,6 +2,7 @@
 machine's (cyclictest stalled then too) or ours (it did not)."""
 
 import numpy as np
+import pytest
 
 from rt_target.cyclictest import attribute_misses, parse_quiet_summary, parse_spikes
 
@@ -75,3 +76,18 @@ def test_a_skipped_step_is_placed_at_its_release_though_it_logged_none():
     beside = {"interval_us": 1000, "spike_end_ns": [stall_end], "spike_latency_us": [2000]}
     found = attribute_misses(release, end, ran, period, beside)
     assert found["miss_episodes"] == 1 and found["machine"] == 1
+
+
+def test_the_chance_of_a_false_excuse_is_the_share_of_time_a_stall_would_cover():
+    t0 = 1_000_000_000_000
+    release, end, ran = plant_timing(10_000, [])  # 10 s, no miss
+    # Two stalls seen 2 ms late, ending 1 s and 2 s in; with the one-interval lead and one
+    # period before each, each covers 1 + 2 + 1 = 4 ms of the loop's 10 s.
+    beside = {"interval_us": 1000, "spike_end_ns": [t0 + 1_000_000_000, t0 + 2_000_000_000],
+              "spike_latency_us": [2000, 2000]}  # fmt: skip
+    found = attribute_misses(release, end, ran, PERIOD_NS, beside)
+    assert found["miss_episodes"] == 0
+    assert found["chance_of_a_false_excuse"] == pytest.approx(8e6 / 10e9)
+    # Overlapping stall windows count once.
+    beside["spike_end_ns"], beside["spike_latency_us"] = [t0 + 1_000_000_000, t0 + 1_001_000_000], [2000, 2000]
+    assert attribute_misses(release, end, ran, PERIOD_NS, beside)["chance_of_a_false_excuse"] == pytest.approx(5e6 / 10e9)

@@ -25,7 +25,6 @@ import secrets
 import shutil
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -208,7 +207,9 @@ def _write_config(private_dir: str, realtime: bool) -> Path:
 
 def measure(repeats: int, count: int, warmup: int = 100, realtime: bool = True) -> dict:
     """One sender and one receiver process; every repeat sends `count` messages of each size."""
-    private_dir = tempfile.mkdtemp(prefix="rt-bench-")
+    from rt_target.run_config import make_private_dir
+
+    private_dir = make_private_dir("rt-bench-")
     children = []
     try:
         config_path = _write_config(private_dir, realtime)

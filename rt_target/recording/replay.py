@@ -278,14 +278,14 @@ class MpcRerun:
         return sorted(out, key=lambda x: x[0])
 
     def _config(self):
-        from rt_target.run_config import RunConfig
+        from rt_target.run_config import RunConfig, make_private_dir
         from rt_target.transport import Endpoints
 
         self.out_dir.mkdir(parents=True, exist_ok=True)
         _, paths = recorded_scenario(self.loaded, self.out_dir / "scenario")
         layers = [str(p.resolve()) for p in paths]
         scenario_path = None if not layers else layers[0] if len(layers) == 1 else layers
-        self.private_dir = tempfile.mkdtemp(prefix="rt-replay-")
+        self.private_dir = make_private_dir("rt-replay-")
         endpoints = Endpoints.plan(self.private_dir, ["plant", "mpc"], "unix")
         nodes = self._node_settings(self.loaded.run_config())
         config = RunConfig(
