@@ -60,9 +60,9 @@ def _seeds(raw: dict, noise: str) -> int:
     return sum(1 for s in raw["seeds"] if s["noise"] == noise)
 
 
-def control_response(raw: dict, noise: str, out: Path) -> str | None:
-    """Figures 5.17, 5.22, 5.26: the control phase's p, beta and phi for both controllers."""
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+def _control_bands(raw: dict, noise: str, axes, names, **style) -> bool:
+    """Mean and spread over seeds of each control-phase series in `names`, one axis each,
+    for every controller line; False when no case of this noise has series."""
     drawn = False
     for controller, method_key in CONTROL_LINES:
         key = case_key(noise, controller, method_key)
@@ -70,10 +70,16 @@ def control_response(raw: dict, noise: str, out: Path) -> str | None:
         if t is None:
             continue
         drawn = True
-        for ax, name in zip(axes, ("p", "beta", "phi")):
+        for ax, name in zip(axes, names):
             _band(ax, t[0], _stack(raw, noise, key, lambda c, n=name: c["series"][n]), _color(controller, method_key),
-                  _label(controller, method_key))  # fmt: skip
-    if not drawn:
+                  _label(controller, method_key), **style)  # fmt: skip
+    return drawn
+
+
+def control_response(raw: dict, noise: str, out: Path) -> str | None:
+    """Figures 5.17, 5.22, 5.26: the control phase's p, beta and phi for both controllers."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    if not _control_bands(raw, noise, axes, ("p", "beta", "phi")):
         plt.close(fig)
         return None
     first = next(s for s in raw["seeds"] if s["noise"] == noise)
@@ -99,17 +105,7 @@ def thesis_beta_limit() -> float:
 def actuators(raw: dict, noise: str, out: Path) -> str | None:
     """Figures 5.18-5.19, 5.23-5.24, 5.27-5.28: deflections and rates in the control phase."""
     fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    drawn = False
-    for controller, method_key in CONTROL_LINES:
-        key = case_key(noise, controller, method_key)
-        t = _stack(raw, noise, key, lambda c: c["series"]["t_s"])
-        if t is None:
-            continue
-        drawn = True
-        for ax, name in zip(axes, ("da", "dr", "da_rate", "dr_rate")):
-            _band(ax, t[0], _stack(raw, noise, key, lambda c, n=name: c["series"][n]), _color(controller, method_key),
-                  _label(controller, method_key), lw=0.7)  # fmt: skip
-    if not drawn:
+    if not _control_bands(raw, noise, axes, ("da", "dr", "da_rate", "dr_rate"), lw=0.7):
         plt.close(fig)
         return None
     for ax, name, unit in zip(axes, ("da", "dr", "da rate", "dr rate"), ("deg", "deg", "deg/s", "deg/s")):
