@@ -116,6 +116,8 @@ def figures(results: dict) -> dict[str, float]:
     p = results["plant"]
     for stat in ("median", "p99"):
         put(f"plant.step_us.{stat}", p["plant_step_us"][stat]["median"])
+        put(f"plant.cold_step_us.{stat}", p["cold_step_us"][stat]["median"])
+    put("plant.cold_over_paced", p["cold_over_paced"]["median"])
     put("plant.lockstep.realtime_multiple", p["lockstep"]["realtime_multiple"]["median"])
     put("plant.lockstep.wall_s", p["lockstep"]["wall_s"]["median"])
     t = results["transport"]
@@ -190,6 +192,9 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
     rows.append(("Plant step (1 ms of flight: sensors, noise, Heun on 16 states)",
                  f"median {sp(p['plant_step_us']['median'], unit=' us')}, p99 {sp(p['plant_step_us']['p99'], unit=' us')}",
                  f"{pct(p['plant_step_us']['median']['median'] / 1e3)} of the 1 ms plant period"))  # fmt: skip
+    rows.append(("Plant step paced at 1 kHz, as it comes / from cold caches (64 MB read just before)",
+                 f"median {sp(p['paced_step_us']['median'], unit=' us')} / {sp(p['cold_step_us']['median'], unit=' us')}",
+                 f"cold {sp(p['cold_over_paced'])}x as long; cold max {sp(p['cold_step_us']['max'], unit=' us')}"))  # fmt: skip
     rows.append((f"Lockstep {p['lockstep']['sim_s']:g} s scenario (all tasks in one process)",
                  f"{sp(p['lockstep']['realtime_multiple'])}x real time",
                  f"wall {sp(p['lockstep']['wall_s'], unit=' s')}"))  # fmt: skip
@@ -458,12 +463,20 @@ def _plant(results: dict) -> list[str]:
             ["`PlantTask.step`: 1 ms of flight (sensors and noise, phase logic, Heun on 16 states)",
              sp(p["plant_step_us"]["median"], unit=" us"), sp(p["plant_step_us"]["p99"], unit=" us"),
              f"{sp_pct(p['plant_step_over_period'])} of the 1 ms period"],
+            ["the same step paced as the node paces it, one a millisecond",
+             sp(p["paced_step_us"]["median"], unit=" us"), sp(p["paced_step_us"]["p99"], unit=" us"), ""],
+            ["... and from cold caches: right after reading 64 MB of other memory (past the core's L2 and TLBs)",
+             sp(p["cold_step_us"]["median"], unit=" us"), sp(p["cold_step_us"]["p99"], unit=" us"),
+             f"{sp(p['cold_over_paced'])}x the paced step; max {sp(p['cold_step_us']['max'], unit=' us')}"],
             [f"`rt_target.lockstep.simulate`, the {lock['sim_s']:g} s '{lock['scenario']}' scenario, controller "
              f"{lock['controller']} (plant 1 kHz, DMDc 10 Hz with its discovery, MPC 100 Hz from 50 s)",
              f"{sp(lock['wall_s'], unit=' s')} wall", "", f"**{sp(lock['realtime_multiple'])}x real time**"],
         ]),  # fmt: skip
         "",
-        f"Plant step over {p['ticks_per_repeat']} ticks of the training phase per repeat (open-loop excitation).",
+        f"Plant step over {p['ticks_per_repeat']} ticks of the training phase per repeat (open-loop excitation); "
+        f"paced, {p['paced_pairs_per_repeat']} of each kind per repeat. A tick that finds its core's caches cold "
+        "(the machine ran something else there) takes that much longer; the plant's ticks that overrun without a "
+        "cyclictest stall look like such ticks (docs/soak.md).",
     ]
 
 
