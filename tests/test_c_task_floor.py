@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc
 def test_the_c_task_runs_its_ticks_and_every_miss_episode_is_told_one_way_or_the_other():
     report = c_task_floor.measure(cpu=0, priority=0, pages=64, seconds=2)
     assert report["seconds"] == pytest.approx(2.0)
-    assert 0 < report["work_us"]["p50"] <= report["work_us"]["p99"] <= report["work_us"]["max"]
+    assert 0 < report["work_us"]["median"] <= report["work_us"]["p99"] <= report["work_us"]["max"]
     assert report["misses"] >= 0
     told = report.get("told")
     if told is not None:  # cyclictest installed (the project's setup installs it)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_target.bench.timing import call_stats_us
 from rt_target.cyclictest import CyclictestBeside, attribute_misses
 from rt_target.realtime import available_cpus
 from rt_target.run_config import DEFAULT_PRIORITIES
@@ -44,7 +45,7 @@ def build(workdir: Path) -> Path:
     return exe
 
 
-def measure(cpu: int, priority: int, pages: int, seconds: float) -> dict:
+def measure(cpu: int, priority: int, pages: int, seconds: int) -> dict:
     """Run the C task beside cyclictest; its timing and its misses told the machine's or not."""
     with tempfile.TemporaryDirectory() as tmp:
         exe = build(Path(tmp))
@@ -52,7 +53,7 @@ def measure(cpu: int, priority: int, pages: int, seconds: float) -> dict:
         witness.start()
         try:
             out = Path(tmp) / "c_task.bin"
-            subprocess.run([str(exe), str(cpu), str(priority), str(pages), str(PERIOD_US), str(int(seconds)), str(out)],
+            subprocess.run([str(exe), str(cpu), str(priority), str(pages), str(PERIOD_US), str(seconds), str(out)],
                            check=True)  # fmt: skip
             log = np.fromfile(out, dtype=np.int64).reshape(-1, 3)
         finally:
@@ -60,7 +61,7 @@ def measure(cpu: int, priority: int, pages: int, seconds: float) -> dict:
     release, latency, work = log[:, 0], log[:, 1], log[:, 2]
     report = {
         "cpu": cpu, "priority": priority, "pages": pages, "seconds": len(log) * PERIOD_US / 1e6,
-        "work_us": _percentiles(work / 1e3), "latency_us": _percentiles(latency / 1e3),
+        "work_us": call_stats_us(work), "latency_us": call_stats_us(latency),
         "misses": int(np.count_nonzero(latency + work > PERIOD_US * 1000)),
         "cyclictest": {k: v for k, v in seen.items() if k not in ("spike_end_ns", "spike_latency_us")},
     }  # fmt: skip
@@ -71,11 +72,6 @@ def measure(cpu: int, priority: int, pages: int, seconds: float) -> dict:
     return report
 
 
-def _percentiles(values: np.ndarray) -> dict:
-    p50, p99 = np.percentile(values, [50, 99])
-    return {"p50": round(float(p50), 1), "p99": round(float(p99), 1), "max": round(float(values.max()), 1)}
-
-
 def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -83,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--priority", type=int, default=DEFAULT_PRIORITIES["plant"],
                         help="SCHED_FIFO priority (default: the plant's); cyclictest runs one above it")  # fmt: skip
     parser.add_argument("--pages", type=int, default=1024, help="pages touched a tick (default 1024, a plant tick's)")
-    parser.add_argument("--seconds", type=float, default=60.0, help="how long (default 60)")
+    parser.add_argument("--seconds", type=int, default=60, help="how long, whole seconds (default 60)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     args = parser.parse_args(argv)
     if args.cpu not in available_cpus():
@@ -99,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     w, lat = report["work_us"], report["latency_us"]
     print(f"C task, {args.pages} pages a tick at 1 kHz on CPU {args.cpu} (SCHED_FIFO {args.priority}), "
           f"{report['seconds']:.0f} s")  # fmt: skip
-    print(f"  work p50/p99/max {w['p50']}/{w['p99']}/{w['max']} us, wake-up latency p50/p99/max "
-          f"{lat['p50']}/{lat['p99']}/{lat['max']} us, deadline misses {report['misses']}")  # fmt: skip
+    print(f"  work p50/p99/max {w['median']:.1f}/{w['p99']:.1f}/{w['max']:.1f} us, wake-up latency p50/p99/max "
+          f"{lat['median']:.1f}/{lat['p99']:.1f}/{lat['max']:.1f} us, deadline misses {report['misses']}")  # fmt: skip
     told = report.get("told")
     if told is None:
         print(f"  cyclictest beside: {report['cyclictest'].get('reason', 'unavailable')}")
