@@ -1,5 +1,6 @@
 # Two commands do everything: `make run` and `make test`. Each creates and fills the
-# virtual environment .venv first when it is missing or older than pyproject.toml.
+# virtual environment .venv first when it is missing or older than pyproject.toml (or
+# than the C source of the compiled plant step, which the install builds).
 PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
@@ -12,11 +13,11 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml plant_node/_heun16.c
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 clean:
-	rm -rf $(VENV) *.egg-info
+	rm -rf $(VENV) *.egg-info build plant_node/*.so

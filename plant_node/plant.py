@@ -18,6 +18,14 @@ from plant_node.integrators import heun_step
 from plant_node.noise import MeasurementNoise, NoiseSpec
 from plant_node.sensors import SENSORS, SensorFilter
 
+try:  # built by `pip install` where a C compiler is found (pyproject.toml); else the Python step runs
+    from plant_node._heun16 import CompiledPlant
+except ImportError as missing:
+    CompiledPlant = None
+    COMPILED_STEP_MISSING = str(missing)
+else:
+    COMPILED_STEP_MISSING = ""
+
 STATE_NAMES = (
     "beta", "p", "r", "phi",
     "da", "da_rate", "dr", "dr_rate",
@@ -57,7 +65,11 @@ class PlantParams:
 
 
 class Plant:
-    def __init__(self, params: PlantParams = PlantParams()):
+    def __init__(self, params: PlantParams = PlantParams(), compiled: bool | None = None):
+        """`compiled`: step with the compiled twin of `step` (None: when it is built, False: never)."""
+        if compiled and CompiledPlant is None:
+            raise RuntimeError(f"the compiled plant step is not built ({COMPILED_STEP_MISSING}); "
+                               "reinstall with a C compiler present, or pass compiled=None or False")  # fmt: skip
         self.params = params
         self.dt_s = params.dt_s
         self.aircraft = AircraftDynamics(params.aircraft)
@@ -68,6 +80,13 @@ class Plant:
         self._sensor_beta = SensorFilter(SENSORS["beta"])
         self._sensor_phi = SensorFilter(SENSORS["phi"])
         self.noise = MeasurementNoise(params.noise)
+        use_compiled = CompiledPlant is not None if compiled is None else compiled
+        self._compiled = CompiledPlant(self.compiled_constants()) if use_compiled else None
+
+    @property
+    def implementation(self) -> str:
+        """Which code steps this plant: "compiled" (_heun16.c) or "python"."""
+        return "python" if self._compiled is None else "compiled"
 
     @staticmethod
     def initial_state() -> PlantState:
@@ -92,10 +111,29 @@ class Plant:
         return x
 
     def step(self, x: PlantState, command: tuple[float, float]) -> PlantState:
-        """Advance one period with the surface commands (rad) held over it (Heun's method)."""
+        """Advance one period with the surface commands (rad) held over it (Heun's method).
+
+        The compiled step, where built, computes exactly this, bit for bit; it is used
+        because it runs in a fraction of the time and memory traffic.
+        """
+        if self._compiled is not None:
+            return self._compiled.step(x, command[0], command[1])
         da_cmd = self.aileron.saturate_command(command[0])
         dr_cmd = self.rudder.saturate_command(command[1])
         return heun_step(lambda s: self.derivatives(s, da_cmd, dr_cmd), x, self.dt_s, self._clamp)
+
+    def compiled_constants(self) -> tuple[float, ...]:
+        """Every constant of `step`, in the order the compiled step (_heun16.c) reads them."""
+        a = self.aircraft
+        values = [a._k_side, a._k_roll, a._k_yaw, a._rate_scale, a._sin_a, a._cos_a, a._tan_a,
+                  a._g_cos_a_over_v, float(a._nonlinear)]  # fmt: skip
+        for c in (a.params.cy, a.params.cl, a.params.cn):
+            values += [c.beta3, c.beta2, c.beta, c.p, c.r, c.da, c.dr]
+        for act in (self.aileron, self.rudder):
+            values += [act._wn2, act._two_zeta_wn, act._pos, act._rate]
+        for sensor in (self._sensor_p, self._sensor_r, self._sensor_beta, self._sensor_phi):
+            values += [*sensor._a, *sensor._b, *sensor._c, sensor._d]
+        return tuple(float(v) for v in values + [self.dt_s])
 
     def measure(self, x: PlantState, tick: int) -> Measurement:
         beta, p, r, phi, da, _, dr, _, sp1, sp2, sr1, sr2, sb1, sb2, sf1, sf2 = x

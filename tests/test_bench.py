@@ -45,7 +45,9 @@ def expected_figures() -> list[str]:
     names += [f"dmdc.exponent.vs_states[{m}]" for m in SNAPSHOTS]
     names += ["dmdc.task.discovery_us.median", "dmdc.task.discovery_us.p99", "dmdc.task.ordinary_step_us.median",
               "plant.step_us.median", "plant.step_us.p99", "plant.lockstep.realtime_multiple",
-              "plant.cold_step_us.median", "plant.cold_step_us.p99", "plant.cold_over_paced"]  # fmt: skip
+              "plant.cold_step_us.median", "plant.cold_step_us.p99", "plant.cold_over_paced",
+              "plant.python.step_us.median", "plant.python.cold_step_us.median", "plant.python_over_compiled.step",
+              "plant.python_over_compiled.cold"]  # fmt: skip
     for size in ("sample", "frame"):
         names += [f"transport.{size}.one_way_us.p50", f"transport.{size}.one_way_us.p99", f"transport.{size}.bytes"]
     for part in ("total", "sample_sent_to_mpc_release", "mpc_release_latency", "mpc_input_wait", "mpc_tet",

@@ -2,7 +2,8 @@
 
 The plant step is `PlantTask.step`, what the 1 kHz node calls every tick: measure y_k
 (sensors, noise), choose the command for the phase, advance the 16-state plant by Heun's
-method. It is timed per call over the first seconds of the default scenario's training
+method, with the compiled Heun step the node uses and, for comparison in the same run,
+with the Python one it computes bit for bit. It is timed per call over the first seconds of the default scenario's training
 (open-loop excitation), then paced as the node paces it, one a millisecond, and from cold
 caches: every other paced step after reading through 64 MB of other memory, past a core's
 2 MB L2 and its TLBs' reach, as a tick finds its core when the machine has just run
@@ -18,15 +19,24 @@ import time
 
 import numpy as np
 
+from plant_node.plant import Plant
 from plant_node.task import PlantTask
 from rt_target.bench.timing import call_stats_us, clock_ns, spread, spread_of
 from rt_target.lockstep import simulate
 from rt_target.scenario import load_scenario
 
 
-def time_plant_steps(n_ticks: int, warmup_ticks: int = 200, scenario=None) -> dict:
-    scenario = scenario or load_scenario()
+def plant_task(scenario, compiled: bool | None) -> PlantTask:
+    """The node's plant task, its Heun step compiled (True), in Python (False) or as built (None)."""
     task = PlantTask(scenario)
+    if compiled is not None:
+        task.plant = Plant(task.plant.params, compiled=compiled)
+    return task
+
+
+def time_plant_steps(n_ticks: int, warmup_ticks: int = 200, scenario=None, compiled: bool | None = None) -> dict:
+    scenario = scenario or load_scenario()
+    task = plant_task(scenario, compiled)
     state = task.initial_state()
     times = []
     for k in range(warmup_ticks + n_ticks):
@@ -41,10 +51,10 @@ def time_plant_steps(n_ticks: int, warmup_ticks: int = 200, scenario=None) -> di
 EVICT_BYTES = 64 * 2**20
 
 
-def time_cold_plant_steps(n_pairs: int, scenario=None) -> dict:
+def time_cold_plant_steps(n_pairs: int, scenario=None, compiled: bool | None = None) -> dict:
     """Paced steps, one a millisecond, alternately as they come and after evicting the caches."""
     scenario = scenario or load_scenario()
-    task = PlantTask(scenario)
+    task = plant_task(scenario, compiled)
     state = task.initial_state()
     for _ in range(200):
         state, _ = task.step(state)
@@ -61,6 +71,10 @@ def time_cold_plant_steps(n_pairs: int, scenario=None) -> dict:
     return {"paced": call_stats_us(paced), "cold": call_stats_us(cold)}
 
 
+def ratio(slower: list[dict], faster: list[dict]) -> dict:
+    return spread([a["median"] / b["median"] for a, b in zip(slower, faster)])
+
+
 def time_lockstep(scenario) -> dict:
     started = time.perf_counter()
     result = simulate(scenario)
@@ -70,22 +84,39 @@ def time_lockstep(scenario) -> dict:
 
 def run(repeats: int, n_ticks: int, progress=None) -> dict:
     scenario = load_scenario()
-    steps, paced_cold, lockstep = [], [], []
+    implementations = {"compiled": None, "python": False}  # None: what the node runs (compiled where built)
+    steps = {name: [] for name in implementations}
+    paced_cold = {name: [] for name in implementations}
+    lockstep = []
     n_pairs = max(50, n_ticks // 10)
     for r in range(repeats):
         if progress:
             progress(f"plant repeat {r + 1}/{repeats}: {n_ticks} plant steps, {2 * n_pairs} paced ones (half from "
-                     "cold caches), then the lockstep 70 s scenario")  # fmt: skip
-        steps.append(time_plant_steps(n_ticks, scenario=scenario))
-        paced_cold.append(time_cold_plant_steps(n_pairs, scenario=scenario))
+                     "cold caches), with the compiled and the Python Heun step, then the lockstep 70 s scenario")  # fmt: skip
+        for name, compiled in implementations.items():
+            steps[name].append(time_plant_steps(n_ticks, scenario=scenario, compiled=compiled))
+            paced_cold[name].append(time_cold_plant_steps(n_pairs, scenario=scenario, compiled=compiled))
         lockstep.append(time_lockstep(scenario))
+
+    def figures(name: str) -> dict:
+        return {
+            "plant_step_us": {stat: spread_of(steps[name], stat) for stat in ("median", "p99")},
+            "paced_step_us": {stat: spread_of(paced_cold[name], "paced", stat) for stat in ("median", "p99")},
+            "cold_step_us": {stat: spread_of(paced_cold[name], "cold", stat) for stat in ("median", "p99", "max")},
+            "cold_over_paced": spread([c["cold"]["median"] / c["paced"]["median"] for c in paced_cold[name]]),
+        }
+
     return {
-        "plant_step_us": {stat: spread_of(steps, stat) for stat in ("median", "p99")},
-        "plant_step_over_period": spread([s["median"] / 1e3 for s in steps]),  # period 1 ms = 1000 us
+        **figures("compiled"),
+        "implementation": PlantTask(scenario).plant.implementation,
+        "python": figures("python"),
+        "python_over_compiled": {  # per repeat, median over median
+            "step": ratio(steps["python"], steps["compiled"]),
+            "paced": ratio(*([c["paced"] for c in paced_cold[n]] for n in ("python", "compiled"))),
+            "cold": ratio(*([c["cold"] for c in paced_cold[n]] for n in ("python", "compiled"))),
+        },
+        "plant_step_over_period": spread([s["median"] / 1e3 for s in steps["compiled"]]),  # period 1 ms = 1000 us
         "ticks_per_repeat": n_ticks,
-        "paced_step_us": {stat: spread_of(paced_cold, "paced", stat) for stat in ("median", "p99")},
-        "cold_step_us": {stat: spread_of(paced_cold, "cold", stat) for stat in ("median", "p99", "max")},
-        "cold_over_paced": spread([c["cold"]["median"] / c["paced"]["median"] for c in paced_cold]),
         "paced_pairs_per_repeat": n_pairs,
         "lockstep": {
             "scenario": scenario.name,

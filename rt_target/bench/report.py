@@ -117,7 +117,11 @@ def figures(results: dict) -> dict[str, float]:
     for stat in ("median", "p99"):
         put(f"plant.step_us.{stat}", p["plant_step_us"][stat]["median"])
         put(f"plant.cold_step_us.{stat}", p["cold_step_us"][stat]["median"])
+        put(f"plant.python.step_us.{stat}", p["python"]["plant_step_us"][stat]["median"])
+        put(f"plant.python.cold_step_us.{stat}", p["python"]["cold_step_us"][stat]["median"])
     put("plant.cold_over_paced", p["cold_over_paced"]["median"])
+    for what, r in p["python_over_compiled"].items():
+        put(f"plant.python_over_compiled.{what}", r["median"])
     put("plant.lockstep.realtime_multiple", p["lockstep"]["realtime_multiple"]["median"])
     put("plant.lockstep.wall_s", p["lockstep"]["wall_s"]["median"])
     t = results["transport"]
@@ -189,12 +193,13 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
                      + _fit_text(results["dmdc"]["exponents"]["vs_snapshots"][str(d_big["states"])]["full"],
                                  "m")))  # fmt: skip
     p = results["plant"]
-    rows.append(("Plant step (1 ms of flight: sensors, noise, Heun on 16 states)",
+    rows.append((f"Plant step (1 ms of flight: sensors, noise, Heun on 16 states; Heun step {p['implementation']})",
                  f"median {sp(p['plant_step_us']['median'], unit=' us')}, p99 {sp(p['plant_step_us']['p99'], unit=' us')}",
                  f"{pct(p['plant_step_us']['median']['median'] / 1e3)} of the 1 ms plant period"))  # fmt: skip
     rows.append(("Plant step paced at 1 kHz, as it comes / from cold caches (64 MB read just before)",
                  f"median {sp(p['paced_step_us']['median'], unit=' us')} / {sp(p['cold_step_us']['median'], unit=' us')}",
-                 f"cold {sp(p['cold_over_paced'])}x as long; cold max {sp(p['cold_step_us']['max'], unit=' us')}"))  # fmt: skip
+                 f"cold {sp(p['cold_over_paced'])}x as long; cold max {sp(p['cold_step_us']['max'], unit=' us')}; "
+                 f"with the Python Heun step {sp(p['python_over_compiled']['cold'])}x the cold median"))  # fmt: skip
     rows.append((f"Lockstep {p['lockstep']['sim_s']:g} s scenario (all tasks in one process)",
                  f"{sp(p['lockstep']['realtime_multiple'])}x real time",
                  f"wall {sp(p['lockstep']['wall_s'], unit=' s')}"))  # fmt: skip
@@ -455,19 +460,27 @@ def _dmdc(results: dict) -> list[str]:
 
 def _plant(results: dict) -> list[str]:
     p = results["plant"]
+    py, ratio = p["python"], p["python_over_compiled"]
     lock = p["lockstep"]
     return [
         "## 3. Plant step and lockstep simulation",
         "",
         *_table(["figure", "median", "p99", "beside"], [
-            ["`PlantTask.step`: 1 ms of flight (sensors and noise, phase logic, Heun on 16 states)",
+            [f"`PlantTask.step`: 1 ms of flight (sensors and noise, phase logic, Heun on 16 states), Heun step "
+             f"{p['implementation']}",
              sp(p["plant_step_us"]["median"], unit=" us"), sp(p["plant_step_us"]["p99"], unit=" us"),
              f"{sp_pct(p['plant_step_over_period'])} of the 1 ms period"],
-            ["the same step paced as the node paces it, one a millisecond",
-             sp(p["paced_step_us"]["median"], unit=" us"), sp(p["paced_step_us"]["p99"], unit=" us"), ""],
+            ["... with the Python Heun step (which the compiled one equals bit for bit)",
+             sp(py["plant_step_us"]["median"], unit=" us"), sp(py["plant_step_us"]["p99"], unit=" us"),
+             f"{sp(ratio['step'])}x the step above"],
+            ["the step paced as the node paces it, one a millisecond",
+             sp(p["paced_step_us"]["median"], unit=" us"), sp(p["paced_step_us"]["p99"], unit=" us"),
+             f"Python Heun step: median {sp(py['paced_step_us']['median'], unit=' us')}, {sp(ratio['paced'])}x"],
             ["... and from cold caches: right after reading 64 MB of other memory (past the core's L2 and TLBs)",
              sp(p["cold_step_us"]["median"], unit=" us"), sp(p["cold_step_us"]["p99"], unit=" us"),
-             f"{sp(p['cold_over_paced'])}x the paced step; max {sp(p['cold_step_us']['max'], unit=' us')}"],
+             f"{sp(p['cold_over_paced'])}x the paced step; max {sp(p['cold_step_us']['max'], unit=' us')}. "
+             f"Python Heun step: median {sp(py['cold_step_us']['median'], unit=' us')}, {sp(ratio['cold'])}x; "
+             f"max {sp(py['cold_step_us']['max'], unit=' us')}"],
             [f"`rt_target.lockstep.simulate`, the {lock['sim_s']:g} s '{lock['scenario']}' scenario, controller "
              f"{lock['controller']} (plant 1 kHz, DMDc 10 Hz with its discovery, MPC 100 Hz from 50 s)",
              f"{sp(lock['wall_s'], unit=' s')} wall", "", f"**{sp(lock['realtime_multiple'])}x real time**"],
