@@ -12,25 +12,23 @@ import time
 
 import numpy as np
 
+from plant_node.plant import COMPILED_STEP_MISSING
 from plant_node.task import PlantTask
 from rt_target.loop import FixedRateLoop
 from rt_target.node import NodeRuntime
 from rt_target.rate_transition import MeasurementFrame, RateTransition
-from rt_target.recording.records import BatchPublisher
+from rt_target.recording.shared_columns import SharedColumns
 from rt_target.signals import DmdcFrame, MpcSample
 from rt_target.wire import KIND_COMMAND, encode_frame, encode_sample
 
 
 class PlantLog:
-    """Every tick's record, preallocated (about 0.2 KB a tick)."""
+    """Every tick's record, preallocated (about 0.2 KB a tick), in the record columns
+    (`records.COLUMNS["plant"]`) that the recorder reads where the run records."""
 
-    def __init__(self, n_ticks: int):
-        self.state = np.zeros((n_ticks, 16))
-        self.measurement = np.zeros((n_ticks, 6))
-        self.command = np.zeros((n_ticks, 2))
-        self.reference = np.zeros((n_ticks, 2))
-        self.phase = np.zeros(n_ticks, dtype=np.int8)
-        self.mpc_applied = np.zeros(n_ticks, dtype=bool)
+    def __init__(self, columns: dict[str, np.ndarray]):
+        self.state, self.measurement, self.command = columns["state"], columns["measurement"], columns["command"]
+        self.reference, self.phase, self.mpc_applied = columns["reference"], columns["phase"], columns["mpc_applied"]
         self.ticks = 0
 
     def add(self, r) -> None:
@@ -51,17 +49,6 @@ class PlantLog:
         }  # fmt: skip
 
 
-RECORD_EVERY_TICKS = 50  # a record batch every 50 ms
-
-
-def record_columns(log: PlantLog, timing, start: int, stop: int) -> list:
-    """The plant's record columns of ticks [start, stop), in records.COLUMNS["plant"] order."""
-    return [log.phase[start:stop], log.mpc_applied[start:stop], log.state[start:stop],
-            log.measurement[start:stop], log.command[start:stop], log.reference[start:stop],
-            timing.release_ns[start:stop], timing.wake_ns[start:stop], timing.start_ns[start:stop],
-            timing.end_ns[start:stop]]  # fmt: skip
-
-
 def run(config_path: str) -> int:
     rt = NodeRuntime("plant", config_path)
     scenario = rt.scenario
@@ -70,7 +57,9 @@ def run(config_path: str) -> int:
     n_ticks = rt.config.end_tick
     mpc_rt = RateTransition(scenario.mpc_period_ticks)
     frames = MeasurementFrame(scenario.dmdc_period_ticks, 6)
-    log = PlantLog(n_ticks)
+    # Where the run records, the recorder reads the ticks from these columns as they complete.
+    shared = SharedColumns("plant", n_ticks, rt.config.columns_path("plant") if rt.config.record else None)
+    log = PlantLog(shared.columns)
     missing_ticks: list[int] = []
     # End-to-end delay, sample to command: when the plant sent the sample of each MPC
     # release, and when the command computed from it reached the plant (the drain at
@@ -86,7 +75,7 @@ def run(config_path: str) -> int:
         publishers["sample"] = session.declare_publisher(rt.topics.sample, express=True)
         publishers["frame"] = session.declare_publisher(rt.topics.frame, express=True)
     commands = session.declare_subscriber(rt.topics.command)
-    pub_record, _ = rt.publish_recording(publishers)
+    rt.publish_recording(publishers, records=False)  # the ticks' records are the shared columns
     pub_sample, pub_frame = publishers.get("sample"), publishers.get("frame")
 
     # Warm up before the clock starts and before memory is locked: first calls are slow,
@@ -96,13 +85,16 @@ def run(config_path: str) -> int:
     if uses_mpc:
         pub_sample.put(encode_sample(MpcSample(-1, 0, warm.measurement.states, warm.command, 0.0, 0.0)))
         pub_frame.put(encode_frame(DmdcFrame(-1, 0, np.zeros((scenario.dmdc_period_ticks, 6)))))
-    rt.go_realtime()
+    report = rt.go_realtime()
+    if task.plant.implementation == "compiled":
+        report["applied"].append("plant step compiled")
+    else:  # the same flight, only slower and more exposed to cold caches
+        report["not_applied"].append(f"compiled plant step ({COMPILED_STEP_MISSING}; the Python step runs)")
     t0_ns = rt.ready_and_wait_start()
 
     loop = rt.loop = FixedRateLoop(t0_ns, 1_000_000_000 // scenario.rates.plant_hz, n_ticks,
-                                   spin_ns=rt.settings.spin_us * 1000, policy="catch_up")  # fmt: skip
-    records = BatchPublisher("plant", pub_record, lambda a, b: record_columns(log, loop.log, a, b),
-                             every=RECORD_EVERY_TICKS)  # fmt: skip
+                                   spin_ns=rt.settings.spin_us * 1000, policy="catch_up",
+                                   timing_columns=shared.columns)  # fmt: skip
     pending: dict[int, tuple[float, float]] = {}
     control_start = scenario.control_start_tick
     state = task.initial_state()
@@ -123,7 +115,7 @@ def run(config_path: str) -> int:
         if uses_mpc and mpc_command is None and k >= control_start and mpc_rt.is_release(k):
             missing_ticks.append(k)
             rt.event("missing_command", k, detail="no MPC command due at this tick: the last one is held")
-        records.maybe_publish(k)  # ticks before k: their timing is complete
+        shared.mark_complete(k)  # ticks before k: their timing is complete
         state, record = task.step(state, mpc_command)
         log.add(record)
         if uses_mpc:
@@ -137,7 +129,7 @@ def run(config_path: str) -> int:
         rt.heartbeat.beat(rt.index, k + 1)
         loop.finished(k, wake)
 
-    records.publish(log.ticks)
+    shared.mark_complete(log.ticks)
     arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},
               "missing_command_ticks": np.array(missing_ticks, dtype=np.int64),
               "late_command_ticks": np.array(late_ticks, dtype=np.int64),

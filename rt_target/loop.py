@@ -25,17 +25,17 @@ import numpy as np
 from rt_target.realtime import sleep_until_ns
 
 POLICIES = ("catch_up", "skip")
+TIMES = ("release_ns", "wake_ns", "start_ns", "end_ns")
 
 
 class TimingLog:
     """Preallocated per-step timing, cheap to write from a 1 kHz loop."""
 
-    def __init__(self, n_steps: int, period_ns: int):
+    def __init__(self, n_steps: int, period_ns: int, columns: dict[str, np.ndarray] | None = None):
+        """`columns`: arrays of n_steps int64 to write the times into (a shared record), else new ones."""
         self.period_ns = period_ns
-        self.release_ns = np.zeros(n_steps, dtype=np.int64)
-        self.wake_ns = np.zeros(n_steps, dtype=np.int64)
-        self.start_ns = np.zeros(n_steps, dtype=np.int64)
-        self.end_ns = np.zeros(n_steps, dtype=np.int64)
+        columns = columns or {name: np.zeros(n_steps, dtype=np.int64) for name in TIMES}
+        self.release_ns, self.wake_ns, self.start_ns, self.end_ns = (columns[name] for name in TIMES)
         self.ran = np.zeros(n_steps, dtype=bool)
         self.steps_run = 0
 
@@ -102,7 +102,7 @@ def episodes(steps: np.ndarray) -> int:
 
 class FixedRateLoop:
     def __init__(self, t0_ns: int, period_ns: int, n_steps: int, *, offset_ns: int = 0,
-                 spin_ns: int = 0, policy: str = "catch_up"):  # fmt: skip
+                 spin_ns: int = 0, policy: str = "catch_up", timing_columns: dict | None = None):  # fmt: skip
         if policy not in POLICIES:
             raise ValueError(f"overrun policy {policy!r}: must be one of {', '.join(POLICIES)}")
         self.t0_ns = t0_ns + offset_ns
@@ -110,7 +110,7 @@ class FixedRateLoop:
         self.n_steps = n_steps
         self.spin_ns = spin_ns
         self.policy = policy
-        self.log = TimingLog(n_steps, period_ns)
+        self.log = TimingLog(n_steps, period_ns, timing_columns)
         self.stop_requested = False
 
     def release_of(self, step: int) -> int:

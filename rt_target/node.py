@@ -53,12 +53,15 @@ class NodeRuntime:
         n_steps = -(-self.config.end_tick // period_ticks)
         return n_steps, period_ticks * 1_000_000_000 // self.scenario.rates.plant_hz
 
-    def publish_recording(self, publishers: dict) -> tuple:
+    def publish_recording(self, publishers: dict, records: bool = True) -> tuple:
         """Declare the record and event publishers (when the run records) and wait until every
-        publisher in `publishers`, and those, has a subscriber."""
-        pub_record, pub_event = self.recording_publishers()
+        publisher in `publishers`, and those, has a subscriber. `records` False: events only,
+        for a node whose records the recorder reads from shared columns."""
+        pub_record, pub_event = self.recording_publishers(records)
+        if pub_event is not None:
+            publishers = {**publishers, "event": pub_event}
         if pub_record is not None:
-            publishers = {**publishers, "record": pub_record, "event": pub_event}
+            publishers = {**publishers, "record": pub_record}
         self.wait_for_subscribers(publishers)
         return pub_record, pub_event
 
@@ -77,11 +80,11 @@ class NodeRuntime:
         self.session = open_session(self.name, self.config.endpoint_plan)
         return self.session
 
-    def recording_publishers(self) -> tuple:
-        """(record publisher, event publisher), or (None, None) when the run records nothing."""
+    def recording_publishers(self, records: bool = True) -> tuple:
+        """(record publisher, event publisher), or None for what the run does not record."""
         if not self.config.record:
             return None, None
-        record = self.session.declare_publisher(self.topics.record(self.name), express=True)
+        record = self.session.declare_publisher(self.topics.record(self.name), express=True) if records else None
         self._event_publisher = self.session.declare_publisher(self.topics.event(self.name), express=True)
         return record, self._event_publisher
 

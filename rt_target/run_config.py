@@ -37,7 +37,7 @@ DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0}
 class RunConfig:
     run_id: str
     run_dir: str
-    private_dir: str  # sockets and the heartbeat file; short path for unix sockets
+    private_dir: str  # sockets, the heartbeat and the plant's record columns; short path for unix sockets
     scenario_path: str | list[str] | None  # one file, or layers laid over the default in order
     controller: str
     noise_case: str
@@ -46,7 +46,7 @@ class RunConfig:
     endpoints: dict[str, str]
     nodes: dict[str, NodeSettings] = field(default_factory=dict)
     realtime: bool = True
-    record: bool = True  # publish record batches and events for the recorder process
+    record: bool = True  # the recorder process records the nodes' records and events
     live: str | None = None  # the recorder also streams to Rerun: "spawn", "serve", or None
 
     def scenario(self) -> Scenario:
@@ -60,6 +60,10 @@ class RunConfig:
     def heartbeat_path(self) -> Path:
         return Path(self.private_dir) / "heartbeat"
 
+    def columns_path(self, node: str) -> Path:
+        """The file mapping of the node's record columns, which the recorder reads."""
+        return Path(self.private_dir) / f"{node}.columns"
+
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(asdict(self), indent=2))
 
@@ -71,9 +75,10 @@ class RunConfig:
 
 
 def make_private_dir(prefix: str) -> str:
-    """A run's private directory (its heartbeat and its unix sockets), in memory when it can be.
+    """A run's private directory (its heartbeat, the plant's record columns and its unix
+    sockets), in memory when it can be.
 
-    The heartbeat is a shared file mapping that every loop writes each step. On a disk file
+    The heartbeat and the columns are shared file mappings that the loops write each step. On a disk file
     system (here /tmp is ext4) the kernel write-protects its page at every writeback, and
     the loop's next write then faults and may wait for the journal. tmpfs has no writeback.
     """

@@ -1,10 +1,13 @@
-"""The recorder process: every record batch, event and model of a run into one run.mcap.
+"""The recorder process: every record, event and model of a run into one run.mcap.
 
-Why a process of its own, subscribing over zenoh, rather than each node writing a file:
-compression and file I/O then never run in a real-time loop. The nodes only copy their
-rows into a batch every few steps (microseconds). The recorder runs at normal priority,
-niced, off the plant's CPU, and the transport drops rather than blocks if it ever
-falls behind (each batch carries its first step, so a lost one shows as a gap event).
+Why a process of its own rather than each node writing a file: compression and file I/O
+then never run in a real-time loop. It reads the plant's ticks from the plant's record
+columns, a file mapping the plant writes each tick anyway (shared_columns.py: publishing
+them cost the plant's tick hundreds of microseconds), and subscribes over zenoh to the
+MPC's and the DMDc's record batches (a few microseconds of copying in loops of 10 and
+100 ms), to events and to models. It runs at normal priority, niced, off the plant's CPU,
+and the transport drops rather than blocks if it ever falls behind (each batch carries
+its first step, so a lost one shows as a gap event).
 
 The file is chunked (64 KiB, zstd): a recorder killed with SIGKILL leaves every complete
 chunk readable, about 0.1 s of data at most lost (NOTES.md). Ended normally or by
@@ -27,11 +30,13 @@ from rt_target.node import NodeRuntime
 from rt_target.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
 from rt_target.recording.records import decode_batch
+from rt_target.recording.shared_columns import SharedColumns
 from rt_target.wire import KIND_EVENT, KIND_MODEL, KIND_RECORD, WireError, decode
 
 CHUNK_BYTES = 64 * 1024
 IDLE_SLEEP_S = 0.002
 DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this long
+PLANT_ROWS_AT_ONCE = 50
 
 
 class McapRecording:
@@ -120,7 +125,10 @@ class Recorder:
                 self.file.write("/dmdc/model", self.tick_time(header.tick), schemas.model_message(update))
 
     def on_batch(self, payload: bytes) -> None:
-        node, rows = decode_batch(payload)
+        self.on_rows(*decode_batch(payload))
+
+    def on_rows(self, node: str, rows: dict) -> None:
+        """Consecutive steps of one node's records, from a batch or from its shared columns."""
         first = int(rows["step"][0])
         expected = self.next_step.get(node, 0)
         if first != expected:
@@ -215,11 +223,16 @@ def run(config_path: str) -> int:
     rt.heartbeat.set_phase(rt.index, 2)
     threading.Thread(target=_read_launcher, args=(from_launcher,), daemon=True).start()
 
+    plant_columns = SharedColumns("plant", rt.config.end_tick, rt.config.columns_path("plant"), create=False)
     finishing_since = None
     last_arrival = time.monotonic()
     beats = 0
     while True:
         got = 0
+        # In batches as before (a message per tick either way); all that is left once finishing.
+        if (rows := plant_columns.take(1 if finishing_since else PLANT_ROWS_AT_ONCE)) is not None:
+            recorder.on_rows("plant", rows)
+            got += len(rows["step"])
         for subscriber in subscribers:
             while (sample := subscriber.try_recv()) is not None:
                 recorder.on_sample(sample)

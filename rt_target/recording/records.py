@@ -1,9 +1,11 @@
-"""Per-step record batches the nodes publish for the recorder, in a columnar layout.
+"""The nodes' per-step record columns, and the batches the MPC and the DMDc publish of them.
 
-A node keeps its per-step data in column arrays anyway. Every few steps it publishes
-the new slice of each column, back to back, as raw bytes: one memory copy per column,
-a few microseconds a batch (a structured row array cost 60 us to fill, which the 1 kHz
-plant felt). The recorder rebuilds the columns and writes one MCAP message per step.
+A node keeps its per-step data in column arrays anyway (`COLUMNS`). The MPC and the DMDc
+publish the new slice of each column every few steps, back to back, as raw bytes: one
+memory copy per column, a few microseconds a batch. The plant does not publish: its
+columns are a file mapping the recorder reads (shared_columns.py), because even a batch
+every 50 ticks cost that tick hundreds of microseconds in zenoh. The recorder rebuilds
+the columns and writes one MCAP message per step.
 
 Batch layout: u8 node code, i64 first step, u32 steps, then every column of the node's
 schema in order, each `steps` values of its dtype and shape, little-endian.
