@@ -3,7 +3,7 @@
 Per tick k: take the MPC commands that have arrived (one due at k is applied; one due
 earlier is late and dropped; none due at an MPC effective tick is a miss and the last
 command is held), step the plant, publish the MPC sample at MPC releases and the DMDc
-frame at DMDc releases, and record the tick.
+frame of a DMDc release at the tick after it, and record the tick.
 """
 
 from __future__ import annotations
@@ -96,6 +96,11 @@ def run(config_path: str) -> int:
                                    spin_ns=rt.settings.spin_us * 1000, policy="catch_up",
                                    timing_columns=shared.columns)  # fmt: skip
     pending: dict[int, tuple[float, float]] = {}
+    # The DMDc frame of release tick k is published at the start of tick k + 1, so that no
+    # tick publishes two messages (k also publishes the MPC sample). Each publish costs the
+    # tick 80-250 us (p50; more when the machine is busy) and overruns piled up on the
+    # ticks that did two. The DMDc starts 2 ms after its release: the frame is there first.
+    frame_due: DmdcFrame | None = None
     control_start = scenario.control_start_tick
     state = task.initial_state()
     for k, _release, wake in loop.steps():
@@ -116,6 +121,9 @@ def run(config_path: str) -> int:
             missing_ticks.append(k)
             rt.event("missing_command", k, detail="no MPC command due at this tick: the last one is held")
         shared.mark_complete(k)  # ticks before k: their timing is complete
+        if frame_due is not None:  # the DMDc frame of the last tick, a tick late (below)
+            pub_frame.put(encode_frame(frame_due))
+            frame_due = None
         state, record = task.step(state, mpc_command)
         log.add(record)
         if uses_mpc:
@@ -125,11 +133,13 @@ def run(config_path: str) -> int:
                 sample_sent_ns[k // scenario.mpc_period_ticks] = time.monotonic_ns()
             frame = frames.push(k, record.measurement)
             if frame is not None:
-                pub_frame.put(encode_frame(DmdcFrame(k, record.phase, frame)))
+                frame_due = DmdcFrame(k, record.phase, frame)
         rt.heartbeat.beat(rt.index, k + 1)
         loop.finished(k, wake)
 
     shared.mark_complete(log.ticks)
+    if frame_due is not None:  # released at the last tick
+        pub_frame.put(encode_frame(frame_due))
     arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},
               "missing_command_ticks": np.array(missing_ticks, dtype=np.int64),
               "late_command_ticks": np.array(late_ticks, dtype=np.int64),
