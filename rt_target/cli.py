@@ -85,17 +85,21 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
-    if beside:
-        from rt_target.beside import start_beside
-
-        witnesses = start_beside(launcher)
-    else:
-        witnesses = {}
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
+    witnesses = {}
     try:
+        if beside:
+            from rt_target.beside import start_beside
+
+            witnesses = start_beside(launcher)
         result = launcher.run()
+    except BaseException:
+        # A cyclictest left running would sit above the next run's tasks every 200 us.
+        for witness in witnesses.values():
+            witness.stop()
+        raise
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

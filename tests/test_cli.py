@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from rt_target.cli import main
 
@@ -54,3 +55,24 @@ def test_console_script_entry_point_runs():
     proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "model", "--json"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "eigenvalues" in json.loads(proc.stdout)
+
+
+def test_a_run_that_fails_to_start_leaves_no_cyclictest_beside_behind(monkeypatch):
+    # An orphaned witness keeps waking above the next run's tasks every 200 us: it must be
+    # stopped on every way out of a run, a Ctrl-C during start-up or a launcher error.
+    from types import SimpleNamespace
+
+    from rt_target import beside, cli
+
+    stopped = []
+    witness = SimpleNamespace(stop=lambda: stopped.append(True) or {})
+    monkeypatch.setattr(beside, "start_beside", lambda launcher: {1: witness})
+
+    def run():
+        raise KeyboardInterrupt
+
+    launcher = SimpleNamespace(warnings=[], command="run", run=run, request_stop=lambda why: None,
+                               config=SimpleNamespace(nodes={"plant": SimpleNamespace(cpu=1)}))  # fmt: skip
+    with pytest.raises(KeyboardInterrupt):
+        cli._execute(launcher, SimpleNamespace(clear=lambda: None), cyclictest_s=0, beside=True)
+    assert stopped == [True]
