@@ -41,6 +41,8 @@ typedef struct {
  * beyond it, which decides the sign of a zero result as Python does. */
 static inline double py_max(double a, double b) { return b > a ? b : a; }
 static inline double py_min(double a, double b) { return b < a ? b : a; }
+/* min(max(value, -limit), limit), as the Python step writes it. */
+static inline double saturate(double value, double limit) { return py_min(py_max(value, -limit), limit); }
 
 static double coefficient(const CompiledPlant *c, const Coefficients *k, double beta, double p, double r,
                           double da, double dr) {
@@ -52,7 +54,7 @@ static double coefficient(const CompiledPlant *c, const Coefficients *k, double 
 
 static void actuator_derivatives(const ActuatorConstants *a, double position, double rate, double command,
                                  double *out) {
-    out[0] = py_min(py_max(rate, -a->rate_limit), a->rate_limit);
+    out[0] = saturate(rate, a->rate_limit);
     out[1] = a->wn2 * (command - position) - a->two_zeta_wn * rate;
 }
 
@@ -88,7 +90,7 @@ static void derivatives(const CompiledPlant *c, const double *x, double da_cmd, 
 
 /* Saturating integrators: limit the rate, then stop at a position stop. */
 static void clamp_actuator(const ActuatorConstants *a, double *position, double *rate) {
-    double limited = py_min(py_max(*rate, -a->rate_limit), a->rate_limit);
+    double limited = saturate(*rate, a->rate_limit);
     if (*position >= a->position_limit) {
         *position = a->position_limit;
         *rate = py_min(limited, 0.0);
@@ -150,8 +152,8 @@ static PyObject *step(CompiledPlant *self, PyObject *const *args, Py_ssize_t nar
     double dr_in = PyFloat_AsDouble(args[2]);
     if (dr_in == -1.0 && PyErr_Occurred())
         return NULL;
-    double da_cmd = py_min(py_max(da_in, -self->aileron.position_limit), self->aileron.position_limit);
-    double dr_cmd = py_min(py_max(dr_in, -self->rudder.position_limit), self->rudder.position_limit);
+    double da_cmd = saturate(da_in, self->aileron.position_limit);
+    double dr_cmd = saturate(dr_in, self->rudder.position_limit);
 
     derivatives(self, x, da_cmd, dr_cmd, k1);
     for (int i = 0; i < N_STATES; i++)
@@ -267,10 +269,6 @@ PyMODINIT_FUNC PyInit__heun16(void) {
     Py_INCREF(&CompiledPlantType);
     if (PyModule_AddObject(m, "CompiledPlant", (PyObject *)&CompiledPlantType) < 0) {
         Py_DECREF(&CompiledPlantType);
-        Py_DECREF(m);
-        return NULL;
-    }
-    if (PyModule_AddIntConstant(m, "N_CONSTANTS", N_CONSTANTS) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -112,8 +112,8 @@ def run(repeats: int, n_ticks: int, progress=None) -> dict:
         "python": figures("python"),
         "python_over_compiled": {  # per repeat, median over median
             "step": ratio(steps["python"], steps["compiled"]),
-            "paced": ratio(*([c["paced"] for c in paced_cold[n]] for n in ("python", "compiled"))),
-            "cold": ratio(*([c["cold"] for c in paced_cold[n]] for n in ("python", "compiled"))),
+            "paced": ratio([c["paced"] for c in paced_cold["python"]], [c["paced"] for c in paced_cold["compiled"]]),
+            "cold": ratio([c["cold"] for c in paced_cold["python"]], [c["cold"] for c in paced_cold["compiled"]]),
         },
         "plant_step_over_period": spread([s["median"] / 1e3 for s in steps["compiled"]]),  # period 1 ms = 1000 us
         "ticks_per_repeat": n_ticks,
