@@ -12,18 +12,39 @@ from rt_target.run_config import IO_THREAD_PRIORITY
 from rt_target.run_summary import UnreadableLog, load_node_arrays
 
 
+# A witness wakes five times in the shortest period of the tasks on its CPU, and never less
+# often than every 1 ms nor more often than every 200 us: fine enough to place a stall
+# within a fifth of a deadline, and no finer, because each wake-up preempts the tasks
+# there. Every 200 us beside the MPC (period 10 ms) made its TET p99 2.09 ms against
+# 1.29 ms with no witness (default run, 2026-12-14 00:25 and 00:30).
+WITNESS_INTERVAL_US = (200, 1000)
+
+
+def witness_interval_us(period_us: float) -> int:
+    """How often the witness on a CPU wakes, for the shortest task period there."""
+    shortest, longest = WITNESS_INTERVAL_US
+    return int(min(max(period_us / 5, shortest), longest))
+
+
 def start_beside(launcher) -> dict:
     """cyclictest on every CPU a real-time task runs on, one priority above all of ours there
     (the tasks, and the transport's I/O threads off the plant's CPU)."""
     nodes = launcher.config.nodes
     plant_cpu = nodes["plant"].cpu
+    scenario = launcher.scenario
+    plant_period_us = 1e6 / scenario.rates.plant_hz
+    period_us = {"plant": plant_period_us, "mpc": plant_period_us * scenario.mpc_period_ticks,
+                 "dmdc": plant_period_us * scenario.dmdc_period_ticks}  # fmt: skip
     top: dict[int, int] = {}
+    shortest: dict[int, float] = {}
     for name in launcher.node_names:
         settings = nodes[name]
         if settings.cpu is not None and settings.fifo_priority is not None:
             io = IO_THREAD_PRIORITY if settings.cpu != plant_cpu else 0
             top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
-    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1)) for cpu, prio in sorted(top.items())}
+            shortest[settings.cpu] = min(shortest.get(settings.cpu, float("inf")), period_us[name])
+    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1), interval_us=witness_interval_us(shortest[cpu]))
+                 for cpu, prio in sorted(top.items())}  # fmt: skip
     for witness in witnesses.values():
         witness.start()
     return witnesses

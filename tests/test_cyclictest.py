@@ -91,3 +91,31 @@ def test_the_chance_of_a_false_excuse_is_the_share_of_time_a_stall_would_cover()
     # Overlapping stall windows count once.
     beside["spike_end_ns"], beside["spike_latency_us"] = [t0 + 1_000_000_000, t0 + 1_001_000_000], [2000, 2000]
     assert attribute_misses(release, end, ran, PERIOD_NS, beside)["chance_of_a_false_excuse"] == pytest.approx(5e6 / 10e9)
+
+
+def test_each_witness_wakes_five_times_in_the_shortest_period_on_its_cpu(monkeypatch):
+    # Every 200 us beside the plant (1 ms) places a stall within a fifth of its deadline;
+    # beside the MPC (10 ms) that rate only preempts it, so that CPU's witness wakes every 1 ms.
+    from types import SimpleNamespace
+
+    from rt_target import beside
+    from rt_target.run_config import NodeSettings
+    from rt_target.scenario import load_scenario
+
+    started = []
+
+    class Witness:
+        def __init__(self, cpu, priority, interval_us):
+            self.cpu, self.priority, self.interval_us = cpu, priority, interval_us
+
+        def start(self):
+            started.append((self.cpu, self.priority, self.interval_us))
+
+    monkeypatch.setattr(beside, "CyclictestBeside", Witness)
+    nodes = {"plant": NodeSettings(1, 80), "mpc": NodeSettings(0, 70), "dmdc": NodeSettings(0, 60),
+             "recorder": NodeSettings(None, None)}  # fmt: skip
+    launcher = SimpleNamespace(scenario=load_scenario(), node_names=["plant", "mpc", "dmdc", "recorder"],
+                               config=SimpleNamespace(nodes=nodes))  # fmt: skip
+    beside.start_beside(launcher)
+    assert sorted(started) == [(0, 76, 1000), (1, 81, 200)]
+    assert [beside.witness_interval_us(p) for p in (500, 1000, 2000, 10_000, 100_000)] == [200, 200, 400, 1000, 1000]
