@@ -21,16 +21,20 @@ class NodeSettings:
 
 
 # SCHED_FIFO priorities in rate-monotonic order (the faster task wins), under the
-# kernel's own threads at 99 and cyclictest's customary 80..99.
-DEFAULT_PRIORITIES = {"plant": 80, "mpc": 70, "dmdc": 60, "recorder": None}
+# kernel's own threads at 99 and cyclictest's customary 80..99. The plant's outbox sends
+# the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc there (a
+# sample must not wait for a QP), under the I/O threads that carry it.
+DEFAULT_PRIORITIES = {"plant": 80, "outbox": 72, "mpc": 70, "dmdc": 60, "recorder": None}
 # Zenoh I/O threads of every node: off the plant's CPU, above the compute tasks there
 # (rt_target.realtime.tune_helper_threads says why).
 IO_THREAD_PRIORITY = 75
 # The plant spins the last 100 us before a release: waking from a sleep alone is tens
 # of microseconds late on this VM (NOTES.md). The slower tasks start a little after
 # their release so that the plant's sample of that tick has arrived.
-DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0}
-DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0}
+DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0, "outbox": 0}
+# The outbox looks for the plant's rows of a tick 100 us after its release (the plant's
+# tick takes 25-50 us) and polls from there.
+DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0, "outbox": 100}
 
 
 @dataclass(frozen=True)

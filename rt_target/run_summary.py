@@ -35,6 +35,20 @@ def task_timing(arrays: dict) -> dict:
     return timing_stats(t["release_ns"], t["wake_ns"], t["start_ns"], t["end_ns"], t["ran"], int(t["period_ns"]))
 
 
+def outbox_timing(arrays: dict, offset_us: int) -> dict:
+    """The plant outbox's steps, and how long after its plant tick's release each one's
+    messages were out (the MPC reads the sample 1 ms after, the DMDc the frame 2 ms after)."""
+    t = {k[len("timing_"):]: v for k, v in arrays.items() if k.startswith("timing_")}
+    ran = t["ran"].astype(bool)
+    sent_us = (t["end_ns"][ran] - t["release_ns"][ran]) / 1e3 + offset_us
+    sent = {"p50": None, "p99": None, "max": None}
+    if sent_us.size:
+        sent = {"p50": float(np.percentile(sent_us, 50)), "p99": float(np.percentile(sent_us, 99)),
+                "max": float(sent_us.max())}  # fmt: skip
+    timing = timing_stats(t["release_ns"], t["wake_ns"], t["start_ns"], t["end_ns"], t["ran"], int(t["period_ns"]))
+    return {**timing, "sent_after_tick_us": sent}
+
+
 def plant_trace(arrays: dict, dt_s: float) -> Trace:
     n = arrays["state"].shape[0]
     return Trace(dt_s, np.arange(n, dtype=np.int64), arrays["phase"], arrays["state"], arrays["measurement"],
@@ -86,6 +100,9 @@ def build_summary(result, compare: bool = True) -> dict:
             summary.setdefault("unreadable_logs", {})[node] = f"{exc}; its steps are in run.mcap (rt-target tet)"
             continue
         if arrays is None:
+            continue
+        if node == "outbox":  # not a task: the plant's sender, judged by how soon it sends
+            summary["outbox"] = outbox_timing(arrays, result.config.nodes["outbox"].offset_us)
             continue
         summary["tasks"][node] = task_timing(arrays)
         if node == "plant":

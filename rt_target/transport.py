@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-NODES = ("plant", "mpc", "dmdc", "recorder")
+NODES = ("plant", "mpc", "dmdc", "recorder", "outbox")  # outbox: the plant's (plant_node.outbox)
 
 
 @dataclass(frozen=True)

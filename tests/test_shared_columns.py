@@ -81,3 +81,16 @@ def test_no_room_for_the_columns_is_one_clear_error_before_the_run(tmp_path, mon
     monkeypatch.setattr(shared_columns.os, "posix_fallocate", full)
     with pytest.raises(OSError, match=r"cannot reserve \d+ MiB for the record columns in .*No space left"):
         SharedColumns("plant", 2_000_000, tmp_path / "p")
+
+
+def test_rows_written_and_steps_complete_are_two_counts_both_readers_see(tmp_path):
+    # The outbox sends a tick's sample once its rows are written, within the tick; the
+    # recorder takes a tick once its timing is written too, at the start of the next.
+    path = tmp_path / "plant.columns"
+    writer = SharedColumns("plant", 100, path)
+    reader = SharedColumns("plant", 100, path, create=False)
+    assert (reader.rows_written, reader.complete) == (0, 0)
+    writer.mark_rows_written(11)
+    writer.mark_complete(10)
+    assert (reader.rows_written, reader.complete) == (11, 10)
+    assert len(reader.take()["step"]) == 10  # whole steps only

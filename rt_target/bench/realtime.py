@@ -5,8 +5,8 @@ The run is the default one (`rt-target run`: the built-in scenario, pinned proce
 unix-socket transport, the recorder) or, for --quick, a 6 s scenario with the same three
 phases. From summary.json (`tasks.*.tet_us`, `rate_hz`) come the TET fractions; from the
 node arrays come the MPC's control-phase TET, the DMDc's TET at its discovery step, and
-the delay: the plant keeps when it sent the sample of each MPC release (`sample_sent_ns`)
-and when its drain at the start of a tick first saw the command computed from it
+the delay: the plant's outbox keeps when it sent the sample of each MPC release
+(`sample_sent_ns`), the plant when its drain at the start of a tick first saw the command computed from it
 (`command_seen_ns`), and the MPC keeps its release, wake-up, start and end per step.
 """
 
@@ -122,7 +122,7 @@ def end_to_end(run_dir: Path, scenario) -> dict:
     """Sample sent -> command seen by the plant, per MPC step that answered, split into
     its parts (us), and how many plant ticks early the command was."""
     plant, mpc = _arrays(run_dir, "plant"), _arrays(run_dir, "mpc")
-    sent, seen = plant["sample_sent_ns"], plant["command_seen_ns"]
+    sent, seen = _arrays(run_dir, "outbox")["sample_sent_ns"], plant["command_seen_ns"]
     n = min(sent.size, mpc["timing_release_ns"].size)
     ran = mpc["timing_ran"][:n]
     j = np.flatnonzero((sent[:n] > 0) & (seen[:n] > 0) & ran)

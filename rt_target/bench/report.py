@@ -532,8 +532,8 @@ def _transport(results: dict) -> list[str]:
         f"Settings applied — {applied}." if applied else "",
         "",
         f"**End-to-end delay in the real run** ({r['scenario']}, {r['duration_s']:g} s, "
-        f"{', '.join(str(n) for n in r['commands_per_run'])} answered commands per run; from plant.npz's "
-        "`sample_sent_ns` / `command_seen_ns` and mpc.npz's timing). The command answering the sample of "
+        f"{', '.join(str(n) for n in r['commands_per_run'])} answered commands per run; from outbox.npz's "
+        "`sample_sent_ns`, plant.npz's `command_seen_ns` and mpc.npz's timing). The command answering the sample of "
         "tick 10j is due at tick 10j + 10; `command_seen_ns` is taken by the plant's drain at the start of a "
         "tick, so it lags the arrival by up to one plant period.",
         "",

@@ -6,9 +6,11 @@ and recording costs the plant's tick nothing: publishing the same rows as a batc
 zenoh every 50 ticks made that tick 200-350 us long (p50), and it was the tick of nearly
 every plant overrun that no machine stall explained (docs/recording.md).
 
-Layout: a 64-byte header (magic, steps the file holds, steps complete), then each column
-of `records.COLUMNS[node]` as one contiguous block of all its steps. The writer stores a
-step's rows, then the count of complete steps; x86-64 keeps stores in order, and between
+Layout: a 64-byte header (magic, steps the file holds, steps complete, steps whose task
+rows are written), then each column of `records.COLUMNS[node]` as one contiguous block of
+all its steps. A step's task rows (state, measurement, ...) are written within the step,
+its timing once it has ended: the plant's outbox reads the former as soon as they are
+there, the recorder whole steps. The writer stores a step's rows, then the count; x86-64 keeps stores in order, and between
 a tick's rows and the next count the writer sleeps, a context switch, itself a barrier.
 A node killed mid-run leaves the file behind: every step it completed is still read.
 """
@@ -27,6 +29,7 @@ MAGIC = b"RTCOLS01"
 _HEADER = struct.Struct("<8sqq")  # magic, steps held, steps complete
 HEADER_BYTES = 64
 _COMPLETE_OFFSET = 16
+_ROWS_WRITTEN_OFFSET = 24
 _ALIGN = 64
 
 
@@ -58,8 +61,9 @@ class SharedColumns:
         self.columns = {name: np.ndarray((n_steps, *shape), dtype, self._buffer, offsets[name])
                         for name, dtype, shape in COLUMNS[node]}  # fmt: skip
         self._complete = np.ndarray((1,), np.int64, self._buffer, _COMPLETE_OFFSET)
+        self._rows_written = np.ndarray((1,), np.int64, self._buffer, _ROWS_WRITTEN_OFFSET)
         if path is None or create:
-            self._complete[0] = 0
+            self._complete[0] = self._rows_written[0] = 0
         self.taken = 0
 
     # The writer's side (the node).
@@ -67,10 +71,18 @@ class SharedColumns:
         """Steps [0, steps) are written in full."""
         self._complete[0] = steps
 
-    # The reader's side (the recorder).
+    def mark_rows_written(self, steps: int) -> None:
+        """The task rows of steps [0, steps) are written (their timing may not be yet)."""
+        self._rows_written[0] = steps
+
+    # The readers' side (the recorder, the plant's outbox).
     @property
     def complete(self) -> int:
         return int(self._complete[0])
+
+    @property
+    def rows_written(self) -> int:
+        return int(self._rows_written[0])
 
     def take(self, at_least: int = 1) -> dict[str, np.ndarray] | None:
         """The rows completed since the last take, with a `step` column (a copy), or None

@@ -1,0 +1,102 @@
+"""The plant's outbox: a process beside the plant that puts the plant's samples and frames on zenoh.
+
+A zenoh put cost the plant's tick 80-250 us (p50; more when the machine was busy) of its
+1 ms, and the plant's overruns that no machine stall explained fell mostly on the ticks
+that published. The plant writes every tick's rows into its record columns anyway, a file
+mapping this process maps too; so the plant publishes nothing, and the outbox, on another
+CPU, reads the rows of each release tick as soon as they are written and puts the same
+messages the plant would have sent: the MPC sample of tick 10j, and at a DMDc release the
+frame of the last N ticks (values bit for bit those of the plant's step; the sender's
+timestamp is the outbox's).
+
+Step j of the outbox is released at t0 + offset + j * G, G the greatest common divisor of
+the MPC and DMDc periods, offset 100 us: the plant's tick is 25-50 us long. It then polls
+until the plant has written the tick's rows (a plant running late is waited for, never
+skipped: its samples go out in order, and the MPC counts those that come too late). The
+MPC starts its step 1 ms after its release and the DMDc 2 ms after, so neither waits for
+the outbox. Which tick a task reads and when its output acts do not change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+from rt_target.loop import FixedRateLoop
+from rt_target.node import NodeRuntime
+from rt_target.recording.shared_columns import SharedColumns
+from rt_target.signals import DmdcFrame, MpcSample
+from rt_target.wire import encode_frame, encode_sample
+
+POLL_S = 20e-6  # sleeps between looks at the plant's progress (50-70 us with the wake-up)
+
+
+def sample_of(columns: dict[str, np.ndarray], tick: int) -> MpcSample:
+    """The MPC sample of `tick` from the plant's record columns: what the plant's step recorded."""
+    y = columns["measurement"][tick]
+    command, reference = columns["command"][tick], columns["reference"][tick]
+    return MpcSample(tick, int(columns["phase"][tick]), (float(y[0]), float(y[1]), float(y[2]), float(y[3])),
+                     (float(command[0]), float(command[1])), float(reference[0]), float(reference[1]))  # fmt: skip
+
+
+def frame_of(columns: dict[str, np.ndarray], tick: int, period_ticks: int) -> DmdcFrame:
+    """The DMDc frame of release `tick`: the measurements of ticks (tick - N, tick], those of
+    tick 0 alone at tick 0 (rt_target.rate_transition.MeasurementFrame)."""
+    rows = np.array(columns["measurement"][max(0, tick - period_ticks + 1) : tick + 1])
+    return DmdcFrame(tick, int(columns["phase"][tick]), rows)
+
+
+def run(config_path: str) -> int:
+    rt = NodeRuntime("outbox", config_path)
+    scenario = rt.scenario
+    mpc_ticks, dmdc_ticks = scenario.mpc_period_ticks, scenario.dmdc_period_ticks
+    step_ticks = math.gcd(mpc_ticks, dmdc_ticks)
+    n_ticks = rt.config.end_tick
+    n_steps = -(-n_ticks // step_ticks)
+    period_ns = step_ticks * 1_000_000_000 // scenario.rates.plant_hz
+    n_mpc = -(-n_ticks // mpc_ticks)
+    sample_sent_ns = np.zeros(n_mpc, dtype=np.int64)  # when each MPC release's sample went out
+
+    session = rt.open_transport()
+    pub_sample = session.declare_publisher(rt.topics.sample, express=True)
+    pub_frame = session.declare_publisher(rt.topics.frame, express=True)
+    rt.publish_recording({"sample": pub_sample, "frame": pub_frame}, records=False)
+    # Warm-up traffic (tick -1): the transport allocates its buffers on the first message
+    # of each size, a 6 ms step when that happened inside the loop.
+    pub_sample.put(encode_sample(MpcSample(-1, 0, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)))
+    pub_frame.put(encode_frame(DmdcFrame(-1, 0, np.zeros((dmdc_ticks, 6)))))
+    rt.go_realtime()
+    t0_ns = rt.ready_and_wait_start()
+    # The plant created its columns before it was ready, and every node was ready before the start.
+    plant = SharedColumns("plant", n_ticks, rt.config.columns_path("plant"), create=False)
+    columns = plant.columns
+
+    loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000, policy="catch_up")
+    for j, _release, wake in loop.steps():
+        tick = j * step_ticks
+        while plant.rows_written <= tick and not loop.stop_requested:
+            time.sleep(POLL_S)
+        if loop.stop_requested:
+            break
+        work_start = time.monotonic_ns()
+        if tick % mpc_ticks == 0:
+            pub_sample.put(encode_sample(sample_of(columns, tick)))
+            sample_sent_ns[tick // mpc_ticks] = time.monotonic_ns()
+        if tick % dmdc_ticks == 0:
+            pub_frame.put(encode_frame(frame_of(columns, tick, dmdc_ticks)))
+        rt.heartbeat.beat(rt.index, j + 1)
+        loop.finished(j, wake, work_start)
+
+    arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()}, "sample_sent_ns": sample_sent_ns}
+    rt.finish(arrays, {"steps": loop.log.steps_run})
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m plant_node.outbox", description=__doc__.splitlines()[0])
+    parser.add_argument("--config", required=True, help="run configuration written by the launcher")
+    sys.exit(run(parser.parse_args().config))
