@@ -8,22 +8,31 @@ import json
 from pathlib import Path
 
 from rt_target.cyclictest import CyclictestBeside, attribute_misses
-from rt_target.run_config import IO_THREAD_PRIORITY
+from rt_target.run_config import IO_THREAD_PRIORITY, RELEASE_PHASE_US
 from rt_target.run_summary import UnreadableLog, load_node_arrays
 
 
-# A witness wakes five times in the shortest period of the tasks on its CPU, and never less
-# often than every 1 ms nor more often than every 200 us: fine enough to place a stall
-# within a fifth of a deadline, and no finer, because each wake-up preempts the tasks
+# A witness wakes four times in the shortest period of the tasks on its CPU, and never less
+# often than every 1 ms nor more often than every 250 us: fine enough to place a stall
+# within a quarter of a deadline, and no finer, because each wake-up preempts the tasks
 # there. Every 200 us beside the MPC (period 10 ms) made its TET p99 2.09 ms against
 # 1.29 ms with no witness (default run, 2026-12-14 00:25 and 00:30).
-WITNESS_INTERVAL_US = (200, 1000)
+WITNESS_INTERVAL_US = (250, 1000)
+# And it wakes in step with the tasks, never as they wake: the run's releases fall
+# RELEASE_PHASE_US past whole milliseconds of CLOCK_MONOTONIC (the launcher aligns t0), and
+# the witness wakes 75 us after that phase and every interval from there (cyclictest
+# --secaligned). Beside the plant, which sleeps until 100 us before its release, spins, and
+# runs 25-50 us from it, the witness's wake-ups (20-40 us each here) then fall 75, 325, 575
+# and 825 us past each release, clear of the plant's. At the phase chance gave it, waking
+# every 200 us, the witness made the plant's release latency p50 31 us where it is 0
+# (2026-12-14 00:45).
+WITNESS_PHASE_US = (RELEASE_PHASE_US + 75) % 1000
 
 
 def witness_interval_us(period_us: float) -> int:
     """How often the witness on a CPU wakes, for the shortest task period there."""
     shortest, longest = WITNESS_INTERVAL_US
-    return int(min(max(period_us / 5, shortest), longest))
+    return int(min(max(period_us / 4, shortest), longest))
 
 
 def start_beside(launcher) -> dict:
@@ -44,7 +53,8 @@ def start_beside(launcher) -> dict:
             top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
             # The plant's outbox has no deadline of its own to judge; it follows the plant's ticks.
             shortest[settings.cpu] = min(shortest.get(settings.cpu, float("inf")), period_us.get(name, float("inf")))
-    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1), interval_us=witness_interval_us(shortest[cpu]))
+    witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1), interval_us=witness_interval_us(shortest[cpu]),
+                                       phase_us=WITNESS_PHASE_US)
                  for cpu, prio in sorted(top.items())}  # fmt: skip
     for witness in witnesses.values():
         witness.start()

@@ -67,8 +67,12 @@ class CyclictestBeside:
     the tasks a few microseconds of preemption per millisecond.
     """
 
-    def __init__(self, cpu: int, priority: int, interval_us: int = 200, spike_us: int = 200):
+    def __init__(self, cpu: int, priority: int, interval_us: int = 200, spike_us: int = 200,
+                 phase_us: int | None = None):  # fmt: skip
+        """`phase_us`: wake at that offset past each whole second (and so past each whole
+        multiple of the interval, where it divides a second); None: whenever it started."""
         self.cpu, self.priority, self.interval_us, self.spike_us = cpu, priority, interval_us, spike_us
+        self.phase_us = phase_us
         self.process: subprocess.Popen | None = None
         self.reason: str | None = None
         self.command: str | None = None
@@ -80,6 +84,8 @@ class CyclictestBeside:
             return
         cmd = [exe, "-m", "-q", "-p", str(self.priority), "-i", str(self.interval_us), "-a", str(self.cpu),
                "-t", "1", f"--spike={self.spike_us}", "--spike-nodes=1000000"]  # fmt: skip
+        if self.phase_us is not None:
+            cmd.append(f"--secaligned={self.phase_us}")
         self.command = " ".join(cmd)
         self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -101,6 +107,7 @@ class CyclictestBeside:
         spikes = parse_spikes(out)
         return {
             "available": True, "command": self.command, "priority": self.priority, "interval_us": self.interval_us,
+            "phase_us": self.phase_us,
             "spike_us": self.spike_us, "samples": samples, "max_us": max_us,
             "spike_end_ns": spikes[:, 0].tolist(), "spike_latency_us": spikes[:, 1].tolist(),
         }  # fmt: skip

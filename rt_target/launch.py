@@ -29,14 +29,20 @@ from pathlib import Path
 
 from rt_target.heartbeat import Heartbeat
 from rt_target.realtime import available_cpus
-from rt_target.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings, RunConfig,
-                                  make_private_dir)
+from rt_target.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, RELEASE_PHASE_US,
+                                  NodeSettings, RunConfig, make_private_dir)
 from rt_target.scenario import Scenario, load_scenario
 from rt_target.transport import NODES, Endpoints
 
 READY_TIMEOUT_S = 60.0
 WRITING_TIMEOUT_S = 600.0  # saving the logs of a many-hour soak, with no step meanwhile
 START_MARGIN_NS = 300_000_000  # time for every node to read its start line before t0
+
+
+def aligned_start_ns(earliest_ns: int) -> int:
+    """The first time at or after `earliest_ns` that is RELEASE_PHASE_US past a whole millisecond."""
+    phase_ns = RELEASE_PHASE_US * 1000
+    return -(-(earliest_ns - phase_ns) // 1_000_000) * 1_000_000 + phase_ns
 
 
 class ProgressWatch:
@@ -276,7 +282,7 @@ class Launcher:
             live_url = recorder.ready.get("live_url") if recorder is not None else None
             if live_url:
                 self.status_line(f"live view: {live_url}")
-            t0_ns = time.monotonic_ns() + START_MARGIN_NS
+            t0_ns = aligned_start_ns(time.monotonic_ns() + START_MARGIN_NS)
             for node in self.nodes.values():
                 node.send({"start_ns": t0_ns})
             self._event({"event": "start", "t0_ns": t0_ns})

@@ -25,6 +25,13 @@ class NodeSettings:
 # the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc there (a
 # sample must not wait for a QP), under the I/O threads that carry it.
 DEFAULT_PRIORITIES = {"plant": 80, "outbox": 72, "mpc": 70, "dmdc": 60, "recorder": None}
+# t0, the first release of every task, falls this far past a whole millisecond of
+# CLOCK_MONOTONIC. The kernel's scheduler tick fires on whole multiples of its period
+# (HZ 250: 4 ms) of that clock; with releases on whole milliseconds it came with every
+# fourth plant release and made those 15-100 us late, 25% of all ticks (2026-12-14 00:49).
+# Half a millisecond past keeps it in the plant's idle time, and gives a witness beside
+# the run a known phase to keep clear of (rt_target.beside).
+RELEASE_PHASE_US = 500
 # Zenoh I/O threads of every node: off the plant's CPU, above the compute tasks there
 # (rt_target.realtime.tune_helper_threads says why).
 IO_THREAD_PRIORITY = 75

@@ -93,23 +93,27 @@ def test_the_chance_of_a_false_excuse_is_the_share_of_time_a_stall_would_cover()
     assert attribute_misses(release, end, ran, PERIOD_NS, beside)["chance_of_a_false_excuse"] == pytest.approx(5e6 / 10e9)
 
 
-def test_each_witness_wakes_five_times_in_the_shortest_period_on_its_cpu(monkeypatch):
-    # Every 200 us beside the plant (1 ms) places a stall within a fifth of its deadline;
+def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_of_the_releases(monkeypatch):
+    # Every 250 us beside the plant (1 ms) places a stall within a quarter of its deadline;
     # beside the MPC (10 ms) that rate only preempts it, so that CPU's witness wakes every 1 ms.
     from types import SimpleNamespace
 
     from rt_target import beside
-    from rt_target.run_config import NodeSettings
+    from rt_target.run_config import RELEASE_PHASE_US, NodeSettings
     from rt_target.scenario import load_scenario
 
     started = []
 
     class Witness:
-        def __init__(self, cpu, priority, interval_us):
-            self.cpu, self.priority, self.interval_us = cpu, priority, interval_us
+        def __init__(self, cpu, priority, interval_us, phase_us):
+            self.cpu, self.priority, self.interval_us, self.phase_us = cpu, priority, interval_us, phase_us
 
         def start(self):
             started.append((self.cpu, self.priority, self.interval_us))
+            # Wake-ups at phase + n * interval past whole ms, releases RELEASE_PHASE_US past:
+            # none within 50 us after a release, nor in the plant's last 100 us before one.
+            phases = (self.phase_us - RELEASE_PHASE_US + np.arange(40) * self.interval_us) % 1000
+            assert np.all((phases >= 50) & (phases <= 1000 - 100 - 50)), phases
 
     monkeypatch.setattr(beside, "CyclictestBeside", Witness)
     nodes = {"plant": NodeSettings(1, 80), "mpc": NodeSettings(0, 70), "dmdc": NodeSettings(0, 60),
@@ -117,5 +121,13 @@ def test_each_witness_wakes_five_times_in_the_shortest_period_on_its_cpu(monkeyp
     launcher = SimpleNamespace(scenario=load_scenario(), node_names=["plant", "mpc", "dmdc", "recorder"],
                                config=SimpleNamespace(nodes=nodes))  # fmt: skip
     beside.start_beside(launcher)
-    assert sorted(started) == [(0, 76, 1000), (1, 81, 200)]
-    assert [beside.witness_interval_us(p) for p in (500, 1000, 2000, 10_000, 100_000)] == [200, 200, 400, 1000, 1000]
+    assert sorted(started) == [(0, 76, 1000), (1, 81, 250)]
+    assert [beside.witness_interval_us(p) for p in (500, 1000, 2000, 10_000, 100_000)] == [250, 250, 500, 1000, 1000]
+
+
+def test_the_start_is_the_release_phase_past_a_whole_millisecond():
+    from rt_target.launch import aligned_start_ns
+
+    for earliest in (0, 1, 499_999, 500_000, 500_001, 7_000_123_456):
+        t0 = aligned_start_ns(earliest)
+        assert t0 >= earliest and t0 - earliest < 1_000_000 and t0 % 1_000_000 == 500_000, earliest

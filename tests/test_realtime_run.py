@@ -52,6 +52,8 @@ def test_mpc_run_of_three_processes_equals_lockstep(tmp_path):
         assert t["rate_hz"] == rate and t["steps"] + t["skipped"] == 6 * rate
         for key in ("p50", "p99", "max"):
             assert t["tet_us"][key] > 0 and t["latency_us"][key] >= 0
+    # The tasks' releases fall half a period past whole ms of CLOCK_MONOTONIC, clear of the kernel's tick.
+    assert next(e for e in summary["events"] if e["event"] == "start")["t0_ns"] % 1_000_000 == 500_000
     # The plant's outbox sent every sample (and the frames with every tenth), a step per MPC period.
     assert summary["outbox"]["steps"] + summary["outbox"]["skipped"] == 600
     (step, effective), = summary["transfers"]["mpc"]["models_applied"]
