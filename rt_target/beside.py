@@ -51,7 +51,7 @@ def start_beside(launcher) -> dict:
         if settings.cpu is not None and settings.fifo_priority is not None:
             io = IO_THREAD_PRIORITY if settings.cpu != plant_cpu else 0
             top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
-            # The plant's outbox has no deadline of its own to judge; it follows the plant's ticks.
+            # The plant's I/O process has no deadline of its own to judge; it follows the plant's ticks.
             shortest[settings.cpu] = min(shortest.get(settings.cpu, float("inf")), period_us.get(name, float("inf")))
     witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1), interval_us=witness_interval_us(shortest[cpu]),
                                        phase_us=WITNESS_PHASE_US)

@@ -124,9 +124,9 @@ def plan_nodes(scenario: Scenario, realtime: bool) -> tuple[dict[str, NodeSettin
             DEFAULT_SPIN_US[name],
             DEFAULT_OFFSET_US[name],
         )
-    # The plant's outbox shares the MPC's CPU: the plant's stays the plant's alone.
-    nodes["outbox"] = NodeSettings(nodes["mpc"].cpu, DEFAULT_PRIORITIES["outbox"] if realtime else None,
-                                   DEFAULT_SPIN_US["outbox"], DEFAULT_OFFSET_US["outbox"])  # fmt: skip
+    # The plant's I/O process shares the MPC's CPU: the plant's stays the plant's alone.
+    nodes["plant_io"] = NodeSettings(nodes["mpc"].cpu, DEFAULT_PRIORITIES["plant_io"] if realtime else None,
+                                     DEFAULT_SPIN_US["plant_io"], DEFAULT_OFFSET_US["plant_io"])  # fmt: skip
     nodes["recorder"] = NodeSettings(None, None)
     return nodes, warnings
 
@@ -148,7 +148,7 @@ class Launcher:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.private_dir = make_private_dir(f"rt-{self.run_id}-")
         node_settings, self.warnings = plan_nodes(self.scenario, realtime)
-        self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "outbox", "mpc", "dmdc"]
+        self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "plant_io", "mpc", "dmdc"]
         if record or live:
             self.node_names.append("recorder")
         endpoints = Endpoints.plan(self.private_dir, [n for n in NODES if n in self.node_names], transport)
@@ -177,7 +177,7 @@ class Launcher:
         # One BLAS thread: the matrices are small, and idle BLAS worker threads spin.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")
-        module = {"recorder": "rt_target.recording", "outbox": "plant_node.outbox"}.get(name, f"{name}_node")
+        module = {"recorder": "rt_target.recording", "plant_io": "plant_node.io_process"}.get(name, f"{name}_node")
         process = subprocess.Popen(
             [sys.executable, "-m", module, "--config", str(self.run_dir / "run.json")],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),

@@ -232,12 +232,12 @@ def run_table(summary: dict) -> str:
             f"{str(t['misses']) + ' (' + str(t['miss_episodes']) + ')':>14}"
             f"{str(t['late_wakeups']) + ' (' + str(t['late_wakeup_episodes']) + ')':>15}"
         )
-    if (outbox := summary.get("outbox")) is not None:
-        sent = outbox["sent_after_tick_us"]
+    if (plant_io := summary.get("plant_io")) is not None:
+        sent = plant_io["sent_after_tick_us"]
         lines.append(
-            f"  plant outbox (CPU {summary['cores'].get('outbox', '-')}): {outbox['steps']} steps put the plant's "
+            f"  plant I/O (CPU {summary['cores'].get('plant_io', '-')}): {plant_io['steps']} steps put the plant's "
             f"samples and frames {_us(sent, 'p50')} / {_us(sent, 'p99')} / {_us(sent, 'max')} us (p50/p99/max) "
-            f"after their tick's release; TET p99 {_us(outbox['tet_us'], 'p99')} us"
+            f"after their tick's release; TET p99 {_us(plant_io['tet_us'], 'p99')} us"
         )
     for when, ct in (summary.get("cyclictest") or {}).items():
         if when == "during":

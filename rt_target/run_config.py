@@ -21,10 +21,10 @@ class NodeSettings:
 
 
 # SCHED_FIFO priorities in rate-monotonic order (the faster task wins), under the
-# kernel's own threads at 99 and cyclictest's customary 80..99. The plant's outbox sends
-# the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc there (a
+# kernel's own threads at 99 and cyclictest's customary 80..99. The plant's I/O process
+# sends the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc there (a
 # sample must not wait for a QP), under the I/O threads that carry it.
-DEFAULT_PRIORITIES = {"plant": 80, "outbox": 72, "mpc": 70, "dmdc": 60, "recorder": None}
+DEFAULT_PRIORITIES = {"plant": 80, "plant_io": 72, "mpc": 70, "dmdc": 60, "recorder": None}
 # t0, the first release of every task, falls this far past a whole millisecond of
 # CLOCK_MONOTONIC. The kernel's scheduler tick fires on whole multiples of its period
 # (HZ 250: 4 ms) of that clock; with releases on whole milliseconds it came with every
@@ -38,10 +38,10 @@ IO_THREAD_PRIORITY = 75
 # The plant spins the last 100 us before a release: waking from a sleep alone is tens
 # of microseconds late on this VM (NOTES.md). The slower tasks start a little after
 # their release so that the plant's sample of that tick has arrived.
-DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0, "outbox": 0}
-# The outbox looks for the plant's rows of a tick 100 us after its release (the plant's
+DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0, "plant_io": 0}
+# The plant's I/O process looks for the plant's rows of a tick 100 us after its release (the plant's
 # tick takes 25-50 us) and polls from there.
-DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0, "outbox": 100}
+DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0, "plant_io": 100}
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,11 @@ class RunConfig:
     @property
     def heartbeat_path(self) -> Path:
         return Path(self.private_dir) / "heartbeat"
+
+    @property
+    def commands_path(self) -> Path:
+        """The plant's command slots, which the plant's I/O process fills (rt_target.command_slots)."""
+        return Path(self.private_dir) / "plant.commands"
 
     def columns_path(self, node: str) -> Path:
         """The file mapping of the node's record columns, which the recorder reads."""

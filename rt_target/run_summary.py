@@ -35,8 +35,8 @@ def task_timing(arrays: dict) -> dict:
     return timing_stats(t["release_ns"], t["wake_ns"], t["start_ns"], t["end_ns"], t["ran"], int(t["period_ns"]))
 
 
-def outbox_timing(arrays: dict, offset_us: int) -> dict:
-    """The plant outbox's steps, and how long after its plant tick's release each one's
+def plant_io_timing(arrays: dict, offset_us: int) -> dict:
+    """The plant I/O process's steps, and how long after its plant tick's release each one's
     messages were out (the MPC reads the sample 1 ms after, the DMDc the frame 2 ms after)."""
     t = {k[len("timing_"):]: v for k, v in arrays.items() if k.startswith("timing_")}
     ran = t["ran"].astype(bool)
@@ -101,8 +101,8 @@ def build_summary(result, compare: bool = True) -> dict:
             continue
         if arrays is None:
             continue
-        if node == "outbox":  # not a task: the plant's sender, judged by how soon it sends
-            summary["outbox"] = outbox_timing(arrays, result.config.nodes["outbox"].offset_us)
+        if node == "plant_io":  # not a task: the plant's messages, judged by how soon they go out
+            summary["plant_io"] = plant_io_timing(arrays, result.config.nodes["plant_io"].offset_us)
             continue
         summary["tasks"][node] = task_timing(arrays)
         if node == "plant":

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-NODES = ("plant", "mpc", "dmdc", "recorder", "outbox")  # outbox: the plant's (plant_node.outbox)
+NODES = ("plant", "mpc", "dmdc", "recorder", "plant_io")  # plant_io: plant_node.io_process
 
 
 @dataclass(frozen=True)

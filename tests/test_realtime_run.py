@@ -54,8 +54,9 @@ def test_mpc_run_of_three_processes_equals_lockstep(tmp_path):
             assert t["tet_us"][key] > 0 and t["latency_us"][key] >= 0
     # The tasks' releases fall half a period past whole ms of CLOCK_MONOTONIC, clear of the kernel's tick.
     assert next(e for e in summary["events"] if e["event"] == "start")["t0_ns"] % 1_000_000 == 500_000
-    # The plant's outbox sent every sample (and the frames with every tenth), a step per MPC period.
-    assert summary["outbox"]["steps"] + summary["outbox"]["skipped"] == 600
+    # The plant's I/O process sent every sample (and the frames with every tenth), a step per MPC period.
+    assert summary["plant_io"]["steps"] + summary["plant_io"]["skipped"] == 600
+    assert summary["transfers"]["plant_io"]["unplaced_commands"] == 0
     (step, effective), = summary["transfers"]["mpc"]["models_applied"]
     assert effective == 3100 and (step == 310 or summary["transfers"]["mpc"]["missing_samples"] > 0)
     assert summary["identification"]["mode_error_pct"]["roll"] < 5.0

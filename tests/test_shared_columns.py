@@ -84,7 +84,7 @@ def test_no_room_for_the_columns_is_one_clear_error_before_the_run(tmp_path, mon
 
 
 def test_rows_written_and_steps_complete_are_two_counts_both_readers_see(tmp_path):
-    # The outbox sends a tick's sample once its rows are written, within the tick; the
+    # The plant's I/O process sends a tick's sample once its rows are written, within the tick; the
     # recorder takes a tick once its timing is written too, at the start of the next.
     path = tmp_path / "plant.columns"
     writer = SharedColumns("plant", 100, path)

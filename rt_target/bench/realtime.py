@@ -5,9 +5,9 @@ The run is the default one (`rt-target run`: the built-in scenario, pinned proce
 unix-socket transport, the recorder) or, for --quick, a 6 s scenario with the same three
 phases. From summary.json (`tasks.*.tet_us`, `rate_hz`) come the TET fractions; from the
 node arrays come the MPC's control-phase TET, the DMDc's TET at its discovery step, and
-the delay: the plant's outbox keeps when it sent the sample of each MPC release
-(`sample_sent_ns`), the plant when its drain at the start of a tick first saw the command computed from it
-(`command_seen_ns`), and the MPC keeps its release, wake-up, start and end per step.
+the delay: the plant's I/O process keeps when it sent the sample of each MPC release
+(`sample_sent_ns`) and when the command computed from it landed in the plant's command
+slot (`command_arrived_ns`), and the MPC keeps its release, wake-up, start and end per step.
 """
 
 from __future__ import annotations
@@ -119,16 +119,17 @@ def _arrays(run_dir: Path, node: str) -> dict:
 
 
 def end_to_end(run_dir: Path, scenario) -> dict:
-    """Sample sent -> command seen by the plant, per MPC step that answered, split into
+    """Sample sent -> command in the plant's slot, per MPC step that answered, split into
     its parts (us), and how many plant ticks early the command was."""
     plant, mpc = _arrays(run_dir, "plant"), _arrays(run_dir, "mpc")
-    sent, seen = _arrays(run_dir, "outbox")["sample_sent_ns"], plant["command_seen_ns"]
+    plant_io = _arrays(run_dir, "plant_io")
+    sent, seen = plant_io["sample_sent_ns"], plant_io["command_arrived_ns"]
     n = min(sent.size, mpc["timing_release_ns"].size)
     ran = mpc["timing_ran"][:n]
     j = np.flatnonzero((sent[:n] > 0) & (seen[:n] > 0) & ran)
     release, wake = mpc["timing_release_ns"][j], mpc["timing_wake_ns"][j]
     start, end = mpc["timing_start_ns"][j], mpc["timing_end_ns"][j]
-    # The plant tick whose start-of-tick drain saw the command; it was due at 10j + 10.
+    # The plant tick under way when the command landed; it was due at 10j + 10.
     plant_wake = plant["timing_wake_ns"]
     seen_tick = np.searchsorted(plant_wake, seen[j], side="right") - 1
     due_tick = (j + 1) * scenario.mpc_period_ticks

@@ -532,10 +532,10 @@ def _transport(results: dict) -> list[str]:
         f"Settings applied — {applied}." if applied else "",
         "",
         f"**End-to-end delay in the real run** ({r['scenario']}, {r['duration_s']:g} s, "
-        f"{', '.join(str(n) for n in r['commands_per_run'])} answered commands per run; from outbox.npz's "
-        "`sample_sent_ns`, plant.npz's `command_seen_ns` and mpc.npz's timing). The command answering the sample of "
-        "tick 10j is due at tick 10j + 10; `command_seen_ns` is taken by the plant's drain at the start of a "
-        "tick, so it lags the arrival by up to one plant period.",
+        f"{', '.join(str(n) for n in r['commands_per_run'])} answered commands per run; from plant_io.npz's "
+        "`sample_sent_ns` and `command_arrived_ns` and mpc.npz's timing). The command answering the sample of "
+        "tick 10j is due at tick 10j + 10; `command_arrived_ns` is when the plant's I/O process wrote it into "
+        "the plant's command slot.",
         "",
         *_table(["part", "p50 us", "p99 us", "max us"], e2e_rows),
         "",

@@ -9,7 +9,7 @@ every plant overrun that no machine stall explained (docs/recording.md).
 Layout: a 64-byte header (magic, steps the file holds, steps complete, steps whose task
 rows are written), then each column of `records.COLUMNS[node]` as one contiguous block of
 all its steps. A step's task rows (state, measurement, ...) are written within the step,
-its timing once it has ended: the plant's outbox reads the former as soon as they are
+its timing once it has ended: the plant's I/O process reads the former as soon as they are
 there, the recorder whole steps. The writer stores a step's rows, then the count; x86-64 keeps stores in order, and between
 a tick's rows and the next count the writer sleeps, a context switch, itself a barrier.
 A node killed mid-run leaves the file behind: every step it completed is still read.
@@ -75,7 +75,7 @@ class SharedColumns:
         """The task rows of steps [0, steps) are written (their timing may not be yet)."""
         self._rows_written[0] = steps
 
-    # The readers' side (the recorder, the plant's outbox).
+    # The readers' side (the recorder, the plant's I/O process).
     @property
     def complete(self) -> int:
         return int(self._complete[0])

@@ -1,20 +1,24 @@
-"""The plant's outbox: a process beside the plant that puts the plant's samples and frames on zenoh.
+"""The plant's I/O process: the plant's messages in and out, so that the plant's loop makes no transport call.
 
 A zenoh put cost the plant's tick 80-250 us (p50; more when the machine was busy) of its
-1 ms, and the plant's overruns that no machine stall explained fell mostly on the ticks
-that published. The plant writes every tick's rows into its record columns anyway, a file
-mapping this process maps too; so the plant publishes nothing, and the outbox, on another
-CPU, reads the rows of each release tick as soon as they are written and puts the same
-messages the plant would have sent: the MPC sample of tick 10j, and at a DMDc release the
-frame of the last N ticks (values bit for bit those of the plant's step; the sender's
-timestamp is the outbox's).
+1 ms, draining a command 85 us, and the plant's overruns that no machine stall explained
+fell mostly on the ticks that did either. The plant writes every tick's rows into its
+record columns anyway, a file mapping this process maps too, and reads its commands from
+command slots (rt_target.command_slots) that this process fills. So on another CPU this
+process
+- reads the rows of each release tick as soon as the plant has written them and puts the
+  messages the plant would have sent: the MPC sample of tick 10j, and at a DMDc release
+  the frame of the last N ticks (the values bit for bit those of the plant's step; the
+  sender's timestamp is this process's);
+- receives the MPC's commands (a subscriber callback, at once) and writes each into the
+  slot of its effective tick, where the plant takes it at that tick.
 
-Step j of the outbox is released at t0 + offset + j * G, G the greatest common divisor of
-the MPC and DMDc periods, offset 100 us: the plant's tick is 25-50 us long. It then polls
-until the plant has written the tick's rows (a plant running late is waited for, never
-skipped: its samples go out in order, and the MPC counts those that come too late). The
-MPC starts its step 1 ms after its release and the DMDc 2 ms after, so neither waits for
-the outbox. Which tick a task reads and when its output acts do not change.
+Step j is released at t0 + offset + j * G, G the greatest common divisor of the MPC and
+DMDc periods, offset 100 us: the plant's tick is 25-50 us long. It then polls until the
+plant has written the tick's rows (a plant running late is waited for, never skipped: its
+samples go out in order, and the MPC counts those that come too late). The MPC starts
+its step 1 ms after its release and the DMDc 2 ms after. Which tick a task reads, and
+when its output acts, do not change.
 """
 
 from __future__ import annotations
@@ -26,11 +30,14 @@ import time
 
 import numpy as np
 
+from rt_target.command_slots import CommandSlots
+from rt_target.heartbeat import Heartbeat
 from rt_target.loop import FixedRateLoop
 from rt_target.node import NodeRuntime
 from rt_target.recording.shared_columns import SharedColumns
 from rt_target.signals import DmdcFrame, MpcSample
-from rt_target.wire import encode_frame, encode_sample
+from rt_target.transport import NODES
+from rt_target.wire import KIND_COMMAND, encode_frame, encode_sample
 
 POLL_S = 20e-6  # sleeps between looks at the plant's progress (50-70 us with the wake-up)
 
@@ -50,8 +57,24 @@ def frame_of(columns: dict[str, np.ndarray], tick: int, period_ticks: int) -> Dm
     return DmdcFrame(tick, int(columns["phase"][tick]), rows)
 
 
+class CommandReceiver:
+    """The subscriber callback: each command into its slot, at once (zenoh's thread)."""
+
+    def __init__(self, rt: NodeRuntime):
+        self.rt = rt
+        self.slots: CommandSlots | None = None  # opened at the start; only warm-up traffic comes before
+        self.unplaced = 0  # commands for no slot of this run (never seen so far)
+
+    def __call__(self, sample) -> None:
+        command = self.rt.decode(sample, KIND_COMMAND)
+        if command is None or command.effective_tick < 0:  # dropped and counted, or warm-up traffic
+            return
+        if self.slots is None or not self.slots.write(command.effective_tick, command.command, time.monotonic_ns()):
+            self.unplaced += 1
+
+
 def run(config_path: str) -> int:
-    rt = NodeRuntime("outbox", config_path)
+    rt = NodeRuntime("plant_io", config_path)
     scenario = rt.scenario
     mpc_ticks, dmdc_ticks = scenario.mpc_period_ticks, scenario.dmdc_period_ticks
     step_ticks = math.gcd(mpc_ticks, dmdc_ticks)
@@ -62,6 +85,8 @@ def run(config_path: str) -> int:
     sample_sent_ns = np.zeros(n_mpc, dtype=np.int64)  # when each MPC release's sample went out
 
     session = rt.open_transport()
+    receiver = CommandReceiver(rt)
+    session.declare_subscriber(rt.topics.command, receiver)
     pub_sample = session.declare_publisher(rt.topics.sample, express=True)
     pub_frame = session.declare_publisher(rt.topics.frame, express=True)
     rt.publish_recording({"sample": pub_sample, "frame": pub_frame}, records=False)
@@ -74,6 +99,7 @@ def run(config_path: str) -> int:
     # The plant created its columns before it was ready, and every node was ready before the start.
     plant = SharedColumns("plant", n_ticks, rt.config.columns_path("plant"), create=False)
     columns = plant.columns
+    receiver.slots = CommandSlots(rt.config.commands_path, n_mpc, mpc_ticks)
 
     loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000, policy="catch_up")
     for j, _release, wake in loop.steps():
@@ -91,12 +117,23 @@ def run(config_path: str) -> int:
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
 
-    arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()}, "sample_sent_ns": sample_sent_ns}
-    rt.finish(arrays, {"steps": loop.log.steps_run})
+    _wait_for_the_last_command(rt, loop)
+    arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()}, "sample_sent_ns": sample_sent_ns,
+              "command_arrived_ns": receiver.slots.written_ns()}  # fmt: skip
+    rt.finish(arrays, {"steps": loop.log.steps_run, "unplaced_commands": receiver.unplaced})
     return 0
 
 
+def _wait_for_the_last_command(rt: NodeRuntime, loop: FixedRateLoop, timeout_s: float = 2.0) -> None:
+    """The last sample is out; the command answering it comes up to one MPC period later:
+    keep receiving until the plant's loop is over."""
+    plant = NODES.index("plant")
+    deadline = time.monotonic() + timeout_s
+    while not loop.stop_requested and time.monotonic() < deadline and rt.heartbeat.phase(plant) == Heartbeat.LOOPING:
+        time.sleep(0.005)
+
+
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m plant_node.outbox", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m plant_node.io_process", description=__doc__.splitlines()[0])
     parser.add_argument("--config", required=True, help="run configuration written by the launcher")
     sys.exit(run(parser.parse_args().config))

@@ -1,0 +1,65 @@
+"""The MPC's commands for the plant in shared memory: one slot per MPC step, no messages.
+
+The plant's I/O process receives each command over zenoh and writes it into the slot of
+its MPC step; the plant reads the slot of an effective tick at that tick, a few loads. So
+the plant's loop makes no transport call at all: draining a zenoh command in the loop
+cost its tick 85 us at p50 (125 against 40 us for the other ticks, 30-minute soak of
+2026-12-14), and the tick after each command was where its overruns gathered.
+
+A slot holds the command's effective tick, its two deflections and when it was written.
+The writer stores the deflections and the time, then the effective tick, which marks the
+slot full (0, as the file starts, is no slot's tick: slot j's is (j + 1) * N > 0). x86-64
+keeps stores in order, and loads too, so a reader that sees the tick sees the rest.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+SLOT = np.dtype([("effective_tick", "<i8"), ("command", "<f8", (2,)), ("written_ns", "<i8")])
+
+
+class CommandSlots:
+    """Slots for the commands of `n_steps` MPC steps, each `period_ticks` plant ticks apart."""
+
+    def __init__(self, path: str | Path, n_steps: int, period_ticks: int, create: bool = False):
+        """`create` True: the plant makes the file (zero-filled, reserved now); else map its file."""
+        if create:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                os.posix_fallocate(fd, 0, max(1, n_steps) * SLOT.itemsize)
+            finally:
+                os.close(fd)
+        self.slots = np.memmap(path, dtype=SLOT, mode="r+", shape=(max(1, n_steps),))
+        self.n_steps, self.period_ticks = n_steps, period_ticks
+        self._ticks, self._commands = self.slots["effective_tick"], self.slots["command"]
+
+    def slot_of(self, effective_tick: int) -> int:
+        return effective_tick // self.period_ticks - 1
+
+    # The writer's side (the plant's I/O process).
+    def write(self, effective_tick: int, command, now_ns: int) -> bool:
+        """Store a command due at `effective_tick`; False when no slot has that tick."""
+        slot = self.slot_of(effective_tick)
+        if effective_tick % self.period_ticks or not 0 <= slot < self.n_steps:
+            return False
+        self.slots["command"][slot] = command
+        self.slots["written_ns"][slot] = now_ns
+        self._ticks[slot] = effective_tick  # last: marks the slot full
+        return True
+
+    # The reader's side (the plant).
+    def take(self, tick: int) -> tuple[float, float] | None:
+        """The command due at `tick`, if it is there."""
+        slot = self.slot_of(tick)
+        if not 0 <= slot < self.n_steps or self._ticks[slot] != tick:
+            return None
+        command = self._commands[slot]
+        return float(command[0]), float(command[1])
+
+    def written_ns(self) -> np.ndarray:
+        """When each slot was written (0: never)."""
+        return np.array(self.slots["written_ns"][: self.n_steps])
