@@ -50,8 +50,8 @@ def expected_figures() -> list[str]:
               "plant.python_over_compiled.cold"]  # fmt: skip
     for size in ("sample", "frame"):
         names += [f"transport.{size}.one_way_us.p50", f"transport.{size}.one_way_us.p99", f"transport.{size}.bytes"]
-    for part in ("total", "sample_sent_to_mpc_release", "mpc_release_latency", "mpc_input_wait", "mpc_tet",
-                 "command_sent_to_plant_drain"):  # fmt: skip
+    for part in ("total", "sample_sent_to_mpc_release", "mpc_release_latency", "mpc_input_wait",
+                 "mpc_work_to_command_in_slot", "mpc_tet"):  # fmt: skip
         names += [f"realtime.end_to_end_us.{part}.p50", f"realtime.end_to_end_us.{part}.p99"]
     for task in ("plant", "mpc", "dmdc", "mpc_control_phase"):
         names += [f"realtime.tet_fraction.{task}.{stat}" for stat in ("p50", "p99", "max")]

@@ -56,8 +56,9 @@ def test_a_running_run_listens_on_loopback_only(tmp_path, transport):
 def test_messages_with_a_wrong_schema_version_are_dropped_counted_and_never_applied(tmp_path):
     proc, _ = start(tmp_path)
     config = json.loads((tmp_path / "run.json").read_text())
+    # Commands reach the plant through its I/O process, which receives them: intrude there.
     intruder = zenoh.open(session_config([f"unixsock-stream/{config['private_dir']}/intruder.sock"],
-                                         [config["endpoints"]["plant"]]))  # fmt: skip
+                                         [config["endpoints"]["plant_io"]]))  # fmt: skip
     try:
         publisher = intruder.declare_publisher(f"rt/{config['run_id']}/mpc/command")
         deadline = time.monotonic() + 10
@@ -71,7 +72,7 @@ def test_messages_with_a_wrong_schema_version_are_dropped_counted_and_never_appl
         intruder.close()
     proc.communicate(timeout=120)
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["transfers"]["plant"]["wire_errors"] > 0
+    assert summary["transfers"]["plant_io"]["wire_errors"] > 0
     assert summary["transfers"]["plant"]["first_command_miss_tick"] is None or summary["first_differing_tick"] is None \
         or summary["first_differing_tick"] > summary["transfers"]["plant"]["first_command_miss_tick"]
     if summary["transfers"]["plant"]["first_command_miss_tick"] is None:

@@ -138,8 +138,10 @@ def end_to_end(run_dir: Path, scenario) -> dict:
         "sample_sent_to_mpc_release": release - sent[j],
         "mpc_release_latency": wake - release,
         "mpc_input_wait": start - wake,
-        "mpc_tet": end - start,
-        "command_sent_to_plant_drain": seen[j] - end,
+        # The command is received on the MPC's CPU, by a thread that outranks the MPC: it
+        # can be in its slot before the MPC's step has logged its own end.
+        "mpc_work_to_command_in_slot": seen[j] - start,
+        "mpc_tet": end - start,  # of the above
     }
     return {
         "commands": int(j.size),

@@ -508,10 +508,10 @@ def _transport(results: dict) -> list[str]:
                                       "its release tick, so that the sample is there; docs/rate-transitions.md)",
         "mpc_release_latency": "MPC release → wake-up (release latency)",
         "mpc_input_wait": "MPC wake-up → work start (taking the sample from its subscriber)",
-        "mpc_tet": "MPC work (its TET: model updates due, the step with its QP, the command's put, records)",
-        "command_sent_to_plant_drain": "MPC done → the plant's drain sees the command (transit + wait for the "
-                                       "next plant tick: up to 1 ms of granularity)",
-        "total": "**total: sample sent → command seen by the plant**",
+        "mpc_work_to_command_in_slot": "MPC work start → the command in the plant's slot (model updates due, the "
+                                       "step with its QP, the put, the transit to the plant's I/O process)",
+        "mpc_tet": "of which the MPC's TET (the above, and its records, but not the transit)",
+        "total": "**total: sample sent → command in the plant's slot**",
     }  # fmt: skip
     e2e_rows = [[label, sp(r["end_to_end_us"][k]["p50"]), sp(r["end_to_end_us"][k]["p99"]),
                  sp(r["end_to_end_us"][k]["max"])] for k, label in names.items()]  # fmt: skip
@@ -667,8 +667,8 @@ def _notes(results: dict) -> list[str]:
         notes.append(f"{lead}: a sample's one-way p50 is {num(sample['one_way_us']['p50']['median'], ' us')}, the "
                      f"delay's p50 {num(e2e['total']['p50']['median'], ' us')}, of which the MPC's deliberate "
                      f"start offset {num(e2e['sample_sent_to_mpc_release']['p50']['median'], ' us')}, its work "
-                     f"{num(e2e['mpc_tet']['p50']['median'], ' us')} and the wait for the plant's next tick "
-                     f"{num(e2e['command_sent_to_plant_drain']['p50']['median'], ' us')} (p50 of each part).")  # fmt: skip
+                     f"to the command in the plant's slot "
+                     f"{num(e2e['mpc_work_to_command_in_slot']['p50']['median'], ' us')} (p50 of each part).")  # fmt: skip
     frame = results["transport"]["sizes"].get("frame")
     if sample and frame:
         f50, s50 = frame["one_way_us"]["p50"]["median"], sample["one_way_us"]["p50"]["median"]
