@@ -210,7 +210,7 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
                      f"max {sp(s['one_way_us']['max'], unit=' us')}, lost {s['lost']}"))  # fmt: skip
     r = results["realtime"]["summary"]
     e2e = r["end_to_end_us"]["total"]
-    rows.append((f"Plant sample -> answering command seen by the plant (real run, {r['scenario']})",
+    rows.append((f"Plant sample -> answering command in the plant's slot (real run, {r['scenario']})",
                  f"p50 {sp(e2e['p50'], unit=' us')}, p99 {sp(e2e['p99'], unit=' us')}",
                  f"max {sp(e2e['max'], unit=' us')}; due 10 ms after the sample"))  # fmt: skip
     tet = r["tet"]
