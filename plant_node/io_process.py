@@ -31,12 +31,10 @@ import time
 import numpy as np
 
 from rt_target.command_slots import CommandSlots
-from rt_target.heartbeat import Heartbeat
 from rt_target.loop import FixedRateLoop
 from rt_target.node import NodeRuntime
 from rt_target.recording.shared_columns import SharedColumns
 from rt_target.signals import DmdcFrame, MpcSample
-from rt_target.transport import NODES
 from rt_target.wire import KIND_COMMAND, encode_frame, encode_sample
 
 POLL_S = 20e-6  # sleeps between looks at the plant's progress (50-70 us with the wake-up)
@@ -117,20 +115,13 @@ def run(config_path: str) -> int:
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
 
-    _wait_for_the_last_command(rt, loop)
+    # The command answering the last sample comes up to an MPC period after it: keep
+    # receiving until the loops are over (finish waits so too, but the arrays are taken now).
+    rt.wait_for_the_other_loops()
     arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()}, "sample_sent_ns": sample_sent_ns,
               "command_arrived_ns": receiver.slots.written_ns()}  # fmt: skip
     rt.finish(arrays, {"steps": loop.log.steps_run, "unplaced_commands": receiver.unplaced})
     return 0
-
-
-def _wait_for_the_last_command(rt: NodeRuntime, loop: FixedRateLoop, timeout_s: float = 2.0) -> None:
-    """The last sample is out; the command answering it comes up to one MPC period later:
-    keep receiving until the plant's loop is over."""
-    plant = NODES.index("plant")
-    deadline = time.monotonic() + timeout_s
-    while not loop.stop_requested and time.monotonic() < deadline and rt.heartbeat.phase(plant) == Heartbeat.LOOPING:
-        time.sleep(0.005)
 
 
 if __name__ == "__main__":

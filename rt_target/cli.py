@@ -96,7 +96,7 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
             witnesses = start_beside(launcher)
         result = launcher.run()
     except BaseException:
-        # A cyclictest left running would sit above the next run's tasks every 200 us.
+        # A cyclictest left running would keep waking above the next run's tasks.
         for witness in witnesses.values():
             witness.stop()
         raise

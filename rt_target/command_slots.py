@@ -39,6 +39,7 @@ class CommandSlots:
         self.slots = np.ndarray((max(1, n_steps),), SLOT, buffer=self._map)
         self.n_steps, self.period_ticks = n_steps, period_ticks
         self._ticks, self._commands = self.slots["effective_tick"], self.slots["command"]
+        self._written = self.slots["written_ns"]
 
     def slot_of(self, effective_tick: int) -> int:
         return effective_tick // self.period_ticks - 1
@@ -49,8 +50,8 @@ class CommandSlots:
         slot = self.slot_of(effective_tick)
         if effective_tick % self.period_ticks or not 0 <= slot < self.n_steps:
             return False
-        self.slots["command"][slot] = command
-        self.slots["written_ns"][slot] = now_ns
+        self._commands[slot] = command
+        self._written[slot] = now_ns
         self._ticks[slot] = effective_tick  # last: marks the slot full
         return True
 
@@ -65,4 +66,4 @@ class CommandSlots:
 
     def written_ns(self) -> np.ndarray:
         """When each slot was written (0: never)."""
-        return np.array(self.slots["written_ns"][: self.n_steps])
+        return np.array(self._written[: self.n_steps])

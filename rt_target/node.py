@@ -144,14 +144,14 @@ class NodeRuntime:
         summary = {**summary, "wire_errors": self.wire_errors, "stopped_early": self.stop_requested}
         path = Path(self.config.run_dir) / f"{self.name}.npz"
         self.heartbeat.set_phase(self.index, Heartbeat.WRITING)
-        self._wait_for_the_other_loops()
+        self.wait_for_the_other_loops()
         np.savez(path, **arrays)
         self.heartbeat.set_phase(self.index, Heartbeat.FINISHED)
         self._emit({"done": self.name, "summary": summary, "file": str(path)})
         if self.session is not None:
             self.session.close()  # an open session with subscribers can hang the exit (NOTES.md)
 
-    def _wait_for_the_other_loops(self, timeout_s: float = 2.0) -> None:
+    def wait_for_the_other_loops(self, timeout_s: float = 2.0) -> None:
         """Tear nothing down while another task still flies. Closing a session sets every
         peer's transport threads working, and on the shared CPU those outrank the MPC: the
         DMDc, done 100 ms before the end, woke the MPC's last step 10 ms late (in three

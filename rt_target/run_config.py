@@ -22,8 +22,8 @@ class NodeSettings:
 
 # SCHED_FIFO priorities in rate-monotonic order (the faster task wins), under the
 # kernel's own threads at 99 and cyclictest's customary 80..99. The plant's I/O process
-# sends the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc there (a
-# sample must not wait for a QP), under the I/O threads that carry it.
+# sends the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc
+# there (a sample must not wait for a QP), under the I/O threads that carry it.
 DEFAULT_PRIORITIES = {"plant": 80, "plant_io": 72, "mpc": 70, "dmdc": 60, "recorder": None}
 # t0, the first release of every task, falls this far past a whole millisecond of
 # CLOCK_MONOTONIC. The kernel's scheduler tick fires on whole multiples of its period
@@ -39,8 +39,8 @@ IO_THREAD_PRIORITY = 75
 # of microseconds late on this VM (NOTES.md). The slower tasks start a little after
 # their release so that the plant's sample of that tick has arrived.
 DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0, "plant_io": 0}
-# The plant's I/O process looks for the plant's rows of a tick 100 us after its release (the plant's
-# tick takes 25-50 us) and polls from there.
+# The plant's I/O process looks for the plant's rows of a tick 100 us after its release
+# (the plant's tick takes 25-50 us) and polls from there.
 DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0, "plant_io": 100}
 
 

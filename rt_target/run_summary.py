@@ -38,15 +38,13 @@ def task_timing(arrays: dict) -> dict:
 def plant_io_timing(arrays: dict, offset_us: int) -> dict:
     """The plant I/O process's steps, and how long after its plant tick's release each one's
     messages were out (the MPC reads the sample 1 ms after, the DMDc the frame 2 ms after)."""
-    t = {k[len("timing_"):]: v for k, v in arrays.items() if k.startswith("timing_")}
-    ran = t["ran"].astype(bool)
-    sent_us = (t["end_ns"][ran] - t["release_ns"][ran]) / 1e3 + offset_us
+    ran = arrays["timing_ran"].astype(bool)
+    sent_us = (arrays["timing_end_ns"][ran] - arrays["timing_release_ns"][ran]) / 1e3 + offset_us
     sent = {"p50": None, "p99": None, "max": None}
     if sent_us.size:
         sent = {"p50": float(np.percentile(sent_us, 50)), "p99": float(np.percentile(sent_us, 99)),
                 "max": float(sent_us.max())}  # fmt: skip
-    timing = timing_stats(t["release_ns"], t["wake_ns"], t["start_ns"], t["end_ns"], t["ran"], int(t["period_ns"]))
-    return {**timing, "sent_after_tick_us": sent}
+    return {**task_timing(arrays), "sent_after_tick_us": sent}
 
 
 def plant_trace(arrays: dict, dt_s: float) -> Trace:

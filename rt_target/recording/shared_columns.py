@@ -10,8 +10,9 @@ Layout: a 64-byte header (magic, steps the file holds, steps complete, steps who
 rows are written), then each column of `records.COLUMNS[node]` as one contiguous block of
 all its steps. A step's task rows (state, measurement, ...) are written within the step,
 its timing once it has ended: the plant's I/O process reads the former as soon as they are
-there, the recorder whole steps. The writer stores a step's rows, then the count; x86-64 keeps stores in order, and between
-a tick's rows and the next count the writer sleeps, a context switch, itself a barrier.
+there, the recorder whole steps. The writer stores a step's rows, then the count; x86-64
+keeps stores in order, and between a tick's rows and the next count the writer sleeps, a
+context switch, itself a barrier.
 A node killed mid-run leaves the file behind: every step it completed is still read.
 """
 
