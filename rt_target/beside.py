@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from rt_target.cyclictest import CyclictestBeside, attribute_misses
 from rt_target.run_config import IO_THREAD_PRIORITY, RELEASE_PHASE_US
 from rt_target.run_summary import UnreadableLog, load_node_arrays
@@ -20,13 +22,15 @@ from rt_target.run_summary import UnreadableLog, load_node_arrays
 WITNESS_INTERVAL_US = (250, 1000)
 # And it wakes in step with the tasks, never as they wake: the run's releases fall
 # RELEASE_PHASE_US past whole milliseconds of CLOCK_MONOTONIC (the launcher aligns t0), and
-# the witness wakes 75 us after that phase and every interval from there (cyclictest
+# the witness wakes 125 us after that phase and every interval from there (cyclictest
 # --secaligned). Beside the plant, which sleeps until 100 us before its release, spins, and
-# runs 25-50 us from it, the witness's wake-ups (20-40 us each here) then fall 75, 325, 575
-# and 825 us past each release, clear of the plant's. At the phase chance gave it, waking
-# every 200 us, the witness made the plant's release latency p50 31 us where it is 0
-# (2026-12-14 00:45).
-WITNESS_PHASE_US = (RELEASE_PHASE_US + 75) % 1000
+# runs 25-120 us from it (CPU time p50 29, p99 118), the witness's wake-ups (20-40 us each
+# here) then fall 125, 375, 625 and 875 us past each release, clear of the plant's. At the
+# phase chance gave it, waking every 200 us, the witness made the plant's release latency
+# p50 31 us where it is 0 (2026-12-14 00:45); 75 us past the release it preempted 8 % of
+# the plant's ticks (their involuntary switches, 12-minute soak 2026-12-14 03:10), and a
+# preempted tick loses 20-30 us and its caches.
+WITNESS_PHASE_US = (RELEASE_PHASE_US + 125) % 1000
 
 
 def witness_interval_us(period_us: float) -> int:
@@ -80,6 +84,7 @@ def beside_report(by_cpu: dict, config) -> dict:
             continue
         timing = (log["timing_release_ns"], log["timing_end_ns"], log["timing_ran"], int(log["timing_period_ns"]))
         told = {"cpu": cpu, **attribute_misses(*timing, by_cpu[cpu])}
+        told["ours_explained"] = explain_ours(run_dir, task, told["ours_first_steps"], by_cpu[cpu])
         # Ours, but at a stall of another CPU: reached through something shared (a lock, the GIL).
         ours = set(told["ours_at_s"])
         for other, seen in by_cpu.items():
@@ -88,3 +93,35 @@ def beside_report(by_cpu: dict, config) -> dict:
         told["ours_while_another_cpu_stalled"] = len(told["ours_at_s"]) - len(ours)
         tasks[task] = told
     return {"cpus": {str(cpu): seen for cpu, seen in cpus.items()}, "tasks": tasks}
+
+
+def explain_ours(run_dir: Path, task: str, first_steps: list[int], seen: dict) -> list[dict]:
+    """Where the time of each miss left ours went: the first missed step's wake-up latency,
+    its work's wall time (TET) and CPU time against the task's usual (p50), how often it was
+    preempted, and the latest wake-up cyclictest had around it (from its release less an
+    interval and a period until the step's end), even one below the stall bar."""
+    names = ["release_ns", "wake_ns", "start_ns", "end_ns", "period_ns", "cpu_ns", "involuntary_switches"]
+    try:
+        log = load_node_arrays(Path(run_dir), task, [f"timing_{k}" for k in names])
+    except UnreadableLog:
+        return []
+    if log is None or not first_steps:
+        return []
+    t = {k: np.asarray(log[f"timing_{k}"]) for k in names}
+    usual_cpu_us = float(np.median(t["cpu_ns"])) / 1e3
+    late_us = np.asarray(seen.get("spike_latency_us", []), dtype=np.int64)
+    late_end = np.asarray(seen.get("spike_end_ns", []), dtype=np.int64)
+    reach_ns = (int(seen.get("interval_us", 0)) * 1000) + int(t["period_ns"])
+    explained = []
+    for step in first_steps:
+        release, end = int(t["release_ns"][step]), int(t["end_ns"][step])
+        near = (late_end >= release - reach_ns) & (late_end - late_us * 1000 <= end)
+        explained.append({
+            "step": step, "at_s": round(step * int(t["period_ns"]) / 1e9, 3),
+            "latency_us": (int(t["wake_ns"][step]) - release) / 1e3,
+            "tet_us": (end - int(t["start_ns"][step])) / 1e3, "cpu_us": int(t["cpu_ns"][step]) / 1e3,
+            "usual_cpu_us": usual_cpu_us, "preempted": int(t["involuntary_switches"][step]),
+            "overrun_us": (end - release - int(t["period_ns"])) / 1e3,
+            "witness_latest_wakeup_us": int(late_us[near].max()) if near.any() else None,
+        })  # fmt: skip
+    return explained

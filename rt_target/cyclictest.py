@@ -65,9 +65,13 @@ class CyclictestBeside:
     wake-up later than `spike_us` is kept with its CLOCK_MONOTONIC time (`--spike`), so
     every miss can be set beside what cyclictest suffered at the same moment. It costs
     the tasks a few microseconds of preemption per millisecond.
+
+    It keeps wake-ups from `spike_us` (100 us) late, finer than the stall that excuses a
+    miss (STALL_US), so that each miss left ours can be shown beside the nearest smaller
+    delay the machine caused too.
     """
 
-    def __init__(self, cpu: int, priority: int, interval_us: int = 200, spike_us: int = 200,
+    def __init__(self, cpu: int, priority: int, interval_us: int = 200, spike_us: int = 100,
                  phase_us: int | None = None):  # fmt: skip
         """`phase_us`: wake at that offset past each whole second (and so past each whole
         multiple of the interval, where it divides a second); None: whenever it started."""
@@ -132,16 +136,24 @@ def parse_quiet_summary(text: str) -> tuple[int | None, float | None]:
     return None, None
 
 
-def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> dict:
+# A wake-up of cyclictest this late is a stall of the machine, the bar for calling a miss at
+# the same time the machine's: the one every soak so far was judged by, kept so they compare.
+STALL_US = 200
+
+
+def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict, stall_us: int = STALL_US) -> dict:
     """Set each miss episode of a task beside cyclictest's stalls on the task's CPU.
 
     A miss episode (consecutive missed steps) spans from its first step's release to its
     last step's end. cyclictest, waking every `interval_us`, reports a stall that covers
-    one of its wake-ups as a wake-up late by L at time t: the CPU was taken from at most
-    one interval before t - L until t. An episode that overlaps such a window is the
-    machine's; one that overlaps none is ours to remove, and its time is listed.
+    one of its wake-ups as a wake-up late by L >= `stall_us` at time t: the CPU was taken
+    from at most one interval before t - L until t. An episode that overlaps such a window
+    is the machine's; one that overlaps none is ours to remove, and its time is listed.
     `chance_of_a_false_excuse` says how often a miss would be the machine's by coincidence.
     """
+    stalls = np.asarray(beside["spike_latency_us"], dtype=np.int64) >= stall_us
+    beside = {**beside, "spike_latency_us": np.asarray(beside["spike_latency_us"], dtype=np.int64)[stalls],
+              "spike_end_ns": np.asarray(beside["spike_end_ns"], dtype=np.int64)[stalls]}  # fmt: skip
     release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
     if ran.any():  # a skipped step logs no release; releases are t0 + k * period, so derive them
         first_ran = int(np.argmax(ran))
@@ -156,13 +168,14 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> d
     # Earliest start among the stalls ending at or after each one: an episode overlaps a
     # stall iff some stall ending after the episode began started before it finished.
     earliest_start_after = np.minimum.accumulate(stall_start[::-1])[::-1]
-    ours = []
+    ours, ours_first_steps = [], []
     for steps in runs:
         first, last = steps[0], steps[-1]
         begin, finish = release_ns[first], max(end_ns[last], release_ns[last] + period_ns)
         i = np.searchsorted(stall_end, begin)
         if i == stall_end.size or earliest_start_after[i] > finish:
             ours.append(round(float(first * period_ns / 1e9), 3))
+            ours_first_steps.append(int(first))
     if release_ns.size:
         during = (stall_end >= release_ns[0]) & (stall_end <= release_ns[-1] + period_ns)
         span_ns = release_ns[-1] + period_ns - release_ns[0]
@@ -177,6 +190,8 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict) -> d
         "machine": len(runs) - len(ours),
         "ours": len(ours),
         "ours_at_s": ours[:1000],
+        "ours_first_steps": ours_first_steps[:1000],
+        "stall_us": stall_us,
         "cyclictest_spikes": int(np.count_nonzero(during)),
         "cyclictest_later_than_1ms": int(np.count_nonzero(during & (latency_us > 1000))),
         "chance_of_a_false_excuse": round(covered / span_ns, 4) if span_ns else None,

@@ -5,7 +5,10 @@ with one t0 shared by every task of a run, so no error accumulates. Per step we 
 - release latency: wake-up - release (the jitter cyclictest measures);
 - TET: end of the step's work - its start (sleep and waits for input excluded);
 - input wait: start of work - wake-up, for a task that had to wait for its input;
-- a deadline miss: a step that has not finished by its next release.
+- a deadline miss: a step that has not finished by its next release;
+- where its time went: the thread's CPU time over the work, its context switches
+  (voluntary: it blocked, say on a lock; involuntary: something outranked it) and its page
+  faults, so a long step tells whether it ran long on the CPU or waited off it.
 
 Overrun policies (what happens after a step that ran past its next release):
 - "catch_up": the next step starts at once, late, and steps continue until they are back
@@ -18,6 +21,7 @@ Overrun policies (what happens after a step that ran past its next release):
 
 from __future__ import annotations
 
+import resource
 import time
 
 import numpy as np
@@ -26,6 +30,8 @@ from rt_target.realtime import sleep_until_ns
 
 POLICIES = ("catch_up", "skip")
 TIMES = ("release_ns", "wake_ns", "start_ns", "end_ns")
+# Per step, for telling why a step ran long (not part of the recorded timing messages).
+ACCOUNTING = ("cpu_ns", "voluntary_switches", "involuntary_switches", "page_faults")
 
 
 class TimingLog:
@@ -37,6 +43,13 @@ class TimingLog:
         columns = columns or {name: np.zeros(n_steps, dtype=np.int64) for name in TIMES}
         self.release_ns, self.wake_ns, self.start_ns, self.end_ns = (columns[name] for name in TIMES)
         self.ran = np.zeros(n_steps, dtype=bool)
+        # The thread's CPU time from wake-up to the end of the step; its context switches and
+        # page faults from the end of the step before to the end of this one (the sleep is one
+        # voluntary switch).
+        self.cpu_ns = np.zeros(n_steps, dtype=np.int64)
+        self.voluntary_switches = np.zeros(n_steps, dtype=np.int32)
+        self.involuntary_switches = np.zeros(n_steps, dtype=np.int32)
+        self.page_faults = np.zeros(n_steps, dtype=np.int32)
         self.steps_run = 0
 
     def record(self, step: int, release_ns: int, wake_ns: int, start_ns: int, end_ns: int) -> None:
@@ -47,6 +60,13 @@ class TimingLog:
         self.ran[step] = True
         self.steps_run += 1
 
+    def account(self, step: int, cpu_ns: int, voluntary_switches: int, involuntary_switches: int,
+                page_faults: int) -> None:  # fmt: skip
+        self.cpu_ns[step] = cpu_ns
+        self.voluntary_switches[step] = voluntary_switches
+        self.involuntary_switches[step] = involuntary_switches
+        self.page_faults[step] = page_faults
+
     def arrays(self) -> dict[str, np.ndarray]:
         n = int(np.flatnonzero(self.ran)[-1]) + 1 if self.ran.any() else 0
         return {
@@ -56,6 +76,7 @@ class TimingLog:
             "end_ns": self.end_ns[:n],
             "ran": self.ran[:n],
             "period_ns": np.int64(self.period_ns),
+            **{name: getattr(self, name)[:n] for name in ACCOUNTING},
         }
 
 
@@ -112,6 +133,9 @@ class FixedRateLoop:
         self.policy = policy
         self.log = TimingLog(n_steps, period_ns, timing_columns)
         self.stop_requested = False
+        self._cpu_at_wake_ns = 0
+        usage = resource.getrusage(resource.RUSAGE_THREAD)  # the loop runs in the thread that built it
+        self._counts = (usage.ru_nvcsw, usage.ru_nivcsw, usage.ru_minflt + usage.ru_majflt)  # at the end of the step before
 
     def release_of(self, step: int) -> int:
         return self.t0_ns + step * self.period_ns
@@ -133,6 +157,7 @@ class FixedRateLoop:
         step = 0
         while step < self.n_steps and not self.stop_requested:
             start = self.wait_for(step)
+            self._cpu_at_wake_ns = time.thread_time_ns()
             yield step, self.release_of(step), start
             step += 1
             if self.policy == "skip":
@@ -144,5 +169,11 @@ class FixedRateLoop:
     def finished(self, step: int, wake_ns: int, work_start_ns: int | None = None) -> int:
         """Record the step; `work_start_ns` is when its work began if it first waited for input."""
         end = time.monotonic_ns()
+        cpu_ns = time.thread_time_ns() - self._cpu_at_wake_ns
+        usage = resource.getrusage(resource.RUSAGE_THREAD)  # 0.35 us here
+        voluntary, involuntary, faults = self._counts
+        self._counts = (usage.ru_nvcsw, usage.ru_nivcsw, usage.ru_minflt + usage.ru_majflt)
         self.log.record(step, self.release_of(step), wake_ns, wake_ns if work_start_ns is None else work_start_ns, end)
+        self.log.account(step, cpu_ns, usage.ru_nvcsw - voluntary, usage.ru_nivcsw - involuntary,
+                         self._counts[2] - faults)  # fmt: skip
         return end

@@ -209,6 +209,24 @@ def beside_lines(beside: dict | None) -> list[str]:
             + (f" (a miss would be excused by coincidence {100 * a['chance_of_a_false_excuse']:.1f} % of the time)"
                if a.get("chance_of_a_false_excuse") is not None and a["miss_episodes"] else "")
         )
+        lines += [f"    {line}" for line in ours_explained_lines(a.get("ours_explained", []), a.get("stall_us"))]
+    return lines
+
+
+def ours_explained_lines(explained: list[dict], stall_us: int | None, most: int = 10) -> list[str]:
+    """One line per miss left ours: where its first step's time went."""
+    lines = []
+    for e in explained[:most]:
+        witness = e["witness_latest_wakeup_us"]
+        lines.append(
+            f"ours at {e['at_s']:.3f} s (step {e['step']}): woke {e['latency_us']:.0f} us late, worked "
+            f"{e['tet_us']:.0f} us (CPU {e['cpu_us']:.0f} us, usually {e['usual_cpu_us']:.0f}), preempted "
+            f"{e['preempted']}x, over its deadline by {e['overrun_us']:.0f} us; cyclictest's latest wake-up around it: "
+            + (f"{witness} us late" if witness is not None else "none recorded")
+            + (f" (a stall is {stall_us} us or more)" if stall_us else "")
+        )
+    if len(explained) > most:
+        lines.append(f"... {len(explained) - most} more in soak.json")
     return lines
 
 

@@ -99,7 +99,7 @@ def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_o
     from types import SimpleNamespace
 
     from rt_target import beside
-    from rt_target.run_config import RELEASE_PHASE_US, NodeSettings
+    from rt_target.run_config import DEFAULT_SPIN_US, RELEASE_PHASE_US, NodeSettings
     from rt_target.scenario import load_scenario
 
     started = []
@@ -111,9 +111,10 @@ def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_o
         def start(self):
             started.append((self.cpu, self.priority, self.interval_us))
             # Wake-ups at phase + n * interval past whole ms, releases RELEASE_PHASE_US past:
-            # none within 50 us after a release, nor in the plant's last 100 us before one.
+            # none in the first 100 us after a release (the plant's usual work), nor once the
+            # plant has woken to spin to its release.
             phases = (self.phase_us - RELEASE_PHASE_US + np.arange(40) * self.interval_us) % 1000
-            assert np.all((phases >= 50) & (phases <= 1000 - 100 - 50)), phases
+            assert np.all((phases >= 100) & (phases < 1000 - DEFAULT_SPIN_US["plant"])), phases
 
     monkeypatch.setattr(beside, "CyclictestBeside", Witness)
     nodes = {"plant": NodeSettings(1, 80), "mpc": NodeSettings(0, 70), "dmdc": NodeSettings(0, 60),
@@ -131,3 +132,43 @@ def test_the_start_is_the_release_phase_past_a_whole_millisecond():
     for earliest in (0, 1, 499_999, 500_000, 500_001, 7_000_123_456):
         t0 = aligned_start_ns(earliest)
         assert t0 >= earliest and t0 - earliest < 1_000_000 and t0 % 1_000_000 == 500_000, earliest
+
+
+def test_a_late_wake_up_below_the_stall_bar_excuses_nothing():
+    t0 = 1_000_000_000_000
+    release, end, ran = plant_timing(10_000, [5000])
+    beside = {"interval_us": 250, "spike_end_ns": [int(release[5000]) + 300_000], "spike_latency_us": [150]}
+    assert attribute_misses(release, end, ran, PERIOD_NS, beside)["ours"] == 1  # the bar: STALL_US (200)
+    found = attribute_misses(release, end, ran, PERIOD_NS, beside, stall_us=100)
+    assert found["machine"] == 1 and found["stall_us"] == 100
+
+
+def test_each_miss_left_ours_says_where_its_time_went(tmp_path):
+    from rt_target.beside import explain_ours
+    from rt_target.report import ours_explained_lines
+
+    n = 2000
+    release, end, ran = plant_timing(n, [1500])
+    wake = release.copy()
+    wake[1500] += 300_000  # woke 300 us late, then worked 900 us, 400 of them on the CPU
+    start, end[1500] = wake.copy(), wake[1500] + 900_000
+    cpu = np.full(n, 25_000)
+    cpu[1500] = 400_000
+    preempted = np.zeros(n, dtype=np.int32)
+    preempted[1500] = 3
+    np.savez(tmp_path / "plant.npz", timing_release_ns=release, timing_wake_ns=wake, timing_start_ns=start,
+             timing_end_ns=end, timing_ran=ran, timing_period_ns=np.int64(PERIOD_NS), timing_cpu_ns=cpu,
+             timing_involuntary_switches=preempted)  # fmt: skip
+    beside = {"interval_us": 250, "spike_end_ns": [int(release[1500]) + 200_000, int(release[1000])],
+              "spike_latency_us": [180, 5000]}  # fmt: skip
+    told = attribute_misses(release, end, ran, PERIOD_NS, beside)
+    assert told["ours_first_steps"] == [1500]
+    (e,) = explain_ours(tmp_path, "plant", told["ours_first_steps"], beside)
+    assert (e["latency_us"], e["tet_us"], e["cpu_us"], e["usual_cpu_us"]) == (300, 900, 400, 25)
+    assert e["preempted"] == 3 and e["overrun_us"] == 200
+    assert e["witness_latest_wakeup_us"] == 180  # the nearby one, not the 5 ms stall 0.5 s before
+    (line,) = ours_explained_lines([e], 200)
+    assert "woke 300 us late" in line and "CPU 400 us, usually 25" in line and "180 us late" in line
+    # A log from before the accounting explains nothing, and says nothing wrong.
+    np.savez(tmp_path / "plant.npz", timing_release_ns=release, timing_end_ns=end)
+    assert explain_ours(tmp_path, "plant", [1500], beside) == []

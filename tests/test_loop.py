@@ -43,6 +43,28 @@ def test_skip_drops_the_releases_that_passed_and_keeps_phase():
     assert ran[-1] == 19  # it still reaches the last step in phase
 
 
+def test_each_step_says_whether_it_ran_on_the_cpu_or_waited_off_it():
+    def work(step):
+        if step == 1:  # on the CPU for 2 ms
+            end = time.monotonic_ns() + 2_000_000
+            while time.monotonic_ns() < end:
+                pass
+        elif step == 2:  # off it for 2 ms, blocked
+            time.sleep(0.002)
+
+    t0 = time.monotonic_ns() + 5_000_000
+    loop = FixedRateLoop(t0, 5_000_000, 4, spin_ns=200_000)
+    for step, _release, wake in loop.steps():
+        work(step)
+        loop.finished(step, wake)
+    log = loop.log.arrays()
+    tet_ns = log["end_ns"] - log["start_ns"]
+    assert log["cpu_ns"][1] > 0.5 * tet_ns[1] and tet_ns[1] >= 2_000_000
+    assert log["cpu_ns"][2] < 0.25 * tet_ns[2] and tet_ns[2] >= 2_000_000
+    # Every step sleeps until its release (one voluntary switch); step 2 also slept in its work.
+    assert log["voluntary_switches"][2] >= 2 and log["voluntary_switches"][2] > log["voluntary_switches"][1]
+
+
 def test_unknown_policy_is_named():
     with pytest.raises(ValueError, match="'drop'"):
         FixedRateLoop(0, 1, 1, policy="drop")
