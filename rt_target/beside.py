@@ -97,9 +97,10 @@ def beside_report(by_cpu: dict, config) -> dict:
 
 def explain_ours(run_dir: Path, task: str, first_steps: list[int], seen: dict) -> list[dict]:
     """Where the time of each miss left ours went: the first missed step's wake-up latency,
-    its work's wall time (TET) and CPU time against the task's usual (p50), how often it was
-    preempted, and the latest wake-up cyclictest had around it (from its release less an
-    interval and a period until the step's end), even one below the stall bar."""
+    its work's wall time (TET), its CPU time from wake-up against the task's usual (p50),
+    how often it was preempted, and the latest wake-up cyclictest had around it (from its
+    release less an interval and a period until the step's end), even one below the stall
+    bar."""
     names = ["release_ns", "wake_ns", "start_ns", "end_ns", "period_ns", "cpu_ns", "involuntary_switches"]
     try:
         log = load_node_arrays(Path(run_dir), task, [f"timing_{k}" for k in names])

@@ -220,7 +220,7 @@ def ours_explained_lines(explained: list[dict], stall_us: int | None, most: int 
         witness = e["witness_latest_wakeup_us"]
         lines.append(
             f"ours at {e['at_s']:.3f} s (step {e['step']}): woke {e['latency_us']:.0f} us late, worked "
-            f"{e['tet_us']:.0f} us (CPU {e['cpu_us']:.0f} us, usually {e['usual_cpu_us']:.0f}), preempted "
+            f"{e['tet_us']:.0f} us (CPU {e['cpu_us']:.0f} us from its wake-up, usually {e['usual_cpu_us']:.0f}), preempted "
             f"{e['preempted']}x, over its deadline by {e['overrun_us']:.0f} us; cyclictest's latest wake-up around it: "
             + (f"{witness} us late" if witness is not None else "none recorded")
             + (f" (a stall is {stall_us} us or more)" if stall_us else "")

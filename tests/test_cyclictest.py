@@ -168,7 +168,7 @@ def test_each_miss_left_ours_says_where_its_time_went(tmp_path):
     assert e["preempted"] == 3 and e["overrun_us"] == 200
     assert e["witness_latest_wakeup_us"] == 180  # the nearby one, not the 5 ms stall 0.5 s before
     (line,) = ours_explained_lines([e], 200)
-    assert "woke 300 us late" in line and "CPU 400 us, usually 25" in line and "180 us late" in line
+    assert "woke 300 us late" in line and "CPU 400 us from its wake-up, usually 25" in line and "180 us late" in line
     # A log from before the accounting explains nothing, and says nothing wrong.
     np.savez(tmp_path / "plant.npz", timing_release_ns=release, timing_end_ns=end)
     assert explain_ours(tmp_path, "plant", [1500], beside) == []
