@@ -101,12 +101,14 @@ def explain_ours(run_dir: Path, task: str, first_steps: list[int], seen: dict) -
     how often it was preempted, and the latest wake-up cyclictest had around it (from its
     release less an interval and a period until the step's end), even one below the stall
     bar."""
+    if not first_steps:
+        return []
     names = ["release_ns", "wake_ns", "start_ns", "end_ns", "period_ns", "cpu_ns", "involuntary_switches"]
     try:
         log = load_node_arrays(Path(run_dir), task, [f"timing_{k}" for k in names])
     except UnreadableLog:
         return []
-    if log is None or not first_steps:
+    if log is None:
         return []
     t = {k: np.asarray(log[f"timing_{k}"]) for k in names}
     usual_cpu_us = float(np.median(t["cpu_ns"])) / 1e3

@@ -151,9 +151,6 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict, stal
     is the machine's; one that overlaps none is ours to remove, and its time is listed.
     `chance_of_a_false_excuse` says how often a miss would be the machine's by coincidence.
     """
-    stalls = np.asarray(beside["spike_latency_us"], dtype=np.int64) >= stall_us
-    beside = {**beside, "spike_latency_us": np.asarray(beside["spike_latency_us"], dtype=np.int64)[stalls],
-              "spike_end_ns": np.asarray(beside["spike_end_ns"], dtype=np.int64)[stalls]}  # fmt: skip
     release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
     if ran.any():  # a skipped step logs no release; releases are t0 + k * period, so derive them
         first_ran = int(np.argmax(ran))
@@ -162,6 +159,8 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict, stal
     runs = np.split(missed, np.flatnonzero(np.diff(missed) > 1) + 1) if missed.size else []
     latency_us = np.asarray(beside["spike_latency_us"], dtype=np.int64)
     stall_end = np.asarray(beside["spike_end_ns"], dtype=np.int64)
+    stalls = latency_us >= stall_us  # the witness keeps smaller delays too
+    latency_us, stall_end = latency_us[stalls], stall_end[stalls]
     stall_start = stall_end - (latency_us + int(beside["interval_us"])) * 1000
     order = np.argsort(stall_end)
     stall_start, stall_end, latency_us = stall_start[order], stall_end[order], latency_us[order]

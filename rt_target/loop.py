@@ -121,6 +121,12 @@ def episodes(steps: np.ndarray) -> int:
     return int(steps.size and 1 + np.count_nonzero(np.diff(steps) > 1))
 
 
+def _thread_counts() -> tuple[int, int, int]:
+    """This thread's (voluntary switches, involuntary switches, page faults) so far (0.35 us here)."""
+    usage = resource.getrusage(resource.RUSAGE_THREAD)
+    return usage.ru_nvcsw, usage.ru_nivcsw, usage.ru_minflt + usage.ru_majflt
+
+
 class FixedRateLoop:
     def __init__(self, t0_ns: int, period_ns: int, n_steps: int, *, offset_ns: int = 0,
                  spin_ns: int = 0, policy: str = "catch_up", timing_columns: dict | None = None):  # fmt: skip
@@ -134,8 +140,7 @@ class FixedRateLoop:
         self.log = TimingLog(n_steps, period_ns, timing_columns)
         self.stop_requested = False
         self._cpu_at_wake_ns = 0
-        usage = resource.getrusage(resource.RUSAGE_THREAD)  # the loop runs in the thread that built it
-        self._counts = (usage.ru_nvcsw, usage.ru_nivcsw, usage.ru_minflt + usage.ru_majflt)  # at the end of the step before
+        self._counts = _thread_counts()  # at the end of the step before; the loop runs in the thread that built it
 
     def release_of(self, step: int) -> int:
         return self.t0_ns + step * self.period_ns
@@ -170,10 +175,9 @@ class FixedRateLoop:
         """Record the step; `work_start_ns` is when its work began if it first waited for input."""
         end = time.monotonic_ns()
         cpu_ns = time.thread_time_ns() - self._cpu_at_wake_ns
-        usage = resource.getrusage(resource.RUSAGE_THREAD)  # 0.35 us here
-        voluntary, involuntary, faults = self._counts
-        self._counts = (usage.ru_nvcsw, usage.ru_nivcsw, usage.ru_minflt + usage.ru_majflt)
+        before, now = self._counts, _thread_counts()
+        self._counts = now
         self.log.record(step, self.release_of(step), wake_ns, wake_ns if work_start_ns is None else work_start_ns, end)
-        self.log.account(step, cpu_ns, usage.ru_nvcsw - voluntary, usage.ru_nivcsw - involuntary,
-                         self._counts[2] - faults)  # fmt: skip
+        # Spelled out: a generator over the three costs 0.5 us a step, this 0.07.
+        self.log.account(step, cpu_ns, now[0] - before[0], now[1] - before[1], now[2] - before[2])
         return end
