@@ -3,7 +3,7 @@
 Per tick k: at an MPC effective tick, take the command due at k from the command slots
 (none there is a miss, and the last command is held; one that lands in its slot later is
 counted late and never applied out of turn), step the plant, and write the tick's rows
-into the record columns. The loop makes no transport call: the plant's I/O process
+into the record columns (one compiled call where built: plant_node.compiled_tick). The loop makes no transport call: the plant's I/O process
 (plant_node.io_process), on another CPU, puts the MPC samples and DMDc frames it reads
 from those columns on zenoh, and writes the commands it receives into the slots.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from plant_node.compiled_tick import compiled_tick_for
 from plant_node.plant import COMPILED_STEP_MISSING
 from plant_node.task import PlantTask
 from rt_target.command_slots import CommandSlots
@@ -100,12 +101,17 @@ def run(config_path: str) -> int:
     rt.open_transport()
     rt.publish_recording({}, records=False)  # events only (rare: a miss): the ticks' records are the shared columns
 
+    # The same flight either way, the Python tick only slower and more exposed to cold caches.
+    compiled, python_because = compiled_tick_for(task, shared.columns, n_ticks)
     # Warm up before the clock starts and before memory is locked: first calls are slow.
     task.step(task.initial_state())
     report = rt.go_realtime()
-    if task.plant.implementation == "compiled":
+    if compiled is not None:
+        report["applied"].append("plant tick compiled")
+    elif task.plant.implementation == "compiled":
         report["applied"].append("plant step compiled")
-    else:  # the same flight, only slower and more exposed to cold caches
+        report["not_applied"].append(f"compiled plant tick ({python_because}; the Python tick runs)")
+    else:
         report["not_applied"].append(f"compiled plant step ({COMPILED_STEP_MISSING}; the Python step runs)")
     t0_ns = rt.ready_and_wait_start()
 
@@ -123,12 +129,17 @@ def run(config_path: str) -> int:
             if len(intake.missing) > missed:
                 rt.event("missing_command", k, detail="no MPC command due at this tick: the last one is held")
         shared.mark_complete(k)  # ticks before k: their timing is complete
-        state, record = task.step(state, mpc_command)
-        log.add(record)
+        if compiled is not None:
+            compiled.tick(k, mpc_command)  # PlantTask.step and PlantLog.add in one call
+        else:
+            state, record = task.step(state, mpc_command)
+            log.add(record)
         shared.mark_rows_written(k + 1)  # the I/O process may send this tick's sample or frame now
         rt.heartbeat.beat(rt.index, k + 1)
         loop.finished(k, wake)
 
+    if compiled is not None:
+        log.ticks = compiled.ticks
     shared.mark_complete(log.ticks)
     missing_ticks, late_ticks = (intake.missing, intake.late) if uses_mpc else ([], [])
     arrays = {**log.arrays(), **{f"timing_{k}": v for k, v in loop.log.arrays().items()},

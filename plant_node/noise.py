@@ -53,8 +53,18 @@ class MeasurementNoise:
             return 0.0, 0.0, 0.0
         block_index, offset = divmod(tick, BLOCK_TICKS)
         if block_index != self._block_index:
-            rng = np.random.default_rng([self.spec.seed, block_index])
-            draws = rng.standard_normal((BLOCK_TICKS, 3)) * self._sigma
-            self._block = [tuple(row) for row in draws.tolist()]
+            self._block = [tuple(row) for row in self._draws(block_index).tolist()]
             self._block_index = block_index
         return self._block[offset]
+
+    def table(self, n_ticks: int) -> np.ndarray | None:
+        """The noise of ticks [0, n_ticks) as an (n_ticks, 3) array, the very values `at_tick`
+        returns (None when the noise is off): for the compiled plant tick."""
+        if not self._enabled:
+            return None
+        n_blocks = -(-n_ticks // BLOCK_TICKS)
+        return np.concatenate([self._draws(b) for b in range(n_blocks)] or [np.zeros((0, 3))])[:n_ticks]
+
+    def _draws(self, block_index: int) -> np.ndarray:
+        rng = np.random.default_rng([self.spec.seed, block_index])
+        return rng.standard_normal((BLOCK_TICKS, 3)) * self._sigma

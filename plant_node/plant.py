@@ -84,6 +84,11 @@ class Plant:
         self._compiled = CompiledPlant(self.compiled_constants()) if use_compiled else None
 
     @property
+    def compiled(self):
+        """The compiled twin of `step` (a `CompiledPlant`), or None where the Python step runs."""
+        return self._compiled
+
+    @property
     def implementation(self) -> str:
         """Which code steps this plant: "compiled" (_heun16.c) or "python"."""
         return "python" if self._compiled is None else "compiled"

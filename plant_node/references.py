@@ -31,6 +31,11 @@ class References:
         p_com_dps = sum(r.p_com_dps for r in self._rolls if r.start_s <= t_s < r.start_s + r.duration_s)
         return math.radians(p_com_dps)
 
+    def table(self) -> tuple[float, float, tuple[float, ...], tuple[float, ...]]:
+        """(control start [s], beta_com [rad], the edges, p_com [rad/s] from each edge on):
+        everything `at` reads, for the compiled plant tick."""
+        return self._control_start_s, self._beta_com, tuple(self._edges), tuple(self._p_com)
+
     def at(self, t_s: float) -> tuple[float, float]:
         if t_s < self._control_start_s:
             return 0.0, 0.0

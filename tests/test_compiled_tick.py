@@ -1,0 +1,103 @@
+"""The compiled plant tick (plant_node/compiled_tick.py) flies what PlantTask.step flies, bit for bit.
+
+The real-time plant runs the compiled tick, the lockstep simulator PlantTask.step: every
+row either writes must be the same bytes (a -0.0 where Python has 0.0 counts as a
+difference), or the real-time run could not be proven equal to the simulation.
+"""
+
+import dataclasses
+import random
+
+import numpy as np
+import pytest
+
+from plant_node import compiled_tick as compiled_tick_module
+from plant_node.compiled_tick import COLUMNS, compiled_tick_for
+from plant_node.node import PlantLog
+from plant_node.task import ActuatorInputOffset, PlantTask
+from rt_target.recording.shared_columns import SharedColumns
+from rt_target.scenario import load_scenario
+
+pytestmark = pytest.mark.skipif(compiled_tick_module.CompiledTick is None, reason="compiled plant tick not built")
+
+
+def mpc_commands(scenario, seed):
+    """A command at most MPC ticks of the control phase, some beyond the surfaces' stops; none at the others."""
+    rnd = random.Random(seed)
+    return {k: (rnd.uniform(-0.6, 0.6), rnd.uniform(-0.6, 0.6))
+            for k in range(scenario.control_start_tick, scenario.total_ticks, scenario.mpc_period_ticks)
+            if rnd.random() < 0.8}  # fmt: skip
+
+
+def fly_both(scenario, controller, commands, n_ticks=None):
+    n_ticks = n_ticks or scenario.total_ticks
+    task = PlantTask(scenario, controller)
+    python_columns = SharedColumns("plant", n_ticks).columns
+    log, state = PlantLog(python_columns), task.initial_state()
+    for k in range(n_ticks):
+        state, record = task.step(state, commands.get(k))
+        log.add(record)
+    compiled_columns = SharedColumns("plant", n_ticks).columns
+    tick, why = compiled_tick_for(PlantTask(scenario, controller), compiled_columns, n_ticks)
+    assert tick is not None, why
+    for k in range(n_ticks):
+        tick.tick(k, commands.get(k))
+    return python_columns, compiled_columns, state, tick
+
+
+@pytest.mark.parametrize("controller, noise", [("mpc", "clean"), ("mpc", "high"), ("classic", "medium")])
+def test_a_whole_scenario_writes_the_same_bytes_as_the_python_tick(controller, noise):
+    scenario = load_scenario()
+    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, case=noise))
+    commands = mpc_commands(scenario, 5) if controller == "mpc" else {}
+    python, compiled, state, tick = fly_both(scenario, controller, commands)
+    differing = [name for name in COLUMNS if python[name].tobytes() != compiled[name].tobytes()]
+    assert not differing, f"columns {differing} differ"
+    end = (*state.plant, state.claw.p_error_integral, state.claw.beta_error_integral, *state.command)
+    assert np.array(tick.state()).tobytes() == np.array(end).tobytes()
+    assert tick.ticks == scenario.total_ticks
+    # The flight is not trivial: every phase, and the surfaces moved.
+    assert set(np.unique(compiled["phase"])) == {0, 1, 2}
+    assert np.ptp(compiled["measurement"][:, 4]) > 0.01
+    if controller == "mpc":
+        assert int(compiled["mpc_applied"].sum()) == len(commands)
+
+
+def test_a_soaks_rolls_and_a_short_run_write_the_same_bytes(tmp_path):
+    from rt_target.soak import soak_overlay
+
+    layer = tmp_path / "soak.toml"
+    layer.write_text(soak_overlay(load_scenario(), 200.0))
+    scenario = load_scenario([str(layer)])
+    python, compiled, _, _ = fly_both(scenario, "classic", {}, n_ticks=scenario.total_ticks - 1234)
+    assert all(python[name].tobytes() == compiled[name].tobytes() for name in COLUMNS)
+    assert np.count_nonzero(compiled["reference"][:, 0]) > 10_000
+
+
+def test_ticks_must_come_in_order_and_within_the_columns():
+    scenario = load_scenario()
+    tick, _ = compiled_tick_for(PlantTask(scenario), SharedColumns("plant", 5).columns, 5)
+    tick.tick(0, None)
+    with pytest.raises(ValueError, match="tick 2: the next tick is 1"):
+        tick.tick(2, None)
+    for k in range(1, 5):
+        tick.tick(k, None)
+    with pytest.raises(ValueError, match="tick 5: the next tick is 5, of 5"):
+        tick.tick(5, None)
+    with pytest.raises(ValueError, match="MPC command"):
+        compiled_tick_for(PlantTask(scenario), SharedColumns("plant", 5).columns, 5)[0].tick(0, (1.0,))
+
+
+def test_what_the_compiled_tick_does_not_fly_is_left_to_the_python_tick():
+    task = PlantTask(load_scenario(), actuator_offset=ActuatorInputOffset(gain=(0.5, 1.0)))
+    tick, why = compiled_tick_for(task, SharedColumns("plant", 10).columns, 10)
+    assert tick is None and "actuator input offset" in why
+
+
+def test_the_noise_table_holds_the_noise_of_every_tick():
+    scenario = load_scenario()
+    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, case="medium", seed=3))
+    noise = PlantTask(scenario).plant.noise
+    table = noise.table(3000)
+    assert table.shape == (3000, 3)
+    assert [tuple(row) for row in table.tolist()] == [noise.at_tick(k) for k in range(3000)]
