@@ -13,7 +13,7 @@ SECTIONS = (
     "## Headline",
     "## 1. MPC step over the horizons",
     "## 2. DMDc discovery",
-    "## 3. Plant step and lockstep simulation",
+    "## 3. Plant step, the node's tick and lockstep simulation",
     "## 4. Transport: zenoh one-way latency and the end-to-end delay",
     "## 5. TET as a fraction of the period",
 )
@@ -120,6 +120,12 @@ def figures(results: dict) -> dict[str, float]:
         put(f"plant.python.step_us.{stat}", p["python"]["plant_step_us"][stat]["median"])
         put(f"plant.python.cold_step_us.{stat}", p["python"]["cold_step_us"][stat]["median"])
     put("plant.cold_over_paced", p["cold_over_paced"]["median"])
+    for how in ("python", "compiled"):
+        for stat in ("median", "p99"):
+            put(f"plant.tick.{how}.step_us.{stat}", p["tick"][how]["plant_step_us"][stat]["median"])
+            put(f"plant.tick.{how}.cold_step_us.{stat}", p["tick"][how]["cold_step_us"][stat]["median"])
+    for what, r in p["tick"]["python_over_compiled"].items():
+        put(f"plant.tick.python_over_compiled.{what}", r["median"])
     for what, r in p["python_over_compiled"].items():
         put(f"plant.python_over_compiled.{what}", r["median"])
     put("plant.lockstep.realtime_multiple", p["lockstep"]["realtime_multiple"]["median"])
@@ -200,6 +206,12 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
                  f"median {sp(p['paced_step_us']['median'], unit=' us')} / {sp(p['cold_step_us']['median'], unit=' us')}",
                  f"cold {sp(p['cold_over_paced'])}x as long; cold max {sp(p['cold_step_us']['max'], unit=' us')}; "
                  f"with the Python Heun step {sp(p['python_over_compiled']['cold'])}x the cold median"))  # fmt: skip
+    tick = p["tick"]
+    rows.append(("The node's plant tick compiled (step and row writes in one C call), paced / from cold caches",
+                 f"median {sp(tick['compiled']['paced_step_us']['median'], unit=' us')} / "
+                 f"{sp(tick['compiled']['cold_step_us']['median'], unit=' us')}",
+                 f"the same tick in Python (compiled Heun step): {sp(tick['python_over_compiled']['paced'])}x paced, "
+                 f"{sp(tick['python_over_compiled']['cold'])}x cold"))  # fmt: skip
     rows.append((f"Lockstep {p['lockstep']['sim_s']:g} s scenario (all tasks in one process)",
                  f"{sp(p['lockstep']['realtime_multiple'])}x real time",
                  f"wall {sp(p['lockstep']['wall_s'], unit=' s')}"))  # fmt: skip
@@ -461,9 +473,10 @@ def _dmdc(results: dict) -> list[str]:
 def _plant(results: dict) -> list[str]:
     p = results["plant"]
     py, ratio = p["python"], p["python_over_compiled"]
+    tick_py, tick_c, tick_ratio = p["tick"]["python"], p["tick"]["compiled"], p["tick"]["python_over_compiled"]
     lock = p["lockstep"]
     return [
-        "## 3. Plant step and lockstep simulation",
+        "## 3. Plant step, the node's tick and lockstep simulation",
         "",
         *_table(["figure", "median", "p99", "beside"], [
             [f"`PlantTask.step`: 1 ms of flight (sensors and noise, phase logic, Heun on 16 states), Heun step "
@@ -481,6 +494,15 @@ def _plant(results: dict) -> list[str]:
              f"{sp(p['cold_over_paced'])}x the paced step; max {sp(p['cold_step_us']['max'], unit=' us')}. "
              f"Python Heun step: median {sp(py['cold_step_us']['median'], unit=' us')}, {sp(ratio['cold'])}x; "
              f"max {sp(py['cold_step_us']['max'], unit=' us')}"],
+            ["the node's tick in Python: `PlantTask.step` (Heun step compiled) and `PlantLog.add` (the row writes)",
+             sp(tick_py["plant_step_us"]["median"], unit=" us"), sp(tick_py["plant_step_us"]["p99"], unit=" us"),
+             f"paced median {sp(tick_py['paced_step_us']['median'], unit=' us')}, cold median "
+             f"{sp(tick_py['cold_step_us']['median'], unit=' us')}, cold max {sp(tick_py['cold_step_us']['max'], unit=' us')}"],
+            ["**the node's tick compiled** (plant_node/compiled_tick.py: the same bytes in one C call)",
+             sp(tick_c["plant_step_us"]["median"], unit=" us"), sp(tick_c["plant_step_us"]["p99"], unit=" us"),
+             f"{sp(tick_ratio['step'])}x faster; paced median {sp(tick_c['paced_step_us']['median'], unit=' us')} "
+             f"({sp(tick_ratio['paced'])}x), cold median {sp(tick_c['cold_step_us']['median'], unit=' us')} "
+             f"({sp(tick_ratio['cold'])}x), cold max {sp(tick_c['cold_step_us']['max'], unit=' us')}"],
             [f"`rt_target.lockstep.simulate`, the {lock['sim_s']:g} s '{lock['scenario']}' scenario, controller "
              f"{lock['controller']} (plant 1 kHz, DMDc 10 Hz with its discovery, MPC 100 Hz from 50 s)",
              f"{sp(lock['wall_s'], unit=' s')} wall", "", f"**{sp(lock['realtime_multiple'])}x real time**"],
