@@ -108,20 +108,25 @@ static void clamp(const CompiledPlant *c, double *x) {
     clamp_actuator(&c->rudder, &x[6], &x[7]);
 }
 
-static int read_state(PyObject *seq, double *x) {
-    PyObject *fast = PySequence_Fast(seq, "the plant state must be a sequence of 16 floats");
+/* `n` floats from a sequence; `what` names it in the error. */
+static int read_doubles(PyObject *seq, double *out, Py_ssize_t n, const char *what) {
+    PyObject *fast = PySequence_Fast(seq, "a sequence of floats was expected");
     if (fast == NULL)
         return -1;
-    int ok = PySequence_Fast_GET_SIZE(fast) == N_STATES;
-    if (!ok)
-        PyErr_Format(PyExc_ValueError, "the plant state has %zd values, %d expected", PySequence_Fast_GET_SIZE(fast),
-                     N_STATES);
-    for (int i = 0; ok && i < N_STATES; i++) {
-        x[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
-        ok = !(x[i] == -1.0 && PyErr_Occurred());
+    if (PySequence_Fast_GET_SIZE(fast) != n) {
+        PyErr_Format(PyExc_ValueError, "%s has %zd values, %zd expected", what, PySequence_Fast_GET_SIZE(fast), n);
+        Py_DECREF(fast);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(fast);
+            return -1;
+        }
     }
     Py_DECREF(fast);
-    return ok ? 0 : -1;
+    return 0;
 }
 
 static PyObject *tuple_of(const double *values, int n) {
@@ -162,7 +167,7 @@ static PyObject *step(CompiledPlant *self, PyObject *const *args, Py_ssize_t nar
         return NULL;
     }
     double x[N_STATES], next[N_STATES];
-    if (read_state(args[0], x) < 0)
+    if (read_doubles(args[0], x, N_STATES, "the plant state") < 0)
         return NULL;
     double da_in = PyFloat_AsDouble(args[1]);
     if (da_in == -1.0 && PyErr_Occurred())
@@ -182,24 +187,9 @@ static int init(CompiledPlant *self, PyObject *args, PyObject *kwargs) {
     PyObject *seq;
     if (!PyArg_ParseTupleAndKeywords(args, kwargs, "O", keywords, &seq))
         return -1;
-    PyObject *fast = PySequence_Fast(seq, "CompiledPlant(constants): constants must be a sequence of floats");
-    if (fast == NULL)
-        return -1;
-    if (PySequence_Fast_GET_SIZE(fast) != N_CONSTANTS) {
-        PyErr_Format(PyExc_ValueError, "CompiledPlant(constants): %zd constants given, %d expected",
-                     PySequence_Fast_GET_SIZE(fast), N_CONSTANTS);
-        Py_DECREF(fast);
-        return -1;
-    }
     double v[N_CONSTANTS];
-    for (int i = 0; i < N_CONSTANTS; i++) {
-        v[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
-        if (v[i] == -1.0 && PyErr_Occurred()) {
-            Py_DECREF(fast);
-            return -1;
-        }
-    }
-    Py_DECREF(fast);
+    if (read_doubles(seq, v, N_CONSTANTS, "CompiledPlant(constants)") < 0)
+        return -1;
     const double *c = v;
     self->k_side = *c++;
     self->k_roll = *c++;
@@ -302,26 +292,6 @@ static void tick_dealloc(CompiledTick *self) {
         PyBuffer_Release(&self->views[i]);
     Py_XDECREF(self->plant);
     Py_TYPE(self)->tp_free((PyObject *)self);
-}
-
-static int read_doubles(PyObject *seq, double *out, Py_ssize_t n, const char *what) {
-    PyObject *fast = PySequence_Fast(seq, what);
-    if (fast == NULL)
-        return -1;
-    if (PySequence_Fast_GET_SIZE(fast) != n) {
-        PyErr_Format(PyExc_ValueError, "%s: %zd values given, %zd expected", what, PySequence_Fast_GET_SIZE(fast), n);
-        Py_DECREF(fast);
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
-        if (out[i] == -1.0 && PyErr_Occurred()) {
-            Py_DECREF(fast);
-            return -1;
-        }
-    }
-    Py_DECREF(fast);
-    return 0;
 }
 
 /* CompiledTick(plant, views, settings, initial): `views` the 10 arrays of view_names
