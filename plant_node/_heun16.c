@@ -267,7 +267,7 @@ enum { COL_PHASE, COL_MPC_APPLIED, COL_STATE, COL_MEASUREMENT, COL_COMMAND, COL_
        TABLE_NOISE, TABLE_OPEN_LOOP, TABLE_EDGES, TABLE_P_COM, N_VIEWS };
 static const char *view_names[N_VIEWS] = {"phase", "mpc_applied", "state", "measurement", "command", "reference",
                                           "noise", "open_loop", "reference_edges", "reference_p_com"};
-/* Bytes per row of each view (0: a table whose length is free). */
+/* Bytes per row of each view: every view must hold whole rows. */
 static const Py_ssize_t row_bytes[N_VIEWS] = {1, 1, 8 * N_STATES, 8 * 6, 8 * 2, 8 * 2, 8 * 3, 8 * 2, 8, 8};
 
 typedef struct {

@@ -3,9 +3,10 @@
 Per tick k: at an MPC effective tick, take the command due at k from the command slots
 (none there is a miss, and the last command is held; one that lands in its slot later is
 counted late and never applied out of turn), step the plant, and write the tick's rows
-into the record columns (one compiled call where built: plant_node.compiled_tick). The loop makes no transport call: the plant's I/O process
-(plant_node.io_process), on another CPU, puts the MPC samples and DMDc frames it reads
-from those columns on zenoh, and writes the commands it receives into the slots.
+into the record columns (one compiled call where built: plant_node.compiled_tick). The
+loop makes no transport call: the plant's I/O process (plant_node.io_process), on another
+CPU, puts the MPC samples and DMDc frames it reads from those columns on zenoh, and writes
+the commands it receives into the slots.
 """
 
 from __future__ import annotations
