@@ -3,7 +3,8 @@
 Step j is released at t0 + offset + j*10 ms (the offset, 1 ms by default, lets the plant's
 sample of tick 10j arrive first; which tick is read and when the command acts do not
 depend on it). It takes that sample and any model update now due, steps the MPC and
-publishes the command, which the plant applies at tick 10j + 10.
+publishes the command, which the plant applies at tick 10j + 10. A model that comes late
+is still taken, and counted (`model_intake`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import time
 
 import numpy as np
 
+from mpc_node.model_intake import ModelIntake
 from mpc_node.task import MpcTask
 from rt_target.loop import FixedRateLoop
 from rt_target.mailbox import Mailbox
@@ -63,27 +65,28 @@ def run(config_path: str) -> int:
     records = BatchPublisher("mpc", pub_record, columns, every=10)
     state = task.initial_state()
     models_applied = []
-    update = None  # a due model update waits here until a step with a sample takes it
+    late_models = []
+    intake = ModelIntake()
     for j, release, wake in loop.steps():
         read_tick = j * period_ticks
         # The sample may still be in flight; it is useful until the next release.
         sample = samples.take(read_tick, release + period_ns - 200_000, lambda: loop.stop_requested)
         work_start = time.monotonic_ns()
-        due = models.take_all_until(read_tick)
-        if due:
-            update = due[-1]
+        intake.offer(models.take_all_until(read_tick))
         records.maybe_publish(j)
         if sample is None:
             missing_samples.append(read_tick)
             sample_missing[j] = True
             rt.event("missing_sample", read_tick, step=j)
         else:
-            if update is not None:
-                models_applied.append((j, update.effective_tick))
+            update, late = intake.take(read_tick)
             state, command = task.step(state, sample, update)
             if update is not None:
+                models_applied.append((j, update.effective_tick))
                 rt.event("model_applied", read_tick, step=j, dmdc_step=update.step, note=state.note)
-            update = None
+                if late:
+                    late_models.append((j, update.effective_tick))
+                    rt.event("model_late", read_tick, step=j, effective_tick=update.effective_tick)
             if command is not None:
                 pub_command.put(encode_command(command))
                 commands[j] = command.command
@@ -100,5 +103,5 @@ def run(config_path: str) -> int:
               "missing_sample_ticks": np.array(missing_samples, dtype=np.int64),
               "fallback_steps": np.array(fallbacks, dtype=np.int64)}  # fmt: skip
     rt.finish(arrays, {"missing_samples": len(missing_samples), "stale_samples": samples.stale,
-                       "fallbacks": len(fallbacks), "models_applied": models_applied})  # fmt: skip
+                       "fallbacks": len(fallbacks), "models_applied": models_applied, "late_models": late_models})  # fmt: skip
     return 0

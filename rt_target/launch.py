@@ -286,6 +286,8 @@ class Launcher:
             for node in self.nodes.values():
                 node.send({"start_ns": t0_ns})
             self._event({"event": "start", "t0_ns": t0_ns})
+            # For tools that act on the run while it flies: t0 on CLOCK_MONOTONIC, shared by every process.
+            (self.run_dir / "start.json").write_text(json.dumps({"t0_ns": t0_ns}) + "\n")
             self._supervise(t0_ns)
         except RunFailed as exc:  # the nodes are stopped; keep what they handed back
             self.failure = str(exc)

@@ -271,11 +271,12 @@ def run_table(summary: dict) -> str:
         lines.append(f"  {node}: {problem}")
     lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
     transfers = summary.get("transfers", {})
-    plant = transfers.get("plant", {})
+    plant, mpc = transfers.get("plant", {}), transfers.get("mpc", {})
     if summary["controller"] == "mpc" and plant:
         lines.append(
             f"  commands missing at their tick: {plant.get('missing_commands', 0)}, arrived late: "
-            f"{plant.get('late_commands', 0)}; MPC QP fallbacks: {transfers.get('mpc', {}).get('fallbacks', 0)}"
+            f"{plant.get('late_commands', 0)}; MPC samples missing: {mpc.get('missing_samples', 0)}, models "
+            f"applied late: {len(mpc.get('late_models', []))}; MPC QP fallbacks: {mpc.get('fallbacks', 0)}"
         )
     m = summary.get("metrics")
     if m:
@@ -291,6 +292,10 @@ def run_table(summary: dict) -> str:
     if "lockstep_match" in summary:
         match = summary["lockstep_match"]
         verdict = "bit for bit" if summary.get("bit_identical") else f"first difference at tick {summary.get('first_differing_tick')}"
+        miss = summary.get("first_transfer_miss_tick")
+        if not summary.get("bit_identical"):
+            verdict += (f", after the first transfer miss at tick {miss}" if miss is not None and miss < summary["first_differing_tick"]
+                        else ", with no transfer miss before it: a fault")  # fmt: skip
         lines.append(f"  lockstep match: max |difference| {match:.3g} over {summary['compared_ticks']} plant ticks ({verdict})")
     lines += ["", "  misses: steps not finished by their next release; late wake-ups: steps woken more than a",
               "  period after their release, as cyclictest counts them; episodes: runs of consecutive steps",

@@ -68,6 +68,15 @@ def lockstep_comparison(scenario, trace: Trace) -> dict:
     }
 
 
+def first_transfer_miss_tick(transfers: dict) -> int | None:
+    """The first plant tick at which the real-time run's inputs left the lockstep
+    simulation's: a command missing at its tick, or a model taken by a later MPC step than
+    the one it was due at (the MPC's commands differ from then on)."""
+    ticks = [t for t in [(transfers.get("plant") or {}).get("first_command_miss_tick")] if t is not None]
+    ticks += [effective for _, effective in (transfers.get("mpc") or {}).get("late_models", [])]
+    return min(ticks) if ticks else None
+
+
 def build_summary(result, compare: bool = True) -> dict:
     run_dir = Path(result.config.run_dir)
     scenario = result.scenario
@@ -111,6 +120,7 @@ def build_summary(result, compare: bool = True) -> dict:
             summary["metrics"] = control_metrics(trace)
         if compare:
             summary.update(lockstep_comparison(scenario, trace))
+            summary["first_transfer_miss_tick"] = first_transfer_miss_tick(result.nodes)
     ident = (result.nodes.get("dmdc") or {}).get("identification")
     if ident is not None:
         summary["identification"] = ident

@@ -73,7 +73,7 @@ def test_messages_with_a_wrong_schema_version_are_dropped_counted_and_never_appl
     proc.communicate(timeout=120)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["transfers"]["plant_io"]["wire_errors"] > 0
-    assert summary["transfers"]["plant"]["first_command_miss_tick"] is None or summary["first_differing_tick"] is None \
-        or summary["first_differing_tick"] > summary["transfers"]["plant"]["first_command_miss_tick"]
-    if summary["transfers"]["plant"]["first_command_miss_tick"] is None:
+    first_miss = summary["first_transfer_miss_tick"]
+    assert first_miss is None or summary["first_differing_tick"] is None or summary["first_differing_tick"] > first_miss
+    if first_miss is None:
         assert summary["bit_identical"], "a dropped message must not change the flight"

@@ -3,10 +3,13 @@
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
@@ -23,14 +26,21 @@ def rt_run(out_dir, *args, timeout=120):
 
 
 def assert_matches_lockstep(summary):
-    """With no command missed, the real-time plant equals the lockstep one; with a miss
-    (a hypervisor stall can cause one), it equals it up to the tick the missed command
-    was due, and diverges only after it."""
-    first_miss = summary["transfers"]["plant"]["first_command_miss_tick"]
+    """With no transfer missed, the real-time plant equals the lockstep one; with a miss (a
+    hypervisor stall can cause one: a command missing at its tick, or a model taken a step
+    late), it equals it up to that tick, and diverges only after it."""
+    first_miss = summary["first_transfer_miss_tick"]
     if first_miss is None:
         assert summary["lockstep_match"] <= 1e-9, summary["first_differing_tick"]
     else:
         assert summary["first_differing_tick"] is None or summary["first_differing_tick"] > first_miss
+
+
+def first_step_able_to_take(run_dir, effective_tick, period_ticks=10):
+    """The first MPC step at or after `effective_tick` that ran and had its sample."""
+    with np.load(Path(run_dir) / "mpc.npz") as mpc:
+        ran, missing = mpc["timing_ran"].astype(bool), set(mpc["missing_sample_ticks"].tolist())
+    return next(j for j in range(effective_tick // period_ticks, len(ran)) if ran[j] and j * period_ticks not in missing)
 
 
 def test_classic_run_is_bit_identical_to_lockstep(tmp_path):
@@ -58,10 +68,52 @@ def test_mpc_run_of_three_processes_equals_lockstep(tmp_path):
     assert summary["plant_io"]["steps"] + summary["plant_io"]["skipped"] == 600
     assert summary["transfers"]["plant_io"]["unplaced_commands"] == 0
     (step, effective), = summary["transfers"]["mpc"]["models_applied"]
-    assert effective == 3100 and (step == 310 or summary["transfers"]["mpc"]["missing_samples"] > 0)
+    # Due at tick 3100: taken by step 310 unless that step was skipped or lost its sample, or
+    # the model itself came late (then counted, and the lockstep match allows for it).
+    late = summary["transfers"]["mpc"]["late_models"]
+    assert effective == 3100 and (step == first_step_able_to_take(tmp_path, effective) and late == []
+                                  or late == [[step, effective]] and summary["first_transfer_miss_tick"] <= 3100)  # fmt: skip
     assert summary["identification"]["mode_error_pct"]["roll"] < 5.0
     assert summary["metrics"]["p_max_dps"] > 25.0  # the MPC flew the roll
     assert_matches_lockstep(summary)
+
+
+def test_a_model_held_up_past_its_effective_tick_is_taken_late_and_counted(tmp_path):
+    """The DMDc stopped (SIGSTOP) from before its discovery at tick 3000 until past the
+    model's effective tick 3100: the MPC takes the model at its first step after it came,
+    counts it late with an event, and the lockstep match allows for it from tick 3100."""
+    cmd = [sys.executable, "-m", "rt_target.cli", "run", "--scenario", SHORT, "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "start.json").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    t0_ns = json.loads((tmp_path / "start.json").read_text())["t0_ns"]
+    dmdc = json.loads((tmp_path / "pids.json").read_text())["dmdc"]
+    time.sleep(max(0.0, (t0_ns + 2_850_000_000 - time.monotonic_ns()) / 1e9))
+    os.kill(dmdc, signal.SIGSTOP)
+    stopped_at_s = (time.monotonic_ns() - t0_ns) / 1e9
+    time.sleep(max(0.0, (t0_ns + 3_300_000_000 - time.monotonic_ns()) / 1e9))
+    os.kill(dmdc, signal.SIGCONT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    if stopped_at_s > 3.0:
+        pytest.skip(f"this machine let the test stop the DMDc only {stopped_at_s:.3f} s after t0, past its discovery")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    (step, effective), = summary["transfers"]["mpc"]["models_applied"]
+    assert effective == 3100 and step >= 330  # resumed at 3.3 s
+    assert summary["transfers"]["mpc"]["late_models"] == [[step, effective]]
+    late = [e for e in summary_events(tmp_path) if e.get("kind") == "model_late"]
+    assert [(e["step"], e["effective_tick"]) for e in late] == [(step, effective)]
+    assert summary["first_transfer_miss_tick"] <= 3100
+    assert_matches_lockstep(summary)
+
+
+def summary_events(run_dir):
+    from rt_target.recording.reader import read_recording
+
+    _, messages = read_recording(Path(run_dir) / "run.mcap")
+    return [m.data for m in messages.get("/events", [])]
 
 
 def test_two_runs_at_once_stay_apart(tmp_path):
