@@ -57,7 +57,8 @@ def test_unconstrained_step_equals_minus_h_inverse_f(qp):
         closed_form = -np.linalg.solve(qp.H, f)
         assert solution.status == "Solved"
         np.testing.assert_allclose(solution.du, closed_form, rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(qp.unconstrained(f), closed_form, rtol=1e-10, atol=1e-14)
+        # Norm-wise: an element near zero carries the rounding of the whole solve (BLAS kernels vary).
+        assert np.linalg.norm(qp.unconstrained(f) - closed_form) <= 1e-10 * np.linalg.norm(closed_form)
 
 
 def active_problem(qp):
