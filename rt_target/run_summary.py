@@ -72,9 +72,11 @@ def first_transfer_miss_tick(transfers: dict) -> int | None:
     """The first plant tick at which the real-time run's inputs left the lockstep
     simulation's: a command missing at its tick, or a model taken by a later MPC step than
     the one it was due at (the MPC's commands differ from then on)."""
-    ticks = [t for t in [(transfers.get("plant") or {}).get("first_command_miss_tick")] if t is not None]
-    ticks += [effective for _, effective in (transfers.get("mpc") or {}).get("late_models", [])]
-    return min(ticks) if ticks else None
+    command_miss = (transfers.get("plant") or {}).get("first_command_miss_tick")
+    ticks = [effective for _, effective in (transfers.get("mpc") or {}).get("late_models", [])]
+    if command_miss is not None:
+        ticks.append(command_miss)
+    return min(ticks, default=None)
 
 
 def build_summary(result, compare: bool = True) -> dict:

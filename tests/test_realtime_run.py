@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_faults import events_of
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 
@@ -103,17 +104,11 @@ def test_a_model_held_up_past_its_effective_tick_is_taken_late_and_counted(tmp_p
     (step, effective), = summary["transfers"]["mpc"]["models_applied"]
     assert effective == 3100 and step >= 330  # resumed at 3.3 s
     assert summary["transfers"]["mpc"]["late_models"] == [[step, effective]]
-    late = [e for e in summary_events(tmp_path) if e.get("kind") == "model_late"]
+    _, events = events_of(tmp_path)
+    late = [e for e in events if e["kind"] == "model_late"]
     assert [(e["step"], e["effective_tick"]) for e in late] == [(step, effective)]
     assert summary["first_transfer_miss_tick"] <= 3100
     assert_matches_lockstep(summary)
-
-
-def summary_events(run_dir):
-    from rt_target.recording.reader import read_recording
-
-    _, messages = read_recording(Path(run_dir) / "run.mcap")
-    return [m.data for m in messages.get("/events", [])]
 
 
 def test_two_runs_at_once_stay_apart(tmp_path):
