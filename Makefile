@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: run test clean
+.PHONY: run test clean rt-tools
 
 run: $(STAMP)
 	$(VENV)/bin/rt-target run
@@ -18,6 +18,11 @@ $(STAMP): pyproject.toml plant_node/_heun16.c
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
+
+# The C witnesses the timing claims are judged against (cyclictest, for --cyclictest and
+# --beside) and the load generator of `soak --load`: Debian's packages, not Python's.
+rt-tools:
+	command -v cyclictest >/dev/null && command -v stress-ng >/dev/null || apt-get install -y rt-tests stress-ng
 
 clean:
 	rm -rf $(VENV) *.egg-info build plant_node/*.so
