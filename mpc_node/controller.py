@@ -35,6 +35,15 @@ class ControlMemory:
         u = np.clip(np.asarray(applied_command, dtype=float), -amplitude_limit, amplitude_limit)
         return cls(u.copy(), np.zeros_like(u), u.copy())
 
+    def following(self, applied_command, amplitude_limit) -> "ControlMemory":
+        """This memory re-based on the command the plant actually flew, when it is not the
+        last one sent (a command missed its tick, was rejected, or the plant reverted):
+        the plan starts from what is in effect, the integral keeps its value (no bump)."""
+        if applied_command[0] == self.u_cmd[0] and applied_command[1] == self.u_cmd[1]:
+            return self
+        u = np.clip(np.asarray(applied_command, dtype=float), -amplitude_limit, amplitude_limit)
+        return ControlMemory(u - self.u_int, self.u_int.copy(), u)
+
 
 class StepOutcome(NamedTuple):
     command: np.ndarray  # (nu,) rad
@@ -79,6 +88,9 @@ class ModelController:
 
     def start(self, applied_command) -> ControlMemory:
         return ControlMemory.starting_from(applied_command, self.u_max)
+
+    def follow(self, memory: ControlMemory, applied_command) -> ControlMemory:
+        return memory.following(applied_command, self.u_max)
 
     def reference(self, p_com: float, beta_com: float) -> np.ndarray:
         """The output reference: beta_com and p_com; r and phi (unweighted by default) 0."""

@@ -103,5 +103,6 @@ def run(config_path: str) -> int:
               "missing_sample_ticks": np.array(missing_samples, dtype=np.int64),
               "fallback_steps": np.array(fallbacks, dtype=np.int64)}  # fmt: skip
     rt.finish(arrays, {"missing_samples": len(missing_samples), "stale_samples": samples.stale,
-                       "fallbacks": len(fallbacks), "models_applied": models_applied, "late_models": late_models})  # fmt: skip
+                       "fallbacks": len(fallbacks), "models_applied": models_applied, "late_models": late_models,
+                       "report": task.report(state)})  # fmt: skip
     return 0

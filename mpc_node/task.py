@@ -113,7 +113,10 @@ class MpcTask:
             note = "inactive: no model has arrived from the DMDc"
             return replace(state, steps_without_model=state.steps_without_model + 1, note=note), None
         controller = state.controller
-        memory = controller.start(sample.applied_command) if state.memory is None else state.memory
+        if state.memory is None:
+            memory = controller.start(sample.applied_command)
+        else:  # the plant may have flown something else since: plan from what is in effect
+            memory = controller.follow(state.memory, sample.applied_command)
         memory, outcome = controller.step(memory, x, controller.reference(sample.p_com, sample.beta_com))
         state = replace(
             state,

@@ -280,6 +280,7 @@ typedef struct {
     long long training_end_tick, control_start_tick;
     double dt, control_start_s, beta_com;
     double k_p, k_p_int, k_r, k_beta, k_beta_int, k_ari, claw_dt;
+    double departure_beta, departure_p;
     /* The task's state before the next tick. */
     long long tick;
     double x[N_STATES];
@@ -297,9 +298,9 @@ static void tick_dealloc(CompiledTick *self) {
 /* CompiledTick(plant, views, settings, initial): `views` the 10 arrays of view_names
  * (C-contiguous; the columns writable; noise None when the run is noise-free), `settings`
  * (dt, control_start_s, beta_com, training_end_tick, control_start_tick, classic, k_p,
- * k_p_int, k_r, k_beta, k_beta_int, k_ari, claw_dt), `initial` the 16 states, the claw's
- * two integrals and the held command (da, dr). */
-#define N_SETTINGS 13
+ * k_p_int, k_r, k_beta, k_beta_int, k_ari, claw_dt, departure_beta, departure_p), `initial`
+ * the 16 states, the claw's two integrals and the held command (da, dr). */
+#define N_SETTINGS 15
 #define N_INITIAL (N_STATES + 4)
 
 static int tick_init(CompiledTick *self, PyObject *args, PyObject *kwargs) {
@@ -383,6 +384,8 @@ static int tick_init(CompiledTick *self, PyObject *args, PyObject *kwargs) {
     self->k_beta_int = *s++;
     self->k_ari = *s++;
     self->claw_dt = *s++;
+    self->departure_beta = *s++;
+    self->departure_p = *s++;
     if (self->n_open_loop < self->control_start_tick && self->n_open_loop < self->n_ticks) {
         PyErr_Format(PyExc_ValueError, "CompiledTick open-loop table: %zd ticks, the open-loop phases %lld",
                      self->n_open_loop, self->control_start_tick);
@@ -416,9 +419,16 @@ static inline double sensor_output(const SensorConstants *s, double x1, double x
     return s->c1 * x1 + s->c2 * x2 + s->d * true_value;
 }
 
+/* supervision.CommandSupervisor.departure: beta or p beyond its limit, or any of beta, p,
+ * r, phi not finite (every comparison with a NaN is false). */
+static inline int departed(const CompiledTick *self, const double *x) {
+    return !(fabs(x[0]) <= self->departure_beta && fabs(x[1]) <= self->departure_p && fabs(x[2]) < INFINITY &&
+             fabs(x[3]) < INFINITY);
+}
+
 static PyObject *tick(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "tick(k, mpc_command_or_None)");
+    if (nargs != 2 && nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "tick(k, mpc_command_or_None[, classic])");
         return NULL;
     }
     long long k = PyLong_AsLongLong(args[0]);
@@ -432,6 +442,14 @@ static PyObject *tick(CompiledTick *self, PyObject *const *args, Py_ssize_t narg
     int has_mpc = args[1] != Py_None;
     if (has_mpc && read_doubles(args[1], mpc, 2, "the MPC command (da, dr)") < 0)
         return NULL;
+    /* The plant's supervision decides per tick whether the classical law flies (a reversion). */
+    int classic = self->classic;
+    if (nargs == 3) {
+        int reverted = PyObject_IsTrue(args[2]);
+        if (reverted < 0)
+            return NULL;
+        classic = classic || reverted;
+    }
 
     const CompiledPlant *plant = self->plant;
     const double *x = self->x;
@@ -465,7 +483,7 @@ static PyObject *tick(CompiledTick *self, PyObject *const *args, Py_ssize_t narg
         command[0] = open_loop[0], command[1] = open_loop[1];
     } else {
         phase = 2;
-        if (self->classic) { /* claw.ClassicalControlLaw.step */
+        if (classic) { /* claw.ClassicalControlLaw.step */
             double e_p = p_com - y[1];
             double e_beta = beta_com - y[0];
             command[0] = self->k_p * e_p + self->k_p_int * self->p_error_integral;
@@ -488,12 +506,13 @@ static PyObject *tick(CompiledTick *self, PyObject *const *args, Py_ssize_t narg
     double *reference = (double *)self->views[COL_REFERENCE].buf + 2 * k;
     reference[0] = p_com, reference[1] = beta_com;
 
+    int departure = departed(self, x);
     double next[N_STATES];
     heun(plant, x, command[0], command[1], next);
     memcpy(self->x, next, sizeof(next));
     self->held[0] = command[0], self->held[1] = command[1];
     self->tick = k + 1;
-    Py_RETURN_NONE;
+    return PyBool_FromLong(departure);
 }
 
 static PyObject *tick_state(CompiledTick *self, PyObject *Py_UNUSED(ignored)) {
@@ -510,7 +529,8 @@ static PyObject *tick_count(CompiledTick *self, void *Py_UNUSED(closure)) { retu
 
 static PyMethodDef tick_methods[] = {
     {"tick", (PyCFunction)(void (*)(void))tick, METH_FASTCALL,
-     "tick(k, mpc_command) -> None: one plant tick, its row written into the columns (k: the next tick)."},
+     "tick(k, mpc_command[, classic]) -> departed: one plant tick, its row written into the columns (k: the next "
+     "tick); classic True flies the classical law (a reversion); True when x_k had departed."},
     {"state", (PyCFunction)tick_state, METH_NOARGS,
      "state() -> the 16 plant states, the claw's two integrals and the held command, before the next tick."},
     {NULL, NULL, 0, NULL},

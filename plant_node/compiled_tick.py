@@ -45,7 +45,7 @@ def compiled_tick_for(task: PlantTask, columns: dict[str, np.ndarray], n_ticks: 
     gains, claw_dt_s = task.claw.gains, task.claw.dt_s
     settings = (dt_s, control_start_s, beta_com, scenario.training_end_tick, scenario.control_start_tick,
                 float(task.controller == "classic"), gains.k_p, gains.k_p_int, gains.k_r, gains.k_beta,
-                gains.k_beta_int, gains.k_ari, claw_dt_s)  # fmt: skip
+                gains.k_beta_int, gains.k_ari, claw_dt_s, *task.supervisor.departure_limits)  # fmt: skip
     start = task.initial_state()
     initial = (*start.plant, start.claw.p_error_integral, start.claw.beta_error_integral, *start.command)
     return CompiledTick(task.plant.compiled, views, settings, initial), ""

@@ -120,6 +120,10 @@ def run(config_path: str) -> int:
                                    spin_ns=rt.settings.spin_us * 1000, policy="catch_up",
                                    timing_columns=shared.columns)  # fmt: skip
     state = task.initial_state()
+    supervision = state.supervision
+    control_start = scenario.control_start_tick
+    departure = None
+    classic = False  # the classical law flies (a reversion): decided at the MPC's effective ticks
     for k, _release, wake in loop.steps():
         mpc_command = None
         if uses_mpc and mpc_rt.is_release(k):
@@ -129,15 +133,30 @@ def run(config_path: str) -> int:
                 rt.event("late_command", k, due_tick=due)
             if len(intake.missing) > missed:
                 rt.event("missing_command", k, detail="no MPC command due at this tick: the last one is held")
+            if compiled is not None and k >= control_start:
+                before = supervision
+                supervision, mpc_command, classic = task.supervise(supervision, k, mpc_command)
+                if supervision is not before:
+                    supervision_events(rt, before, supervision, k)
         shared.mark_complete(k)  # ticks before k: their timing is complete
         if compiled is not None:
-            compiled.tick(k, mpc_command)  # PlantTask.step and PlantLog.add in one call
+            departed = compiled.tick(k, mpc_command, classic)  # PlantTask.step and PlantLog.add in one call
         else:
+            before = state.supervision
             state, record = task.step(state, mpc_command)
             log.add(record)
+            if state.supervision is not before:
+                supervision = state.supervision
+                supervision_events(rt, before, supervision, k)
+            departed = state.departure is not None
         shared.mark_rows_written(k + 1)  # the I/O process may send this tick's sample or frame now
         rt.heartbeat.beat(rt.index, k + 1)
         loop.finished(k, wake)
+        if departed:
+            departure = (k, task.supervisor.departure(shared.columns["state"][k]) or "departed")
+            rt.event("departure", k, why=departure[1])
+            rt.tell_launcher({"departure": {"tick": k, "why": departure[1]}})
+            break
 
     if compiled is not None:
         log.ticks = compiled.ticks
@@ -148,5 +167,16 @@ def run(config_path: str) -> int:
               "late_command_ticks": np.array(late_ticks, dtype=np.int64)}  # fmt: skip
     first_miss = min(missing_ticks + late_ticks, default=None)
     rt.finish(arrays, {"ticks": log.ticks, "missing_commands": len(missing_ticks), "late_commands": len(late_ticks),
-                       "first_command_miss_tick": first_miss})  # fmt: skip
+                       "first_command_miss_tick": first_miss, "supervision": supervision.to_dict(),
+                       "departure": None if departure is None else list(departure)})  # fmt: skip
     return 0
+
+
+def supervision_events(rt: NodeRuntime, before, after, tick: int) -> None:
+    """The recording's events for what the plant's supervision did at `tick`."""
+    if after.rejected > before.rejected:
+        rt.event("rejected_command", tick, detail="an MPC command not finite or beyond an actuator limit: dropped")
+    for reversion_tick, why in after.reversions[len(before.reversions):]:
+        rt.event("reversion", reversion_tick, why=why)
+    for reengaged in after.reengagements[len(before.reengagements):]:
+        rt.event("reengaged", reengaged, detail="valid MPC commands again: the MPC flies")

@@ -3,7 +3,9 @@
 Per tick k: measure y_k from the state x_k, choose the surface command u_k for the
 phase (open-loop excitation while training and validating; the classical law, or the
 MPC's command that takes effect at k, while controlling), then advance x_k -> x_{k+1}.
-The lockstep simulator and the real-time plant process both call `PlantTask.step`.
+The MPC's commands pass the plant's supervision (plant_node/supervision.py): checked,
+held, reverted from and handed back. The lockstep simulator and the real-time plant
+process both call `PlantTask.step`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from plant_node.excitation import OpenLoopCommands
 from plant_node.noise import NoiseSpec
 from plant_node.plant import Measurement, Plant, PlantParams, PlantState
 from plant_node.references import References
+from plant_node.supervision import CommandSupervisor, SupervisionState
 
 PHASE_CODES = {"training": 0, "validation": 1, "control": 2}
 
@@ -29,6 +32,9 @@ class PlantTaskState:
     """The surface command (rad) applied at the previous tick; held when no new one arrives."""
     offset_history: tuple = ()
     """The last commands, newest last, while an `ActuatorInputOffset` delays them (else empty)."""
+    supervision: SupervisionState = SupervisionState()
+    departure: tuple | None = None
+    """(tick, why) of the first tick whose true state had departed (plant_node/supervision.py)."""
 
 
 class PlantTick(NamedTuple):
@@ -106,9 +112,23 @@ class PlantTask:
         self._dt_s = scenario.plant_dt_s
         self._control_start_tick = scenario.control_start_tick
         self._training_end_tick = scenario.training_end_tick
+        self._mpc_period_ticks = scenario.mpc_period_ticks
+        self.supervisor = CommandSupervisor(
+            scenario.supervision,
+            (self.plant.aileron.params.position_limit_rad, self.plant.rudder.params.position_limit_rad),
+        )
 
     def initial_state(self) -> PlantTaskState:
         return PlantTaskState(0, self.plant.initial_state(), self.claw.initial_state(), (0.0, 0.0))
+
+    def supervise(self, supervision: SupervisionState, tick: int, mpc_command) -> tuple[SupervisionState, tuple | None, bool]:
+        """(next supervision, the MPC command to fly at `tick` or None, whether the classical
+        law flies) for an MPC-controlled tick of the control phase. Only effective ticks
+        take a command; between them the last one is held."""
+        taken = None
+        if tick % self._mpc_period_ticks == 0:
+            supervision, taken = self.supervisor.take(supervision, tick, mpc_command)
+        return supervision, taken, self.supervisor.flies_classic(supervision)
 
     def step(
         self, state: PlantTaskState, mpc_command: tuple[float, float] | None = None
@@ -119,16 +139,20 @@ class PlantTask:
         y = self.plant.measure(state.plant, k)
         p_com, beta_com = self.references.at(t_s)
         claw_state = state.claw
+        supervision = state.supervision
         applied_mpc = False
         if k < self._control_start_tick:
             phase = 0 if k < self._training_end_tick else 1
             command = self.open_loop.at(t_s)
         else:
             phase = 2
-            if self.controller == "classic":
+            classic = self.controller == "classic"
+            if not classic:
+                supervision, taken, classic = self.supervise(supervision, k, mpc_command)
+            if classic:
                 claw_state, command = self.claw.step(claw_state, y.p, y.r, y.beta, p_com, beta_com)
-            elif mpc_command is not None:
-                command = mpc_command
+            elif taken is not None:
+                command = taken
                 applied_mpc = True
             else:
                 command = state.command
@@ -136,5 +160,9 @@ class PlantTask:
         history, actuator_input = state.offset_history, command
         if self.actuator_offset is not None:
             history, actuator_input = self.actuator_offset.apply(history, k, command)
-        next_state = PlantTaskState(k + 1, self.plant.step(state.plant, actuator_input), claw_state, command, history)
+        departure = state.departure
+        if departure is None and (why := self.supervisor.departure(state.plant)) is not None:
+            departure = (k, why)
+        next_state = PlantTaskState(k + 1, self.plant.step(state.plant, actuator_input), claw_state, command, history,
+                                    supervision, departure)  # fmt: skip
         return next_state, record

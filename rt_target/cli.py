@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
 from pathlib import Path
 
 from rt_target import report
-from rt_target.errors import UsageError
+from rt_target.control_verdict import CONTROL_NOT_OK
+from rt_target.errors import RunError, UsageError
+from rt_target.json_files import dumps, finite, write_atomic
 from rt_target.scenario import NOISE_CASES, ScenarioError, load_scenario
 
 
@@ -41,18 +44,73 @@ def cmd_sim(args) -> int:
     result = simulate(scenario, progress=progress)
     if progress:
         progress.done()
-    data = report.sim_json(result)
+    data = finite(report.sim_json(result))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        result.trace.save_csv(out / "timeseries.csv")
-        (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
+        out = _output_dir(args.out)
+        try:
+            write_atomic(out / "summary.json", dumps(data) + "\n")
+            result.trace.save_csv(out / "timeseries.csv")
+        except OSError as exc:
+            raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
         data["files"] = {"timeseries": str(out / "timeseries.csv"), "summary": str(out / "summary.json")}
     if args.json:
-        print(json.dumps(data, indent=2))
+        print(dumps(data))
     else:
         print(report.sim_table(data))
-    return 0
+    return CONTROL_NOT_OK if (data.get("control") or {}).get("ok") is False else 0
+
+
+def _output_dir(text: str) -> Path:
+    """--out DIR made (with its parents) and writable, or a UsageError naming why not."""
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".rt-target-write-test-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    return out
+
+
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP from a command's start to its last file written: each one
+    asks the launcher (once there is one) to stop its run, and is remembered, so that a
+    signal at any phase (start-up, the run, the summary) still ends in a summary."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self):
+        self.received: str | None = None
+        self.launcher = None
+        self._previous = {}
+
+    def __enter__(self) -> "StopSignals":
+        self._previous = {sig: signal.getsignal(sig) for sig in self.SIGNALS}
+        for sig in self.SIGNALS:
+            signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _on_signal(self, signum, frame) -> None:
+        self.received = self.received or signal.Signals(signum).name
+        if self.launcher is not None:
+            self.launcher.request_stop(signal.Signals(signum).name)
+
+    def attach(self, launcher) -> None:
+        self.launcher = launcher
+        if self.received:
+            launcher.request_stop(self.received)
+
+    @property
+    def exit_code(self) -> int | None:
+        """128 + the signal, as a shell reports it."""
+        return None if self.received is None else 128 + getattr(signal.Signals, self.received).value
 
 
 def _make_launcher(args, scenario=None, duration_s=None, status=None):
@@ -70,24 +128,21 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
         raise UsageError(str(exc)) from None
 
 
-def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside: bool = False):
-    """Run a launcher with signal handling, an optional cyclictest baseline before and
-    after and an optional cyclictest beside the tasks; returns (result, summary),
-    summary.json written."""
-    from rt_target.run_summary import build_summary
+def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compare: bool = True, beside: bool = False):
+    """Run a launcher, with an optional cyclictest baseline before and after and an optional
+    cyclictest beside the tasks; returns (result, summary, summary written)."""
+    from rt_target.run_summary import build_summary, write_summary
 
     for warning in launcher.warnings:
         print(f"rt-target {launcher.command}: {warning}", file=sys.stderr)
     plant_cpu = launcher.config.nodes["plant"].cpu
     baseline = {}
-    if cyclictest_s and plant_cpu is not None:
+    if cyclictest_s and plant_cpu is not None and not signals.received:
         from rt_target.cyclictest import run_cyclictest
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    for sig in previous:
-        signal.signal(sig, lambda signum, frame: launcher.request_stop(signal.Signals(signum).name))
+    signals.attach(launcher)
     witnesses = {}
     try:
         if beside:
@@ -100,9 +155,6 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
         for witness in witnesses.values():
             witness.stop()
         raise
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     status.clear()
     if witnesses:
         from rt_target.beside import beside_report
@@ -112,31 +164,38 @@ def _execute(launcher, status, cyclictest_s: float, compare: bool = True, beside
         print(f"rt-target {launcher.command}: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
         print(f"rt-target {launcher.command}: {line}", file=sys.stderr)
-    if "before" in baseline:
+    if "before" in baseline and not signals.received:
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (after)", file=sys.stderr)
         baseline["after"] = run_cyclictest(plant_cpu, cyclictest_s)
-    summary = build_summary(result, compare=compare)
+    summary = build_summary(result, compare=compare, should_stop=lambda: signals.received is not None)
     if baseline:
         summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
-    (Path(result.config.run_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return result, summary
+    problem = write_summary(Path(result.config.run_dir), summary)
+    if problem:
+        print(f"rt-target {launcher.command}: error: {problem}", file=sys.stderr)
+    return result, summary, problem is None
 
 
-def _exit_code(launcher, result) -> int:
-    if result.failure:
+def _exit_code(result, summary: dict, written: bool, signals: StopSignals) -> int:
+    """1 a failed run (a node, or its files); 128 + signal when stopped by one; 3 a control
+    phase that was not flown as asked; 0 otherwise (README, "Exit status")."""
+    if result.failure or not written:
         return 1
-    if result.interrupted:  # 128 + the signal, as a shell reports it
-        return 128 + getattr(signal.Signals, launcher.stop_reason or "SIGINT", signal.SIGINT).value
-    return 1 if any(code != 0 for code in result.exit_codes.values()) else 0
+    if signals.exit_code is not None:
+        return signals.exit_code
+    if (summary.get("control") or {}).get("ok") is False:
+        return CONTROL_NOT_OK
+    return 1 if any(code != 0 for name, code in result.exit_codes.items() if name != "recorder") else 0
 
 
 def cmd_run(args) -> int:
     status = report.StatusLine(sys.stderr)
-    launcher = _make_launcher(args, status=status)
-    launcher.command = "run"
-    result, summary = _execute(launcher, status, args.cyclictest, beside=args.beside)
-    print(json.dumps(summary, indent=2) if args.json else report.run_table(summary))
-    return _exit_code(launcher, result)
+    with StopSignals() as signals:
+        launcher = _make_launcher(args, status=status)
+        launcher.command = "run"
+        result, summary, written = _execute(launcher, status, args.cyclictest, signals, beside=args.beside)
+        print(dumps(summary) if args.json else report.run_table(summary))
+        return _exit_code(result, summary, written, signals)
 
 
 def cmd_soak(args) -> int:
@@ -163,21 +222,25 @@ def cmd_soak(args) -> int:
             raise UsageError(str(exc)) from None
         print(f"rt-target soak: load: {load_command}", file=sys.stderr)
     status = report.StatusLine(sys.stderr)
-    launcher = _make_launcher(args, scenario=layers, duration_s=duration_s, status=status)
-    launcher.command = "soak"
-    try:
-        result, summary = _execute(launcher, status, args.cyclictest, compare=False, beside=args.beside)
-    finally:
-        if load is not None:
-            load.terminate()
-            load.wait(10)
-    soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"))
-    path = soak.write_report(soak_report, out)
-    print(soak.soak_markdown(soak_report))
-    misses = sum(t["misses"] for t in soak_report["tasks"].values())
-    print(f"rt-target soak: {misses} misses in all (limit --max-misses {args.max_misses}); report {path}")
-    code = _exit_code(launcher, result)
-    return code if code else (1 if misses > args.max_misses else 0)
+    with StopSignals() as signals:
+        try:
+            launcher = _make_launcher(args, scenario=layers, duration_s=duration_s, status=status)
+            launcher.command = "soak"
+            result, summary, written = _execute(launcher, status, args.cyclictest, signals, compare=False,
+                                                beside=args.beside)  # fmt: skip
+        finally:
+            if load is not None:
+                load.terminate()
+                load.wait(10)
+        soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"))
+        path = soak.write_report(soak_report, out)
+        print(soak.soak_markdown(soak_report))
+        misses = sum(t["misses"] for t in soak_report["tasks"].values())
+        print(f"rt-target soak: {misses} misses in all (limit --max-misses {args.max_misses}); report {path}")
+        code = _exit_code(result, summary, written, signals)
+        if code in (0, CONTROL_NOT_OK) and misses > args.max_misses:
+            return 1
+        return code
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
@@ -261,6 +324,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, UsageError) as exc:
         print(f"rt-target {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RunError as exc:
+        print(f"rt-target {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"rt-target {args.command}: interrupted", file=sys.stderr)
         return 130

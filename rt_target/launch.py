@@ -5,9 +5,12 @@
    law), each in its own session so that a Ctrl-C reaches the launcher only.
 3. When every node has reported ready (connected, warmed up, real-time settings
    applied), hand all of them one start time t0 on CLOCK_MONOTONIC.
-4. Supervise: a node that exits early, or whose heartbeat stalls for more than
+4. Supervise: a real-time node that exits early, or whose heartbeat stalls for more than
    `stall_s`, fails the run: the others are stopped and the launcher exits non-zero
-   naming the node. Ctrl-C or SIGTERM stops every node cleanly (their results are kept).
+   naming the node. The recorder, not a real-time task, gets RECORDER_STALL_S; a recorder
+   that stalls longer is stopped and the run goes on unrecorded from there (an event
+   says so). A departure reported by the plant ends the run. Ctrl-C, SIGTERM or SIGHUP,
+   at any phase, stops every node cleanly (their results are kept).
 5. Collect each node's results and compare the plant's trajectory with a lockstep
    simulation of the same scenario.
 """
@@ -15,6 +18,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import secrets
@@ -27,7 +31,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rt_target.errors import RunError
 from rt_target.heartbeat import Heartbeat
+from rt_target.node import LAUNCHER_PID_ENV
 from rt_target.realtime import available_cpus
 from rt_target.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, RELEASE_PHASE_US,
                                   NodeSettings, RunConfig, make_private_dir)
@@ -36,6 +42,10 @@ from rt_target.transport import NODES, Endpoints
 
 READY_TIMEOUT_S = 60.0
 WRITING_TIMEOUT_S = 600.0  # saving the logs of a many-hour soak, with no step meanwhile
+# The recorder compresses and writes files at normal priority, niced, beside the MPC; its
+# heartbeat never waits on a write (a writer thread does), but a loaded machine can starve
+# it for a while. It is not a real-time task: seconds of silence are not a hang.
+RECORDER_STALL_S = 10.0
 START_MARGIN_NS = 300_000_000  # time for every node to read its start line before t0
 
 
@@ -47,7 +57,8 @@ def aligned_start_ns(earliest_ns: int) -> int:
 
 class ProgressWatch:
     """Tells a hung node from a busy one by its heartbeat: no new step for `stall_s` while
-    looping, or no end to saving its logs within WRITING_TIMEOUT_S."""
+    looping (RECORDER_STALL_S for the recorder), or no end to saving its logs within
+    WRITING_TIMEOUT_S."""
 
     def __init__(self, stall_s: float):
         self.stall_s = stall_s
@@ -59,12 +70,17 @@ class ProgressWatch:
         if (steps, phase) != seen:
             self._last[node] = ((steps, phase), now)
             return None
-        limit = WRITING_TIMEOUT_S if phase == Heartbeat.WRITING else self.stall_s
+        looping_limit = max(self.stall_s, RECORDER_STALL_S) if node == "recorder" else self.stall_s
+        limit = WRITING_TIMEOUT_S if phase == Heartbeat.WRITING else looping_limit
         return now - since if now - since > limit else None
 
 
 class RunFailed(Exception):
     """A node failed; the message names it and its exit status."""
+
+
+class StartInterrupted(Exception):
+    """A stop was asked for before every node was ready; the nodes are stopped."""
 
 
 @dataclass
@@ -75,6 +91,7 @@ class NodeProcess:
     lines: "queue.Queue[dict]" = field(default_factory=queue.Queue)
     ready: dict | None = None
     done: dict | None = None
+    lost: bool = False  # the recorder, given up on mid-run
 
     def send(self, obj: dict) -> None:
         self.process.stdin.write(json.dumps(obj) + "\n")
@@ -92,6 +109,8 @@ class LaunchResult:
     wall_s: float
     events: list[dict] = field(default_factory=list)
     failure: str | None = None  # why the run failed, naming the node; None if it did not
+    departure: dict | None = None  # the plant's departure ({"tick", "why"}) that ended the run
+    phase_stopped: str | None = None  # "start-up" or "run" when a signal stopped it there
 
 
 def _describe_status(code: int | None) -> str:
@@ -139,14 +158,44 @@ class Launcher:
         self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
         end_tick = self.scenario.total_ticks
         if duration_s is not None:
-            if not duration_s > 0:
-                raise ValueError(f"--duration {duration_s}: must be > 0 seconds")
+            shortest = self.scenario.dmdc_period_ticks * self.scenario.plant_dt_s  # one step of the slowest task
+            if not (math.isfinite(duration_s) and duration_s >= shortest):
+                raise ValueError(f"--duration {duration_s:g}: must be a finite number of seconds >= {shortest:g} "
+                                 f"(one step of every task); the scenario lasts {self.scenario.phases.end_s:g} s")  # fmt: skip
             end_tick = min(end_tick, self.scenario.tick_of(duration_s))
         self.run_id = secrets.token_hex(4)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = Path(out_dir) if out_dir else Path("runs") / f"{stamp}-{self.run_id}"
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.run_dir.exists() and not self.run_dir.is_dir():
+            raise ValueError(f"--out {self.run_dir}: exists and is not a directory")
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunError(f"cannot make the run directory {self.run_dir} ({exc.strerror or exc})") from None
         self.private_dir = make_private_dir(f"rt-{self.run_id}-")
+        try:
+            self._prepare(scenario_path, end_tick, realtime, transport, record, live)
+        except OSError as exc:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+            raise RunError(f"cannot write the run's files in {self.run_dir} or {self.private_dir} "
+                           f"({exc.strerror or exc})") from None  # fmt: skip
+        except BaseException:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+            raise
+        self.stall_s = stall_s
+        self.status = status or (lambda text: None)
+        self.status_line = lambda text: print(f"rt-target run: {text}", file=sys.stderr, flush=True)
+        self.nodes: dict[str, NodeProcess] = {}
+        self.events: list[dict] = []
+        self._stop = threading.Event()
+        self._stop_reason = None
+        self._interrupted = False
+        self.failure: str | None = None
+        self.departure: dict | None = None
+        self.phase_stopped: str | None = None
+
+    def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live) -> None:
+        """Plan the nodes and write run.json and the heartbeat (the files a run needs first)."""
         node_settings, self.warnings = plan_nodes(self.scenario, realtime)
         self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "plant_io", "mpc", "dmdc"]
         if record or live:
@@ -159,14 +208,6 @@ class Launcher:
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
         self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
-        self.stall_s = stall_s
-        self.status = status or (lambda text: None)
-        self.status_line = lambda text: print(f"rt-target run: {text}", file=sys.stderr, flush=True)
-        self.nodes: dict[str, NodeProcess] = {}
-        self.events: list[dict] = []
-        self._stop = threading.Event()
-        self._stop_reason = None
-        self.failure: str | None = None
 
     # -------------------------------------------------------------- processes
     def _spawn(self, name: str) -> NodeProcess:
@@ -177,6 +218,7 @@ class Launcher:
         # One BLAS thread: the matrices are small, and idle BLAS worker threads spin.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")
+        env[LAUNCHER_PID_ENV] = str(os.getpid())  # the node dies with us (rt_target.node)
         module = {"recorder": "rt_target.recording", "plant_io": "plant_node.io_process"}.get(name, f"{name}_node")
         process = subprocess.Popen(
             [sys.executable, "-m", module, "--config", str(self.run_dir / "run.json")],
@@ -207,6 +249,10 @@ class Launcher:
                 node.ready = message
             elif "done" in message:
                 node.done = message
+            elif "departure" in message and self.departure is None:
+                self.departure = message["departure"]
+                self._event({"event": "departure", "node": node.name, **self.departure})
+                self.request_stop("departure", interrupted=False)
 
     def _log_tail(self, node: NodeProcess, lines: int = 8) -> str:
         try:
@@ -265,8 +311,15 @@ class Launcher:
     def stop_reason(self) -> str | None:
         return self._stop_reason
 
-    def request_stop(self, reason: str) -> None:
-        self._stop_reason = reason
+    @property
+    def interrupted(self) -> bool:
+        """A signal stopped the run (not a departure, which ends it by design)."""
+        return self._interrupted
+
+    def request_stop(self, reason: str, interrupted: bool = True) -> None:
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        self._interrupted = self._interrupted or interrupted
         self._stop.set()
 
     # -------------------------------------------------------------- run
@@ -277,7 +330,11 @@ class Launcher:
         pids = {"launcher": os.getpid(), **{n: p.process.pid for n, p in self.nodes.items()}}
         (self.run_dir / "pids.json").write_text(json.dumps(pids) + "\n")
         try:
-            self._wait_ready()
+            try:
+                self._wait_ready()
+            except StartInterrupted:
+                self.phase_stopped = "start-up"
+                raise
             recorder = self.nodes.get("recorder")
             live_url = recorder.ready.get("live_url") if recorder is not None else None
             if live_url:
@@ -291,6 +348,8 @@ class Launcher:
             self._supervise(t0_ns)
         except RunFailed as exc:  # the nodes are stopped; keep what they handed back
             self.failure = str(exc)
+        except StartInterrupted:
+            pass
         except BaseException:
             self._stop_all(grace_s=2.0)
             raise
@@ -302,9 +361,10 @@ class Launcher:
             self.config, self.scenario,
             {n: (p.done or {}).get("summary", {}) for n, p in self.nodes.items()},
             {n: p.process.returncode for n, p in self.nodes.items()},
-            self._stop_reason is not None,
+            self.interrupted,
             {n: (p.ready or {}).get("realtime", {}) for n, p in self.nodes.items()},
-            time.monotonic() - started, self.events, self.failure,
+            time.monotonic() - started, self.events, self.failure, self.departure,
+            self.phase_stopped or ("run" if self.interrupted else None),
         )  # fmt: skip
 
     def _fail(self, node: NodeProcess, what: str) -> None:
@@ -312,6 +372,16 @@ class Launcher:
                      "exit_status": node.process.poll()})  # fmt: skip
         self._stop_all()
         raise RunFailed(f"{node.name} {what}; the other nodes were stopped. Its log ({node.log_path}):{self._log_tail(node)}")
+
+    def _recorder_lost(self, node: NodeProcess, what: str) -> None:
+        """The recorder went wrong mid-run: say so, keep flying; run.mcap holds what it wrote."""
+        if node.lost:
+            return
+        node.lost = True
+        self._event({"event": "recorder_lost", "node": "recorder", "reason": what,
+                     "exit_status": node.process.poll()})  # fmt: skip
+        print(f"rt-target run: warning: the recorder {what}; the run goes on unrecorded from here "
+              f"(run.mcap keeps what it wrote; its log: {node.log_path})", file=sys.stderr)  # fmt: skip
 
     def _wait_ready(self) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
@@ -324,7 +394,9 @@ class Launcher:
             if all(node.ready for node in self.nodes.values()):
                 return
             if self._stop.is_set():
-                raise KeyboardInterrupt
+                self._event({"event": "stop_requested", "reason": self._stop_reason, "phase": "start-up"})
+                self._stop_all(grace_s=2.0)
+                raise StartInterrupted(self._stop_reason)
             if time.monotonic() > deadline:
                 laggard = next(n for n in self.nodes.values() if not n.ready)
                 self._fail(laggard, f"was not ready after {READY_TIMEOUT_S:.0f} s")
@@ -349,9 +421,15 @@ class Launcher:
                         node.process.kill()  # stopped or hung: it cannot act on SIGTERM
                         node.process.wait()
                         doing = "writing its logs" if phase == Heartbeat.WRITING else f"at step {steps}"
-                        self._fail(node, f"stopped answering (no progress for {quiet_s:.1f} s, {doing}) "
-                                         f"and was killed")  # fmt: skip
+                        what = f"stopped answering (no progress for {quiet_s:.1f} s, {doing}) and was killed"
+                        if node.name == "recorder":  # not a real-time task: the run flies on, unrecorded
+                            self._recorder_lost(node, what)
+                            continue
+                        self._fail(node, what)
                 elif code != 0 and not self._stop.is_set():
+                    if node.name == "recorder":
+                        self._recorder_lost(node, f"died ({_describe_status(code)})")
+                        continue
                     self._fail(node, f"died ({_describe_status(code)})")
                 elif code == 0 and node.done is None:
                     self._take_messages(node)

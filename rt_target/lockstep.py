@@ -9,7 +9,8 @@ runtime). Per plant tick k, in this order:
 4. at an MPC release, the MPC task gets the sample of tick k; its command is due at
    k + N_mpc.
 The real-time processes keep exactly this data flow, so with no deadline missed they
-produce the same trajectories.
+produce the same trajectories. A departure (plant_node/supervision.py) ends the run at
+its tick, as it ends a real-time run.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ class SimResult:
     model_updates: list[ModelUpdate] = field(default_factory=list)
     mpc_commands: list = field(default_factory=list)
     identification: dict | None = None
+    plant_state: object = None  # the plant task's final state (supervision, departure)
+    mpc_report: dict | None = None
 
     @property
     def sim_s(self) -> float:
@@ -97,8 +100,13 @@ def simulate(
                 result.mpc_commands.append(command)
         if progress is not None and k % progress_every == 0:
             progress(k * scenario.plant_dt_s, n_ticks * scenario.plant_dt_s)
+        if state.departure is not None:
+            break
     result.wall_s = time.perf_counter() - started
     result.trace = builder.build()
+    result.plant_state = state
     if dmdc_task is not None:
         result.identification = dmdc_task.report(dmdc_state)
+    if mpc_task is not None:
+        result.mpc_report = mpc_task.report(mpc_state)
     return result

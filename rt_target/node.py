@@ -5,11 +5,21 @@ The handshake with the launcher runs over the node's stdin and stdout, one JSON 
 per line: the node prints {"ready": ...} when it is set up and connected, then reads
 {"start_ns": t0}; at the end it writes its arrays to <run_dir>/<node>.npz and prints
 {"done": ...}. Diagnostics go to stderr, which the launcher keeps in <run_dir>/<node>.log.
+
+A node never outlives its launcher: the kernel sends it SIGTERM when the launcher dies
+(PR_SET_PDEATHSIG, even by SIGKILL), and SIGTERM, SIGINT and SIGHUP all end its loop
+cleanly. An orphaned node still writes its results, then removes the run's private
+directory (its shared memory), which no launcher is left to remove. Process exit gives
+back the real-time settings (SCHED_FIFO, locked memory, the cpu_dma_latency request).
 """
 
 from __future__ import annotations
 
+import atexit
+import ctypes
 import json
+import os
+import shutil
 import signal
 import sys
 import time
@@ -24,6 +34,18 @@ from rt_target.transport import NODES, Topics, open_session
 from rt_target.wire import WireError, decode, encode_event
 
 TASK_NODES = ("plant", "mpc", "dmdc")  # the ones on fixed-rate loops (the recorder is not)
+LAUNCHER_PID_ENV = "RT_TARGET_LAUNCHER_PID"  # set by the launcher for the nodes it spawns
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_launcher() -> bool:
+    """Ask for SIGTERM when the launcher dies; False if it is gone already."""
+    expected = os.environ.get(LAUNCHER_PID_ENV)
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    return expected is None or os.getppid() == int(expected)
 
 
 class NodeRuntime:
@@ -40,13 +62,22 @@ class NodeRuntime:
         self.loop = None
         self.wire_errors = 0
         self.realtime_report = None
-        signal.signal(signal.SIGTERM, self._on_signal)
-        signal.signal(signal.SIGINT, self._on_signal)
+        self.launcher_gone = False
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, self._on_signal)
+        if not die_with_launcher():
+            self._on_signal(signal.SIGTERM, None)
 
     def _on_signal(self, signum, frame):
         self.stop_requested = True
         if self.loop is not None:
             self.loop.stop_requested = True
+
+    @property
+    def orphaned(self) -> bool:
+        """The launcher that started this node is gone (it died, or its pipe broke)."""
+        expected = os.environ.get(LAUNCHER_PID_ENV)
+        return self.launcher_gone or (expected is not None and os.getppid() != int(expected))
 
     def task_timing(self, period_ticks: int) -> tuple[int, int]:
         """(steps, period in ns) of a task that runs every `period_ticks` plant ticks."""
@@ -78,7 +109,16 @@ class NodeRuntime:
             except OSError:
                 pass  # go_realtime reports what could not be applied
         self.session = open_session(self.name, self.config.endpoint_plan)
+        atexit.register(self.close_session)  # however the node ends: an open session can hang the exit (NOTES.md)
         return self.session
+
+    def close_session(self) -> None:
+        session, self.session = self.session, None
+        if session is not None:
+            try:
+                session.close()
+            except Exception:  # noqa: BLE001 - closing on the way out; nothing left to tell
+                pass
 
     def recording_publishers(self, records: bool = True) -> tuple:
         """(record publisher, event publisher), or None for what the run does not record."""
@@ -124,8 +164,11 @@ class NodeRuntime:
         self.heartbeat.set_phase(self.index, Heartbeat.READY)
         self._emit({"ready": self.name, "realtime": self.realtime_report})
         line = sys.stdin.readline()
-        if not line:
-            raise SystemExit(f"[{self.name}] the launcher went away before the start")
+        if not line or self.stop_requested:
+            self.launcher_gone = not line
+            self.close_session()
+            self.remove_private_dir_if_orphaned()
+            raise SystemExit(f"[{self.name}] the launcher went away (or stopped the run) before the start")
         t0_ns = int(json.loads(line)["start_ns"])
         self.heartbeat.set_phase(self.index, Heartbeat.LOOPING)
         return t0_ns
@@ -141,15 +184,29 @@ class NodeRuntime:
             return None
 
     def finish(self, arrays: dict[str, np.ndarray], summary: dict) -> None:
+        """Write the node's arrays and report; a full or failing disk is reported, not raised."""
         summary = {**summary, "wire_errors": self.wire_errors, "stopped_early": self.stop_requested}
         path = Path(self.config.run_dir) / f"{self.name}.npz"
         self.heartbeat.set_phase(self.index, Heartbeat.WRITING)
         self.wait_for_the_other_loops()
-        np.savez(path, **arrays)
+        try:
+            save_arrays(path, arrays)
+        except OSError as exc:
+            summary["log_error"] = f"{path.name} not written ({exc.strerror or exc})"
+            self.log(summary["log_error"])
         self.heartbeat.set_phase(self.index, Heartbeat.FINISHED)
         self._emit({"done": self.name, "summary": summary, "file": str(path)})
-        if self.session is not None:
-            self.session.close()  # an open session with subscribers can hang the exit (NOTES.md)
+        self.close_session()
+        self.remove_private_dir_if_orphaned()
+
+    def tell_launcher(self, message: dict) -> None:
+        """A line for the launcher at once (a departure: the run must end)."""
+        self._emit(message)
+
+    def remove_private_dir_if_orphaned(self) -> None:
+        """With the launcher gone, nobody else removes the run's shared memory."""
+        if self.orphaned:
+            shutil.rmtree(self.config.private_dir, ignore_errors=True)
 
     def wait_for_the_other_loops(self, timeout_s: float = 2.0) -> None:
         """Tear nothing down while another task still flies. Closing a session sets every
@@ -163,7 +220,24 @@ class NodeRuntime:
                 return
             time.sleep(0.001)
 
-    @staticmethod
-    def _emit(obj: dict) -> None:
-        sys.stdout.write(json.dumps(obj) + "\n")
-        sys.stdout.flush()
+    def _emit(self, obj: dict) -> None:
+        try:
+            sys.stdout.write(json.dumps(obj) + "\n")
+            sys.stdout.flush()
+        except (BrokenPipeError, OSError):  # the launcher is gone; finish without it
+            self.launcher_gone = True
+
+
+def save_arrays(path: Path, arrays: dict) -> None:
+    """np.savez through a temporary file: a full disk leaves no torn .npz behind."""
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise

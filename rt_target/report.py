@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from rt_target import thesis
+from rt_target.control_verdict import control_verdict, verdict_line
 from rt_target.metrics import control_metrics
 
 
@@ -83,11 +84,19 @@ class Progress:
 
 def sim_json(result) -> dict:
     scenario = result.scenario
+    trace = result.trace
+    plant = result.plant_state
+    control = None
+    if plant is not None:
+        control = control_verdict(scenario, result.controller, len(trace), plant.supervision, plant.departure,
+                                  result.mpc_report, result.identification)  # fmt: skip
+    has_control = np.count_nonzero(trace.phase == 2) > 1
     data = {
         "scenario": scenario.name,
         "controller": result.controller,
         "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
-        "metrics": control_metrics(result.trace),
+        "control": control,
+        "metrics": control_metrics(trace) if has_control else None,
         "thesis": thesis.CONTROL_RESULTS.get((scenario.noise.case, result.controller)),
         "wall_s": result.wall_s,
         "sim_s": result.sim_s,
@@ -106,7 +115,7 @@ def sim_json(result) -> dict:
 
 
 def _fmt(value, spec=".3f") -> str:
-    if value is None:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "n/a"
     return format(value, spec)
 
@@ -118,16 +127,22 @@ def sim_table(data: dict) -> str:
         f"Lockstep run '{data['scenario']}': controller {data['controller']}, noise {data['noise']['case']} "
         f"(seed {data['noise']['seed']})",
         f"  {data['sim_s']:.1f} s simulated in {data['wall_s']:.2f} s wall ({_fmt(data['realtime_ratio'], '.1f')}x real time)",
+    ]
+    if data.get("control"):
+        lines.append("  " + verdict_line(data["control"]))
+    if m is None:
+        return "\n".join(lines)
+    lines += [
         "",
         f"  {'control phase':<28}{'ours':>12}{'thesis':>12}   requirement (Table 5.6)",
         f"  {'tau_r [s]':<28}{_fmt(m['tau_r_s']):>12}{_fmt(ref.get('tau_r_s')):>12}   <= 1      {ok(m['meets']['tau_r'])}",
-        f"  {'|p|max [deg/s]':<28}{m['p_max_dps']:>12.2f}{'>= 30':>12}   >= 30     {ok(m['meets']['p_max'])}",
-        f"  {'|beta|max [deg]':<28}{m['beta_max_deg']:>12.2f}{'<= ' + _fmt(ref.get('beta_max_deg'), '.1f'):>12}   <= 2      {ok(m['meets']['beta'])}",
+        f"  {'|p|max [deg/s]':<28}{_fmt(m['p_max_dps'], '.2f'):>12}{'>= 30':>12}   >= 30     {ok(m['meets']['p_max'])}",
+        f"  {'|beta|max [deg]':<28}{_fmt(m['beta_max_deg'], '.2f'):>12}{'<= ' + _fmt(ref.get('beta_max_deg'), '.1f'):>12}   <= 2      {ok(m['meets']['beta'])}",
     ]
     for key, label in (("ce_deg_s", "CE [deg s]"), ("cre_deg", "CRE [deg]")):
         for surface in ("da", "dr"):
             theirs = (ref.get(key) or {}).get(surface)
-            lines.append(f"  {label + ' ' + surface:<28}{m[key][surface]:>12.2f}{_fmt(theirs, '.2f'):>12}")
+            lines.append(f"  {label + ' ' + surface:<28}{_fmt(m[key][surface], '.2f'):>12}{_fmt(theirs, '.2f'):>12}")
     lines.append(f"  tau_r: {m['tau_r_definition']}")
     ident = data.get("identification")
     if ident and ident.get("error"):
@@ -234,7 +249,7 @@ def run_table(summary: dict) -> str:
     lines = [
         f"Real-time run {summary['run_id']} '{summary['scenario']}': controller {summary['controller']}, "
         f"noise {summary['noise']['case']}, {summary['duration_s']:.1f} s"
-        + (" (interrupted)" if summary.get("interrupted") else ""),
+        + (f" (interrupted in its {summary.get('stopped_in') or 'run'})" if summary.get("interrupted") else ""),
         "",
         f"  {'task':<7}{'core':>5}{'rate':>7}{'steps':>8}{'TET p50':>9}{'p99':>7}{'max':>7}"
         f"{'latency p50':>13}{'p99':>7}{'max':>7}{'misses':>14}{'late wake-ups':>15}",
@@ -278,6 +293,8 @@ def run_table(summary: dict) -> str:
             f"{plant.get('late_commands', 0)}; MPC samples missing: {mpc.get('missing_samples', 0)}, models "
             f"applied late: {len(mpc.get('late_models', []))}; MPC QP fallbacks: {mpc.get('fallbacks', 0)}"
         )
+    if summary.get("control"):
+        lines.append("  " + verdict_line(summary["control"]))
     m = summary.get("metrics")
     if m:
         ok = lambda flag: "meets" if flag else "FAILS"  # noqa: E731
@@ -289,6 +306,8 @@ def run_table(summary: dict) -> str:
             f"  CE da {m['ce_deg_s']['da']:.1f} dr {m['ce_deg_s']['dr']:.1f} deg s, "
             f"CRE da {m['cre_deg']['da']:.1f} dr {m['cre_deg']['dr']:.1f} deg",
         ]
+    if summary.get("lockstep_skipped"):
+        lines.append(f"  lockstep match: not compared ({summary['lockstep_skipped']})")
     if "lockstep_match" in summary:
         match = summary["lockstep_match"]
         verdict = "bit for bit" if summary.get("bit_identical") else f"first difference at tick {summary.get('first_differing_tick')}"
@@ -296,7 +315,8 @@ def run_table(summary: dict) -> str:
         if not summary.get("bit_identical"):
             verdict += (f", after the first transfer miss at tick {miss}" if miss is not None and miss < summary["first_differing_tick"]
                         else ", with no transfer miss before it: a fault")  # fmt: skip
-        lines.append(f"  lockstep match: max |difference| {match:.3g} over {summary['compared_ticks']} plant ticks ({verdict})")
+        shown = "n/a" if match is None else f"{match:.3g}"
+        lines.append(f"  lockstep match: max |difference| {shown} over {summary['compared_ticks']} plant ticks ({verdict})")
     lines += ["", "  misses: steps not finished by their next release; late wake-ups: steps woken more than a",
               "  period after their release, as cyclictest counts them; episodes: runs of consecutive steps",
               "", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]

@@ -3,15 +3,22 @@ comparison with the lockstep simulation of the same scenario."""
 
 from __future__ import annotations
 
+import errno
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from rt_target.control_verdict import control_verdict
+from rt_target.json_files import dumps, write_atomic
 from rt_target.lockstep import simulate
 from rt_target.loop import timing_stats
 from rt_target.metrics import control_metrics
 from rt_target.trace import Trace
+
+
+class ComparisonInterrupted(Exception):
+    """A stop was asked for while the lockstep simulation for the comparison ran."""
 
 
 class UnreadableLog(Exception):
@@ -53,19 +60,35 @@ def plant_trace(arrays: dict, dt_s: float) -> Trace:
                  arrays["command"], arrays["reference"][:, 0], arrays["reference"][:, 1])  # fmt: skip
 
 
-def lockstep_comparison(scenario, trace: Trace) -> dict:
-    """Largest absolute difference between the real-time plant state and the lockstep
-    simulation's, over every tick the real-time plant ran."""
-    reference = simulate(scenario, end_tick=len(trace)).trace
-    diff = np.abs(trace.plant_state - reference.plant_state)
-    per_tick = diff.max(axis=1) if diff.size else np.zeros(0)
-    differing = np.flatnonzero(per_tick > 0)
-    return {
-        "lockstep_match": float(per_tick.max()) if per_tick.size else None,
+def lockstep_comparison(scenario, trace: Trace, should_stop=None) -> dict:
+    """How the real-time plant state compares with the lockstep simulation's over every
+    tick the real-time plant ran: bit for bit (the float64 bit patterns, so a NaN equals
+    only the very same NaN), and the largest absolute difference among finite values."""
+
+    def progress(done_s, total_s):
+        if should_stop is not None and should_stop():
+            raise ComparisonInterrupted
+
+    reference = simulate(scenario, end_tick=len(trace), progress=progress if should_stop else None).trace
+    ours, theirs = np.ascontiguousarray(trace.plant_state), np.ascontiguousarray(reference.plant_state)
+    n = min(len(ours), len(theirs))  # a departure ends both at the same tick, unless they differ
+    differs = (ours[:n].view(np.uint64) != theirs[:n].view(np.uint64)).any(axis=1) if n else np.zeros(0, bool)
+    differing = np.flatnonzero(differs)
+    if len(ours) != len(theirs):
+        differing = np.append(differing, n)
+    finite = np.isfinite(ours[:n]) & np.isfinite(theirs[:n])
+    both_nonfinite = ~np.isfinite(ours[:n]) | ~np.isfinite(theirs[:n])
+    diff = np.where(finite, np.abs(ours[:n] - theirs[:n]), 0.0)
+    result = {
+        "lockstep_match": float(diff.max()) if diff.size else None,
         "compared_ticks": int(len(trace)),
         "bit_identical": bool(differing.size == 0),
         "first_differing_tick": int(differing[0]) if differing.size else None,
     }
+    if both_nonfinite.any():
+        result["lockstep_note"] = (f"{int(both_nonfinite.any(axis=1).sum())} ticks hold non-finite states; "
+                                   "lockstep_match is over the finite ones")  # fmt: skip
+    return result
 
 
 def first_transfer_miss_tick(transfers: dict) -> int | None:
@@ -79,7 +102,7 @@ def first_transfer_miss_tick(transfers: dict) -> int | None:
     return min(ticks, default=None)
 
 
-def build_summary(result, compare: bool = True) -> dict:
+def build_summary(result, compare: bool = True, should_stop=None) -> dict:
     run_dir = Path(result.config.run_dir)
     scenario = result.scenario
     summary = {
@@ -90,6 +113,7 @@ def build_summary(result, compare: bool = True) -> dict:
         "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
         "duration_s": result.config.end_tick / scenario.rates.plant_hz,
         "interrupted": result.interrupted,
+        "stopped_in": getattr(result, "phase_stopped", None),
         "failure": result.failure,
         "wall_s": result.wall_s,
         "tasks": {},
@@ -116,14 +140,47 @@ def build_summary(result, compare: bool = True) -> dict:
         summary["tasks"][node] = task_timing(arrays)
         if node == "plant":
             plant = arrays
-    if plant is not None:
-        trace = plant_trace(plant, scenario.plant_dt_s)
-        if np.any(trace.phase == 2) and np.count_nonzero(trace.phase == 2) > 1:
-            summary["metrics"] = control_metrics(trace)
-        if compare:
-            summary.update(lockstep_comparison(scenario, trace))
-            summary["first_transfer_miss_tick"] = first_transfer_miss_tick(result.nodes)
     ident = (result.nodes.get("dmdc") or {}).get("identification")
     if ident is not None:
         summary["identification"] = ident
+    if plant is not None:
+        trace = plant_trace(plant, scenario.plant_dt_s)
+        plant_done = result.nodes.get("plant") or {}
+        if "supervision" in plant_done:
+            departure = plant_done.get("departure")
+            summary["control"] = control_verdict(
+                scenario, scenario.controller, len(trace), plant_done["supervision"],
+                None if departure is None else tuple(departure), (result.nodes.get("mpc") or {}).get("report"), ident,
+            )  # fmt: skip
+        if np.any(trace.phase == 2) and np.count_nonzero(trace.phase == 2) > 1:
+            summary["metrics"] = control_metrics(trace)
+        if compare:
+            try:
+                summary.update(lockstep_comparison(scenario, trace, should_stop))
+                summary["first_transfer_miss_tick"] = first_transfer_miss_tick(result.nodes)
+            except ComparisonInterrupted:
+                summary["lockstep_skipped"] = "a stop was asked for while the lockstep simulation ran"
     return summary
+
+
+def write_summary(run_dir: Path, summary: dict) -> str | None:
+    """Write summary.json (valid JSON, atomically); None, or why it could not be written.
+
+    On a full disk the run's torn or empty logs (useless, and the only space there is to
+    win) are removed and the write tried once more: the small summary comes first."""
+    path = Path(run_dir) / "summary.json"
+    text = dumps(summary) + "\n"
+    try:
+        write_atomic(path, text)
+        return None
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+            return f"{path} not written ({exc.strerror or exc})"
+    freed = [f for f in Path(run_dir).glob("*") if f.is_file() and (f.name.startswith(".") or f.stat().st_size == 0)]
+    for f in freed:
+        f.unlink(missing_ok=True)
+    try:
+        write_atomic(path, text)
+        return f"the disk is full: {path} written after removing {len(freed)} empty or partial files; other files may be missing"
+    except OSError as exc:
+        return f"the disk is full: {path} not written ({exc.strerror or exc}); nothing of the run's summary is on disk"

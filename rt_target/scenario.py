@@ -17,11 +17,35 @@ from pathlib import Path
 from typing import Any
 
 from dmdc_node.options import INPUT_SAMPLINGS, NUISANCE_TERMS, REGRESSIONS, SENSOR_ALIGNMENTS, STATE_ESTIMATORS
+from dmdc_node.sampling import IntervalSampler
+from plant_node.actuators import AILERON, RUDDER
 from plant_node.excitation import SURFACES, Pulse, Sweep
+from plant_node.supervision import REVERSION_MODES, SupervisionConfig
 
 NOISE_CASES = ("clean", "medium", "high")
 CONTROLLERS = ("mpc", "classic")
 PHASES = ("training", "validation", "control")
+
+# Keys a scenario may set that the default leaves out (commented there).
+OPTIONAL_KEYS = {("noise", "sigma")}
+
+# Upper bounds where a value beyond them cannot work (docs/scenarios.md says why for each).
+# The plant: the real-time loop's own work (wake-up, spin, timing) takes tens of
+# microseconds a tick on these machines, so above 10 kHz no tick fits its period; below
+# 100 Hz Heun's method is unstable on the sensors' fastest pole (-140 rad/s).
+PLANT_HZ_RANGE = (100, 10_000)
+# The condensed QP has 2M variables and 8M inequalities; a step at M = 20 takes ~0.7 ms here
+# (p99 1 ms, BENCHMARKS.md) and grows about as M^1.5, so beyond M = 50 no step fits the
+# MPC's 10 ms period. P costs memory (8 P M floats in Su) and the build for a new model, not
+# the step: P = 1000 (100 s ahead at 0.1 s) holds Su in 0.8 MB at M = 50.
+MAX_CONTROL_HORIZON = 50
+MAX_PREDICTION_HORIZON = 1000
+# References the aircraft can follow: full aileron holds a steady roll rate of about
+# 180 deg/s (-C_l,da / C_l,p * 2V/b * 25 deg); sideslip commands beyond 10 deg leave the
+# regime where the cubic terms of Table 4.2 are small and approach the departure limit.
+MAX_P_COM_DPS = 180.0
+MAX_BETA_COM_DEG = 10.0
+SURFACE_LIMITS_DEG = {"da": math.degrees(AILERON.position_limit_rad), "dr": math.degrees(RUDDER.position_limit_rad)}
 
 
 class ScenarioError(ValueError):
@@ -116,6 +140,7 @@ class Scenario:
     mpc: MpcConfig
     dmdc: DmdcConfig
     claw: ClawConfig
+    supervision: SupervisionConfig = SupervisionConfig()
     source: str = field(default="<default>", compare=False)
 
     # Tick arithmetic: every period is a whole number of plant ticks (checked on load).
@@ -219,8 +244,11 @@ def _overlay(base: dict, user: dict, source: str, where: str = "") -> dict:
     merged = dict(base)
     for key, value in user.items():
         name = f"{where}.{key}" if where else key
+        if key not in base and (where, key) in OPTIONAL_KEYS:
+            merged[key] = value
+            continue
         if key not in base:
-            allowed = ", ".join(sorted(base)) or "(none)"
+            allowed = ", ".join(sorted(set(base) | {k for w, k in OPTIONAL_KEYS if w == where})) or "(none)"
             raise ScenarioError(f"{source}: unknown key '{name}'; allowed here: {allowed}")
         if isinstance(value, dict) and isinstance(base[key], dict):
             merged[key] = _overlay(base[key], value, source, name)
@@ -247,7 +275,7 @@ class _Reader:
             raise ScenarioError(f"{self.source}: {self.where}.{key} is missing")
         return self.table[key]
 
-    def number(self, key: str, *, min_value=None, positive=False, integer=False) -> float:
+    def number(self, key: str, *, min_value=None, max_value=None, positive=False, integer=False, why="") -> float:
         value = self.raw(key)
         kind = "an integer" if integer else "a number"
         if isinstance(value, bool) or not isinstance(value, (int, float) if not integer else int):
@@ -258,6 +286,8 @@ class _Reader:
             self.fail(key, value, f"must be {kind} > 0")
         if min_value is not None and value < min_value:
             self.fail(key, value, f"must be {kind} >= {min_value}")
+        if max_value is not None and value > max_value:
+            self.fail(key, value, f"must be {kind} <= {max_value}" + (f": {why}" if why else ""))
         return value
 
     def choice(self, key: str, allowed: tuple[str, ...]) -> str:
@@ -335,6 +365,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             s.number("f1_hz", positive=True),
             s.number("amplitude_deg"),
         )
+        _amplitude(s, sweep.surface, sweep.amplitude_deg)
         s.done()
         _within(s, sweep.start_s, sweep.duration_s, 0.0, phases.training_end_s, "training")
         sweeps.append(sweep)
@@ -349,6 +380,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             p.number("duration_s", positive=True),
             p.number("amplitude_deg"),
         )
+        _amplitude(p, pulse.surface, pulse.amplitude_deg)
         p.done()
         _within(p, pulse.start_s, pulse.duration_s, phases.training_end_s, phases.validation_end_s, "validation")
         pulses.append(pulse)
@@ -357,12 +389,24 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     co = section("control")
     controller = co.choice("controller", CONTROLLERS)
     beta_com_deg = co.number("beta_com_deg")
+    if abs(beta_com_deg) > MAX_BETA_COM_DEG:
+        co.fail("beta_com_deg", beta_com_deg, f"must lie within +-{MAX_BETA_COM_DEG:g} deg: beyond it the cubic "
+                "terms of the aerodynamics dominate and the aircraft nears its departure limit")  # fmt: skip
     rolls = []
     for r in co.tables("roll"):
         roll = RollCommand(r.number("start_s", min_value=0.0), r.number("duration_s", positive=True), r.number("p_com_dps"))
         r.done()
         _within(r, roll.start_s, roll.duration_s, phases.validation_end_s, phases.end_s, "control")
         rolls.append(roll)
+    _roll_rates(co, rolls)
+    supervision = SupervisionConfig(
+        co.choice("reversion", REVERSION_MODES),
+        int(co.number("reversion_after", integer=True, positive=True)),
+        int(co.number("reengage_after", integer=True, min_value=0)),
+        co.number("departure_beta_deg", positive=True, max_value=90.0),
+        co.number("departure_p_dps", positive=True),
+        co.number("tolerated_missing_pct", min_value=0.0, max_value=100.0),
+    )
     co.done()
 
     no = section("noise")
@@ -373,6 +417,10 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     no.done()
 
     ra = section("rates")
+    low, high = PLANT_HZ_RANGE
+    ra.number("plant_hz", integer=True, min_value=low, max_value=high,
+              why="a real-time tick does not fit a shorter period on these machines (and below 100 Hz Heun's "
+                  "method is unstable on the sensors' fastest pole)")  # fmt: skip
     rates = Rates(*(int(ra.number(k, integer=True, positive=True)) for k in ("plant_hz", "mpc_hz", "dmdc_hz")))
     ra.done()
     for key in ("mpc_hz", "dmdc_hz"):
@@ -391,8 +439,10 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     mp = section("mpc")
     mpc = MpcConfig(
         mp.number("ts_s", positive=True),
-        int(mp.number("prediction_horizon", integer=True, positive=True)),
-        int(mp.number("control_horizon", integer=True, positive=True)),
+        int(mp.number("prediction_horizon", integer=True, positive=True, max_value=MAX_PREDICTION_HORIZON,
+                      why="100 s ahead at 0.1 s; the prediction matrices grow with it")),
+        int(mp.number("control_horizon", integer=True, positive=True, max_value=MAX_CONTROL_HORIZON,
+                      why="the QP grows with 2M variables; beyond it no step fits the MPC's period")),
         mp.vector("output_weights", 4, non_negative=True),
         mp.vector("rate_weights", 2, positive=True),
         mp.vector("input_limits_deg", 2, positive=True),
@@ -407,6 +457,11 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             "prediction_horizon", mpc.prediction_horizon,
             f"must be >= control_horizon ({mpc.control_horizon}): moves are held after M, inside P",
         )
+    for i, surface in enumerate(SURFACES):
+        if mpc.input_limits_deg[i] > SURFACE_LIMITS_DEG[surface] + 1e-9:
+            mp.fail("input_limits_deg", list(mpc.input_limits_deg),
+                    f"the {surface} limit must be <= the actuator's position limit {SURFACE_LIMITS_DEG[surface]:g} deg: "
+                    "the plant refuses a command beyond it")  # fmt: skip
     if not any(w > 0 for w in mpc.output_weights):
         mp.fail("output_weights", list(mpc.output_weights), "at least one weight must be > 0")
     dmdc_period_s = 1.0 / rates.dmdc_hz
@@ -442,6 +497,10 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         float(update_every_s),
     )
     dm.done()
+    width = IntervalSampler(dmdc.input_sampling, dmdc.nuisance_terms, max(1, rates.plant_hz // rates.dmdc_hz)).width
+    if dmdc.rank > width:
+        dm.fail("rank", dmdc.rank, f"must be 0..{width}: Omega has {width} rows with these options (4 states, 2 "
+                f"inputs and {width - 6} extra regressors)")  # fmt: skip
 
     cl = section("claw")
     claw = ClawConfig(*(cl.number(k) for k in ("k_p", "k_p_int", "k_r", "k_beta", "k_beta_int", "k_ari")))
@@ -450,7 +509,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     root.done()
     return Scenario(
         name, phases, tuple(sweeps), tuple(pulses), controller, beta_com_deg, tuple(rolls),
-        NoiseConfig(case, seed, sigma), rates, cores, mpc, dmdc, claw, source,
+        NoiseConfig(case, seed, sigma), rates, cores, mpc, dmdc, claw, supervision, source,
     )  # fmt: skip
 
 
@@ -460,6 +519,24 @@ def _within(reader: _Reader, start: float, duration: float, lo: float, hi: float
             "start_s", start,
             f"the signal [{start}, {start + duration}] s must lie inside the {phase} phase [{lo}, {hi}] s",
         )
+
+
+def _amplitude(reader: _Reader, surface: str, amplitude_deg: float) -> None:
+    limit = SURFACE_LIMITS_DEG[surface]
+    if abs(amplitude_deg) > limit:
+        reader.fail("amplitude_deg", amplitude_deg, f"must lie within the {surface} actuator's position limit "
+                    f"+-{limit:g} deg (the surface saturates there)")  # fmt: skip
+
+
+def _roll_rates(reader: _Reader, rolls: list) -> None:
+    """The commanded roll rate, overlapping rolls summed, must be one the aircraft can hold."""
+    from plant_node.references import References
+
+    table = References(rolls, 0.0, 0.0).table()[3]
+    worst = max((abs(math.degrees(v)) for v in table), default=0.0)
+    if worst > MAX_P_COM_DPS + 1e-9:
+        reader.fail("roll", f"p_com {worst:g} deg/s", f"the roll-rate command (overlapping rolls add up) must lie "
+                    f"within +-{MAX_P_COM_DPS:g} deg/s, the steady roll rate full aileron holds")  # fmt: skip
 
 
 def _divisors_hint(n: int) -> str:

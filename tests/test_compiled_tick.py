@@ -38,10 +38,18 @@ def fly_both(scenario, controller, commands, n_ticks=None):
         state, record = task.step(state, commands.get(k))
         log.add(record)
     compiled_columns = SharedColumns("plant", n_ticks).columns
-    tick, why = compiled_tick_for(PlantTask(scenario, controller), compiled_columns, n_ticks)
+    twin = PlantTask(scenario, controller)
+    tick, why = compiled_tick_for(twin, compiled_columns, n_ticks)
     assert tick is not None, why
+    # As the real-time plant drives it (plant_node/node.py): its supervision decides, at the
+    # MPC's effective ticks, which command flies and whether the classical law does.
+    supervision, classic = twin.supervisor.initial_state(), False
     for k in range(n_ticks):
-        tick.tick(k, commands.get(k))
+        command = commands.get(k)
+        if controller == "mpc" and k >= scenario.control_start_tick and k % scenario.mpc_period_ticks == 0:
+            supervision, command, classic = twin.supervise(supervision, k, command)
+        tick.tick(k, command, classic)
+    assert supervision == state.supervision
     return python_columns, compiled_columns, state, tick
 
 
@@ -59,8 +67,28 @@ def test_a_whole_scenario_writes_the_same_bytes_as_the_python_tick(controller, n
     # The flight is not trivial: every phase, and the surfaces moved.
     assert set(np.unique(compiled["phase"])) == {0, 1, 2}
     assert np.ptp(compiled["measurement"][:, 4]) > 0.01
-    if controller == "mpc":
-        assert int(compiled["mpc_applied"].sum()) == len(commands)
+    if controller == "mpc":  # commands beyond the stops were refused, and the plant reverted and came back
+        sup = state.supervision
+        assert sup.rejected > 0 and sup.reversions and sup.reengagements
+        assert 0 < int(compiled["mpc_applied"].sum()) < len(commands)
+
+
+def test_a_departure_is_flagged_at_the_same_tick_as_the_python_tick():
+    scenario = load_scenario()
+    scenario = dataclasses.replace(scenario, claw=dataclasses.replace(scenario.claw, k_p=8.0))  # diverges
+    n_ticks = scenario.total_ticks
+    task = PlantTask(scenario, "classic")
+    state = task.initial_state()
+    python_columns = SharedColumns("plant", n_ticks).columns
+    log = PlantLog(python_columns)
+    for k in range(n_ticks):
+        state, record = task.step(state)
+        log.add(record)
+        if state.departure is not None:
+            break
+    tick, _ = compiled_tick_for(PlantTask(scenario, "classic"), SharedColumns("plant", n_ticks).columns, n_ticks)
+    flagged = next(k for k in range(n_ticks) if tick.tick(k, None))
+    assert state.departure is not None and flagged == state.departure[0] > scenario.control_start_tick
 
 
 def test_a_soaks_rolls_and_a_short_run_write_the_same_bytes(tmp_path):

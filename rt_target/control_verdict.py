@@ -1,0 +1,79 @@
+"""Whether a run's control phase was flown as the scenario asked: `control.ok` and why not.
+
+The same verdict for a lockstep simulation and a real-time run, from the same facts: the
+plant's supervision (plant_node/supervision.py: missing and rejected MPC commands,
+reversions, hand-backs, a departure) and the MPC's report (control steps without a model).
+Not ok when the flight departed, when the MPC had no model for part of the control phase,
+when the plant reverted, or when more than `tolerated_missing_pct` of the control phase's
+MPC commands were missing or rejected. `ok` is None when the run ended before its control
+phase. A run whose control phase is not ok exits with CONTROL_NOT_OK.
+"""
+
+from __future__ import annotations
+
+CONTROL_NOT_OK = 3  # the exit status of `rt-target run`, `sim` and `soak` (README)
+
+
+def control_verdict(scenario, controller: str, ticks_run: int, supervision, departure, mpc_report: dict | None,
+                    identification: dict | None = None) -> dict:  # fmt: skip
+    """The `control` object of summary.json and of `rt-target sim --json`.
+
+    `supervision`: the plant's SupervisionState (or an equivalent dict); `departure`:
+    (tick, why) or None; `mpc_report`: MpcTask.report of the run's MPC, None without one."""
+    dt_s = scenario.plant_dt_s
+    sup = supervision if isinstance(supervision, dict) else supervision.to_dict()
+    control_start = scenario.control_start_tick
+    period = scenario.mpc_period_ticks
+    commands_due = max(0, -(-(ticks_run - control_start) // period)) if controller == "mpc" else 0
+    why = []
+    if departure is not None:
+        tick, reason = departure
+        why.append(f"the aircraft departed at {tick * dt_s:.3f} s (tick {tick}): {reason}")
+    if ticks_run <= control_start:
+        return {"ok": None if departure is None else False, "why": why or ["the run ended before the control phase"],
+                "departure": _departure(departure, dt_s)}  # fmt: skip
+    if controller == "mpc":
+        without = (mpc_report or {}).get("steps_without_model", 0)
+        if without:
+            refused = (identification or {}).get("error")
+            why.append(f"no model from the DMDc for {without} MPC steps of the control phase"
+                       + (f" ({refused})" if refused else ""))  # fmt: skip
+        for tick, reason in sup["reversions"]:
+            mode = "the classical law" if scenario.supervision.reversion == "classic" else "the last good command"
+            why.append(f"the plant reverted to {mode} at {tick * dt_s:.3f} s (tick {tick}): {reason}")
+        bad = sup["missing"] + sup["rejected"]
+        tolerated = scenario.supervision.tolerated_missing_pct / 100.0 * commands_due
+        if bad and bad > tolerated:
+            why.append(f"{sup['missing']} MPC commands missing and {sup['rejected']} rejected of {commands_due} "
+                       f"(more than the tolerated {scenario.supervision.tolerated_missing_pct:g} %)")  # fmt: skip
+    return {
+        "ok": not why,
+        "why": why,
+        "flown_by": {"mpc": "MPC", "classic": "classical law"}.get(controller, controller),
+        "commands_due": commands_due,
+        "missing_commands": sup["missing"],
+        "rejected_commands": sup["rejected"],
+        "reversions": [{"tick": t, "t_s": t * dt_s, "why": r} for t, r in sup["reversions"]],
+        "reengagements": [{"tick": t, "t_s": t * dt_s} for t in sup["reengagements"]],
+        "departure": _departure(departure, dt_s),
+    }
+
+
+def _departure(departure, dt_s: float) -> dict | None:
+    if departure is None:
+        return None
+    tick, why = departure
+    return {"tick": tick, "t_s": tick * dt_s, "why": why}
+
+
+def verdict_line(control: dict) -> str:
+    """One line for a run's or simulation's table."""
+    if control.get("ok") is None:
+        return "control phase: not flown (" + "; ".join(control["why"]) + ")"
+    if control["ok"]:
+        extra = ""
+        if control.get("missing_commands") or control.get("rejected_commands"):
+            extra = (f" ({control['missing_commands']} commands missing, {control['rejected_commands']} rejected, "
+                     "each held one MPC period)")  # fmt: skip
+        return f"control phase: OK, flown by the {control.get('flown_by', 'controller')} throughout" + extra
+    return "control phase: NOT OK: " + "; ".join(control["why"])

@@ -1,0 +1,142 @@
+"""The plant's supervision of the MPC's commands: checked where taken, reversion, hand-back,
+departure; and the control-phase verdict of a run that did not get what it needed."""
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from plant_node.supervision import CommandSupervisor, SupervisionConfig
+from plant_node.task import PlantTask
+from rt_target.lockstep import simulate
+from rt_target.report import sim_json
+from rt_target.scenario import load_scenario
+
+SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
+LIMITS = (math.radians(25.0), math.radians(30.0))
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "rt_target.cli", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def supervisor(**changes) -> CommandSupervisor:
+    return CommandSupervisor(dataclasses.replace(SupervisionConfig(), **changes), LIMITS)
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 0.0), (0.0, math.inf), (1e300, 0.0), (0.5, 0.0), (0.0, -0.6), (1.0,), "x"])
+def test_a_command_not_finite_or_beyond_a_stop_is_dropped_and_counted(bad):
+    sup = supervisor()
+    state, taken = sup.take(sup.initial_state(), 50_000, bad)
+    assert taken is None and state.rejected == 1 and state.missing == 0
+    state, taken = sup.take(state, 50_010, (0.1, -0.1))
+    assert taken == (0.1, -0.1) and state.bad_in_a_row == 0
+
+
+def test_reversion_after_n_bad_ticks_in_a_row_and_hand_back_after_m_good():
+    sup = supervisor(reversion_after=3, reengage_after=4)
+    state = sup.initial_state()
+    for i, command in enumerate([None, (math.nan, 0.0), None]):
+        assert not state.reverted
+        state, _ = sup.take(state, 100 + 10 * i, command)
+    assert state.reverted and sup.flies_classic(state)
+    assert state.reversions == ((120, "3 MPC commands in a row missing"),)
+    assert (state.missing, state.rejected) == (2, 1)
+    for i in range(3):  # three good ones are not yet enough
+        state, taken = sup.take(state, 130 + 10 * i, (0.01, 0.0))
+        assert taken is None and state.reverted
+    state, taken = sup.take(state, 160, (0.02, 0.0))
+    assert taken == (0.02, 0.0) and not state.reverted and state.reengagements == (160,)
+
+
+def test_a_latched_reversion_never_hands_back_and_hold_mode_flies_no_classical_law():
+    sup = supervisor(reversion_after=1, reengage_after=0, reversion="hold")
+    state, _ = sup.take(sup.initial_state(), 10, None)
+    assert state.reverted and not sup.flies_classic(state)
+    for k in range(20, 2000, 10):
+        state, taken = sup.take(state, k, (0.0, 0.0))
+        assert taken is None
+    assert state.reverted and state.reengagements == ()
+
+
+def test_departure_limits_and_non_finite_states():
+    sup = supervisor()
+    assert sup.departure((0.1, 1.0, 0.0, 3.0)) is None
+    assert "beta" in sup.departure((math.radians(21), 0.0, 0.0, 0.0))
+    assert "|p|" in sup.departure((0.0, -math.radians(181), 0.0, 0.0))
+    assert "not finite" in sup.departure((0.0, 0.0, math.nan, 0.0))
+    assert "not finite" in sup.departure((0.0, 0.0, 0.0, -math.inf))
+
+
+def test_the_plant_flies_the_classical_law_after_reversion_in_lockstep():
+    """A forged NaN for every MPC tick after 52 s: the plant rejects all of them, reverts
+    after 5 and the classical law flies the aircraft within its limits to the end."""
+    scenario = load_scenario()
+    task = PlantTask(scenario, "mpc")
+    state = task.initial_state()
+    claw_task = PlantTask(scenario, "classic")
+    applied_nan = False
+    for k in range(scenario.total_ticks):
+        command = (math.nan, math.nan) if k >= 52_000 else (0.0, 0.0)
+        state, record = task.step(state, command if k % 10 == 0 else None)
+        applied_nan = applied_nan or not all(math.isfinite(c) for c in record.command)
+    sup = state.supervision
+    assert not applied_nan
+    assert sup.reversions[0][0] == 52_040 and sup.rejected == (scenario.total_ticks - 52_000) // 10
+    assert state.departure is None
+    assert claw_task.supervisor.departure(state.plant) is None
+
+
+def test_no_model_means_reversion_a_verdict_and_exit_3(tmp_path):
+    """Training without excitation: the DMDc refuses, no model comes, every MPC command is
+    missing; the plant reverts to the classical law, and `sim` says so and exits 3."""
+    layer = tmp_path / "silent.toml"
+    text = Path(SHORT).read_text().replace("amplitude_deg = 2.5", "amplitude_deg = 0.0").replace(
+        "amplitude_deg = 6.0", "amplitude_deg = 0.0")  # fmt: skip
+    layer.write_text(text)
+    scenario = load_scenario(str(layer))
+    result = simulate(scenario)
+    control = sim_json(result)["control"]
+    assert control["ok"] is False
+    assert any("no model" in why for why in control["why"])
+    assert control["reversions"][0]["tick"] == scenario.control_start_tick + 4 * scenario.mpc_period_ticks
+    proc = cli("sim", "--scenario", str(layer), "--json")
+    assert proc.returncode == 3, proc.stderr
+    assert json.loads(proc.stdout)["control"]["ok"] is False
+
+
+def test_a_diverging_classical_law_departs_ends_the_simulation_and_exits_3(tmp_path):
+    layer = tmp_path / "diverge.toml"
+    layer.write_text("[claw]\nk_p = 8.0\n")
+    proc = cli("sim", "--controller", "classic", "--scenario", str(layer), "--json")
+    assert proc.returncode == 3
+    data = json.loads(proc.stdout)  # valid JSON: no NaN anywhere
+    departure = data["control"]["departure"]
+    assert departure and departure["t_s"] < 70.0 and data["sim_s"] < 70.0
+    table = cli("sim", "--controller", "classic", "--scenario", str(layer))
+    assert table.returncode == 3 and "NOT OK: the aircraft departed at" in table.stdout
+    assert "nan" not in table.stdout.lower()
+
+
+def test_the_mpc_plans_from_the_command_in_effect_when_it_was_not_its_own():
+    from mpc_node.task import MpcTask
+    from plant_node.linearize import true_discrete_model
+    from rt_target.signals import ModelUpdate, MpcSample
+
+    scenario = load_scenario()
+    task = MpcTask(scenario)
+    start = scenario.control_start_tick - 10
+    update = ModelUpdate(0, 0, true_discrete_model(scenario.mpc.ts_s), {})
+    state, first = task.step(task.initial_state(), MpcSample(start, 1, (0.0,) * 4, (0.0, 0.0), 0.5, 0.0), update)
+    ours = MpcSample(start + 10, 2, (0.0,) * 4, first.command, 0.5, 0.0)
+    held = MpcSample(start + 10, 2, (0.0,) * 4, (0.0, 0.0), 0.5, 0.0)  # the plant flew something else
+    _, after_ours = task.step(state, ours)
+    _, after_held = task.step(state, held)
+    step = math.radians(80.0) * 0.01  # the aileron's rate limit over one MPC period
+    assert abs(after_held.command[0] - 0.0) <= step + 1e-12  # re-planned from 0, within one step of it
+    assert abs(after_ours.command[0] - first.command[0]) <= step + 1e-12
+    assert after_held.command != after_ours.command
