@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dmdc_node.dmdc import RELATIVE_RANK_TOLERANCE, DmdcDataError
+from rt_target.linear_model import discrete_model_problem
 
 
 @dataclass(frozen=True)
@@ -70,12 +71,6 @@ def effective_memory(forgetting: float) -> int:
 
 
 def model_problem(model) -> str | None:
-    """Why a re-estimated model must not be published, or None: non-finite entries, or an
-    eigenvalue of A_d on the negative real axis (no continuous system sampled at dt has one;
-    the same rule as the discovery's)."""
-    if not (np.all(np.isfinite(model.A)) and np.all(np.isfinite(model.B))):
-        return "non-finite entries in A_d or B_d"
-    negative = [z for z in np.linalg.eigvals(model.A) if abs(z.imag) <= 1e-12 and z.real <= 0]
-    if negative:
-        return f"A_d has eigenvalue {negative[0].real:.4g} on the negative real axis"
-    return None
+    """Why a re-estimated model must not be published, or None (the MPC's own rule,
+    rt_target.linear_model.discrete_model_problem, which the discovery obeys too)."""
+    return discrete_model_problem(model, model.A.shape[0], model.B.shape[1], model.dt_s)

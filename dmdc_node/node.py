@@ -22,7 +22,7 @@ from rt_target.signals import DmdcFrame
 from rt_target.wire import KIND_FRAME, encode_model
 
 
-def warm_up(task: DmdcTask, scenario, pub_model) -> None:
+def warm_up(task: DmdcTask, scenario, pub_model, key: bytes) -> None:
     """A throwaway discovery before memory is locked: the first one imports and allocates
     (150 ms when it happened inside the loop). The frames come from a quick in-process
     run of the plant over the training phase (open loop, so any controller gives them)."""
@@ -35,7 +35,7 @@ def warm_up(task: DmdcTask, scenario, pub_model) -> None:
         rows = trace.measurement[max(0, tick - period + 1) : tick + 1]
         state, update = task.step(state, DmdcFrame(tick, 0, rows))
         if update is not None:
-            pub_model.put(encode_model(update._replace(effective_tick=-1)))  # warm-up traffic
+            pub_model.put(encode_model(update._replace(effective_tick=-1), key))  # warm-up traffic
             return
 
 
@@ -50,7 +50,7 @@ def run(config_path: str) -> int:
     pub_model = session.declare_publisher(rt.topics.model, express=True)
     frames = Mailbox(session.declare_subscriber(rt.topics.frame), rt.decode, KIND_FRAME)
     pub_record, _ = rt.publish_recording({"model": pub_model})
-    warm_up(task, scenario, pub_model)
+    warm_up(task, scenario, pub_model, rt.key)
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
 
@@ -66,7 +66,7 @@ def run(config_path: str) -> int:
         return [t.ran[a:b], t.release_ns[a:b], t.wake_ns[a:b], t.start_ns[a:b], t.end_ns[a:b],
                 frames_per_step[a:b], published_at[a:b]]  # fmt: skip
 
-    records = BatchPublisher("dmdc", pub_record, columns, every=1)
+    records = BatchPublisher("dmdc", pub_record, columns, every=1, key=rt.key)
     for i, release, wake in loop.steps():
         tick = i * period_ticks
         due = frames.take_all_until(tick - 1)
@@ -81,7 +81,7 @@ def run(config_path: str) -> int:
         for frame in arrived:
             state, update = task.step(state, frame)
             if update is not None:
-                pub_model.put(encode_model(update))
+                pub_model.put(encode_model(update, rt.key))
                 published.append((update.step, update.effective_tick))
                 published_at[i] = True
                 rt.event("model_published", frame.tick, step=update.step, effective_tick=update.effective_tick,

@@ -45,7 +45,7 @@ def run(config_path: str) -> int:
     warm_sample = MpcSample(scenario.control_start_tick, 2, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)
     _, warm_command = task.step(warm_state, warm_sample, ModelUpdate(0, 0, true_discrete_model(scenario.mpc.ts_s), {}))
     if warm_command is not None:
-        pub_command.put(encode_command(warm_command._replace(effective_tick=-1)))  # warm-up traffic
+        pub_command.put(encode_command(warm_command._replace(effective_tick=-1), rt.key))  # warm-up traffic
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
 
@@ -62,7 +62,7 @@ def run(config_path: str) -> int:
         return [t.ran[a:b], t.release_ns[a:b], t.wake_ns[a:b], t.start_ns[a:b], t.end_ns[a:b],
                 has_command[a:b], commands[a:b], fallback[a:b], sample_missing[a:b]]  # fmt: skip
 
-    records = BatchPublisher("mpc", pub_record, columns, every=10)
+    records = BatchPublisher("mpc", pub_record, columns, every=10, key=rt.key)
     state = task.initial_state()
     models_applied = []
     late_models = []
@@ -88,7 +88,7 @@ def run(config_path: str) -> int:
                     late_models.append((j, update.effective_tick))
                     rt.event("model_late", read_tick, step=j, effective_tick=update.effective_tick)
             if command is not None:
-                pub_command.put(encode_command(command))
+                pub_command.put(encode_command(command, rt.key))
                 commands[j] = command.command
                 has_command[j] = True
                 if command.fallback:

@@ -17,6 +17,7 @@ import numpy as np
 from dmdc_node.estimator import EstimatorUnavailable, SteadyStateKalman
 from mpc_node.controller import ModelController
 from plant_node.noise import NoiseSpec
+from rt_target.linear_model import discrete_model_problem
 from rt_target.signals import ModelUpdate, MpcCommand, MpcSample
 
 
@@ -61,17 +62,21 @@ class MpcTask:
         return MpcState()
 
     def build_controller(self, model) -> ModelController:
-        """The QP of a model; raises ModelRejected for a model with NaN/inf, ValueError for
-        one whose timebase or size does not fit the scenario."""
-        A, B = np.asarray(model.A, float), np.asarray(model.B, float)
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-            raise ModelRejected("the model update has non-finite entries in A or B")
+        """The QP of a model; raises ModelRejected for one the MPC must not fly: the wrong
+        shape or timebase, non-finite entries, an eigenvalue of A_d on the negative real
+        axis (rt_target.linear_model.discrete_model_problem)."""
+        problem = discrete_model_problem(model, len(self.config.output_weights), len(self.config.input_limits_deg),
+                                         self.config.ts_s)  # fmt: skip
+        if problem is not None:
+            raise ModelRejected(f"the model update cannot be flown: {problem}")
         return ModelController(model, self.config, self.period_s)
 
     def take_model(self, state: MpcState, update: ModelUpdate) -> MpcState:
+        """Checked where it is taken: a model the MPC cannot fly is dropped and counted,
+        and the previous one (if any) stays."""
         try:
             controller = self.build_controller(update.model)
-        except (ModelRejected, np.linalg.LinAlgError) as exc:
+        except (ModelRejected, ValueError, np.linalg.LinAlgError) as exc:
             # LinAlgError: a model so unstable over the horizon that H is not numerically
             # positive definite (a wild noisy identification); flying it would be worse.
             return replace(state, rejected_models=state.rejected_models + 1,

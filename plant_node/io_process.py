@@ -67,7 +67,12 @@ class CommandReceiver:
         command = self.rt.decode(sample, KIND_COMMAND)
         if command is None or command.effective_tick < 0:  # dropped and counted, or warm-up traffic
             return
-        if self.slots is None or not self.slots.write(command.effective_tick, command.command, time.monotonic_ns()):
+        try:
+            placed = self.slots is not None and self.slots.write(command.effective_tick, command.command,
+                                                                  time.monotonic_ns())  # fmt: skip
+        except (TypeError, ValueError, OverflowError):  # a tick no slot can have
+            placed = False
+        if not placed:
             self.unplaced += 1
 
 
@@ -90,8 +95,8 @@ def run(config_path: str) -> int:
     rt.publish_recording({"sample": pub_sample, "frame": pub_frame}, records=False)
     # Warm-up traffic (tick -1): the transport allocates its buffers on the first message
     # of each size, a 6 ms step when that happened inside the loop.
-    pub_sample.put(encode_sample(MpcSample(-1, 0, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)))
-    pub_frame.put(encode_frame(DmdcFrame(-1, 0, np.zeros((dmdc_ticks, 6)))))
+    pub_sample.put(encode_sample(MpcSample(-1, 0, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0), rt.key))
+    pub_frame.put(encode_frame(DmdcFrame(-1, 0, np.zeros((dmdc_ticks, 6))), rt.key))
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
     # The plant created its columns before it was ready, and every node was ready before the start.
@@ -108,10 +113,10 @@ def run(config_path: str) -> int:
             break
         work_start = time.monotonic_ns()
         if tick % mpc_ticks == 0:
-            pub_sample.put(encode_sample(sample_of(columns, tick)))
+            pub_sample.put(encode_sample(sample_of(columns, tick), rt.key))
             sample_sent_ns[tick // mpc_ticks] = time.monotonic_ns()
         if tick % dmdc_ticks == 0:
-            pub_frame.put(encode_frame(frame_of(columns, tick, dmdc_ticks)))
+            pub_frame.put(encode_frame(frame_of(columns, tick, dmdc_ticks), rt.key))
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
 

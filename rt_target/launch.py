@@ -31,12 +31,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rt_target import credentials
 from rt_target.errors import RunError
 from rt_target.heartbeat import Heartbeat
 from rt_target.node import LAUNCHER_PID_ENV
 from rt_target.realtime import available_cpus
 from rt_target.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, RELEASE_PHASE_US,
-                                  NodeSettings, RunConfig, make_private_dir)
+                                  NodeSettings, RunConfig, make_private_dir, write_private)
 from rt_target.scenario import Scenario, load_scenario
 from rt_target.transport import NODES, Endpoints
 
@@ -208,6 +209,7 @@ class Launcher:
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
         self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
+        credentials.create(self.private_dir, self.node_names)  # the run's passwords and message keys
 
     # -------------------------------------------------------------- processes
     def _spawn(self, name: str) -> NodeProcess:
@@ -344,7 +346,7 @@ class Launcher:
                 node.send({"start_ns": t0_ns})
             self._event({"event": "start", "t0_ns": t0_ns})
             # For tools that act on the run while it flies: t0 on CLOCK_MONOTONIC, shared by every process.
-            (self.run_dir / "start.json").write_text(json.dumps({"t0_ns": t0_ns}) + "\n")
+            write_private(self.run_dir / "start.json", json.dumps({"t0_ns": t0_ns}) + "\n")
             self._supervise(t0_ns)
         except RunFailed as exc:  # the nodes are stopped; keep what they handed back
             self.failure = str(exc)

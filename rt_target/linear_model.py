@@ -90,3 +90,19 @@ class LinearModel:
     @classmethod
     def from_dict(cls, data: dict) -> "LinearModel":
         return cls(np.array(data["A"]), np.array(data["B"]), float(data["dt_s"]))
+
+
+def discrete_model_problem(model: LinearModel, n_states: int, n_inputs: int, dt_s: float) -> str | None:
+    """Why `model` cannot be flown as the aircraft's discrete model, or None: the wrong
+    shape or timebase, non-finite entries, or an eigenvalue of A_d on the negative real
+    axis (no continuous system sampled every dt_s has one, so it does not describe one)."""
+    if model.A.shape != (n_states, n_states) or model.B.shape != (n_states, n_inputs):
+        return f"A is {model.A.shape} and B {model.B.shape}: need ({n_states}, {n_states}) and ({n_states}, {n_inputs})"
+    if not abs(model.dt_s - dt_s) <= 1e-9 * dt_s:
+        return f"dt_s = {model.dt_s}: the model must be sampled every {dt_s} s"
+    if not (np.all(np.isfinite(model.A)) and np.all(np.isfinite(model.B))):
+        return "non-finite entries in A_d or B_d"
+    negative = [z for z in np.linalg.eigvals(model.A) if abs(z.imag) <= 1e-12 and z.real <= 0]
+    if negative:
+        return f"A_d has eigenvalue {negative[0].real:.4g} on the negative real axis"
+    return None

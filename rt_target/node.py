@@ -27,11 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_target.credentials import Credentials
 from rt_target.heartbeat import Heartbeat
 from rt_target.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
 from rt_target.run_config import IO_THREAD_PRIORITY, RunConfig
 from rt_target.transport import NODES, Topics, open_session
-from rt_target.wire import WireError, decode, encode_event
+from rt_target.wire import Forged, WireError, decode, encode_event
 
 TASK_NODES = ("plant", "mpc", "dmdc")  # the ones on fixed-rate loops (the recorder is not)
 LAUNCHER_PID_ENV = "RT_TARGET_LAUNCHER_PID"  # set by the launcher for the nodes it spawns
@@ -56,6 +57,10 @@ class NodeRuntime:
         self.scenario = self.config.scenario()
         self.settings = self.config.nodes[name]
         self.topics = Topics(self.config.run_id)
+        self.credentials = Credentials.load(self.config.private_dir)
+        self.key = self.credentials.key(name)  # tags what this node publishes
+        self._owner_keys: dict[str, bytes] = {}
+        self.forged = 0  # messages whose tag did not verify (dropped)
         self.heartbeat = Heartbeat(self.config.heartbeat_path)
         self.session = None
         self.stop_requested = False
@@ -108,7 +113,7 @@ class NodeRuntime:
                 pin_thread(other_cpus({plant_cpu}))
             except OSError:
                 pass  # go_realtime reports what could not be applied
-        self.session = open_session(self.name, self.config.endpoint_plan)
+        self.session = open_session(self.name, self.config.endpoint_plan, self.credentials)
         atexit.register(self.close_session)  # however the node ends: an open session can hang the exit (NOTES.md)
         return self.session
 
@@ -132,7 +137,7 @@ class NodeRuntime:
         """One event for the recording (rare: a miss, a fallback, a model)."""
         publisher = getattr(self, "_event_publisher", None)
         if publisher is not None:
-            publisher.put(encode_event(tick, {"node": self.name, "kind": kind, "tick": tick, **detail}))
+            publisher.put(encode_event(tick, {"node": self.name, "kind": kind, "tick": tick, **detail}, self.key))
 
     def wait_for_subscribers(self, publishers: dict, timeout_s: float = 30.0) -> None:
         """Block until every publisher has a matching subscriber, so no early message is lost."""
@@ -173,19 +178,32 @@ class NodeRuntime:
         self.heartbeat.set_phase(self.index, Heartbeat.LOOPING)
         return t0_ns
 
+    def owner_key(self, key_expr) -> bytes:
+        """The message key of the node that owns `key_expr` (an unknown owner: no key verifies)."""
+        owner = self.topics.owner(key_expr) or ""
+        if owner not in self._owner_keys:
+            self._owner_keys[owner] = self.credentials.key(owner) if owner else b"\0" * 32
+        return self._owner_keys[owner]
+
     def decode(self, sample, kind: int):
-        """Decode a received zenoh sample; a bad message is counted and None returned."""
+        """Decode and authenticate a received zenoh sample; a bad message is counted and None
+        returned, whatever its bytes."""
         try:
-            return decode(sample.payload.to_bytes(), kind)[1]
+            return decode(sample.payload.to_bytes(), kind, self.owner_key(sample.key_expr))[1]
         except WireError as exc:
-            self.wire_errors += 1
-            if self.wire_errors <= 3:
-                self.log(f"dropped a message on {sample.key_expr}: {exc}")
+            self.count_dropped(sample.key_expr, exc)
             return None
+
+    def count_dropped(self, key_expr, exc: WireError) -> None:
+        self.wire_errors += 1
+        self.forged += isinstance(exc, Forged)
+        if self.wire_errors <= 3:
+            self.log(f"dropped a message on {key_expr}: {exc}")
 
     def finish(self, arrays: dict[str, np.ndarray], summary: dict) -> None:
         """Write the node's arrays and report; a full or failing disk is reported, not raised."""
-        summary = {**summary, "wire_errors": self.wire_errors, "stopped_early": self.stop_requested}
+        summary = {**summary, "wire_errors": self.wire_errors, "forged_messages": self.forged,
+                   "stopped_early": self.stop_requested}  # fmt: skip
         path = Path(self.config.run_dir) / f"{self.name}.npz"
         self.heartbeat.set_phase(self.index, Heartbeat.WRITING)
         self.wait_for_the_other_loops()

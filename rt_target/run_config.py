@@ -81,13 +81,22 @@ class RunConfig:
         return Path(self.private_dir) / f"{node}.columns"
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=2))
+        write_private(path, json.dumps(asdict(self), indent=2))
 
     @classmethod
     def load(cls, path: str | Path) -> "RunConfig":
         data = json.loads(Path(path).read_text())
         data["nodes"] = {k: NodeSettings(**v) for k, v in data["nodes"].items()}
         return cls(**data)
+
+
+def write_private(path: str | Path, text: str) -> None:
+    """A file only its owner can read (0600): a run's files name its private directory and
+    endpoints, which are nobody else's business."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(path, 0o600)  # an existing file keeps its mode through O_CREAT
 
 
 def make_private_dir(prefix: str) -> str:

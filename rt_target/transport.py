@@ -2,12 +2,14 @@
 
 Defaults that keep a run to itself:
 - each node listens on a unix-domain socket in the run's private directory
-  (`unixsock-stream/...`), or, with `kind="tcp"`, on 127.0.0.1 only; it never listens on
-  all interfaces, which is zenoh's own default;
+  (`unixsock-stream/...`, the directory 0700), or, with `kind="tcp"`, on 127.0.0.1 only;
+  it never listens on all interfaces, which is zenoh's own default;
+- every session authenticates with the run's own user and password
+  (rt_target.credentials): a process without them cannot connect on either transport;
 - multicast scouting and gossip are off, so a session finds nothing and nobody finds it:
   node i connects only to the endpoints the launcher hands it (those of nodes < i);
-- every key expression sits under `rt/<run_id>/`, so even sessions that did meet could
-  not mix two runs' messages.
+- every key expression sits under `rt/<run_id>/<owner>/`, the owner being the node that
+  publishes on it, whose key tags every message there (rt_target.wire).
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ def _free_loopback_port() -> int:
         return s.getsockname()[1]
 
 
-def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
+def session_config(listen: list[str], connect: list[str], auth: dict | None = None) -> zenoh.Config:
+    """`auth`: zenoh's transport.auth section (rt_target.credentials), None for none (tests only)."""
     config = {
         "mode": "peer",
         "listen": {"endpoints": listen},
@@ -65,22 +68,31 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
             "shared_memory": {"enabled": False},
         },
     }
+    if auth is not None:
+        config["transport"]["auth"] = auth
     return zenoh.Config.from_json5(json.dumps(config))
 
 
-def open_session(node: str, endpoints: Endpoints) -> zenoh.Session:
-    return zenoh.open(session_config([endpoints.listen[node]], endpoints.connect_for(node)))
+def open_session(node: str, endpoints: Endpoints, credentials) -> zenoh.Session:
+    """The session of `node`, authenticated as it with the run's credentials."""
+    auth = credentials.zenoh_auth(node)
+    return zenoh.open(session_config([endpoints.listen[node]], endpoints.connect_for(node), auth))
 
 
 class Topics:
-    """Key expressions of one run."""
+    """Key expressions of one run: rt/<run_id>/<the node that publishes there>/<what>."""
 
     def __init__(self, run_id: str):
         self.prefix = f"rt/{run_id}"
-        self.sample = f"{self.prefix}/plant/sample"
-        self.frame = f"{self.prefix}/plant/frame"
+        self.sample = f"{self.prefix}/plant_io/sample"
+        self.frame = f"{self.prefix}/plant_io/frame"
         self.command = f"{self.prefix}/mpc/command"
         self.model = f"{self.prefix}/dmdc/model"
+
+    def owner(self, key_expr) -> str | None:
+        """The node that owns (alone publishes on) a key expression of this run."""
+        parts = str(key_expr)[len(self.prefix) + 1 :].split("/", 1)
+        return parts[0] if str(key_expr).startswith(self.prefix + "/") and len(parts) == 2 else None
 
     def record(self, node: str) -> str:
         return f"{self.prefix}/{node}/record"

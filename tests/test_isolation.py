@@ -10,10 +10,12 @@ import psutil
 import pytest
 import zenoh
 
+from rt_target.credentials import Credentials
 from rt_target.transport import session_config
 from rt_target.wire import HEADER, SCHEMA_VERSION, KIND_COMMAND
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
+pytestmark = pytest.mark.realtime
 
 
 def start(out: Path, *args):
@@ -56,9 +58,11 @@ def test_a_running_run_listens_on_loopback_only(tmp_path, transport):
 def test_messages_with_a_wrong_schema_version_are_dropped_counted_and_never_applied(tmp_path):
     proc, _ = start(tmp_path)
     config = json.loads((tmp_path / "run.json").read_text())
-    # Commands reach the plant through its I/O process, which receives them: intrude there.
+    # Commands reach the plant through its I/O process, which receives them: intrude there,
+    # with the transport's credentials (tests/test_security.py: without them nothing gets in).
+    credentials = Credentials.load(config["private_dir"])
     intruder = zenoh.open(session_config([f"unixsock-stream/{config['private_dir']}/intruder.sock"],
-                                         [config["endpoints"]["plant_io"]]))  # fmt: skip
+                                         [config["endpoints"]["plant_io"]], credentials.zenoh_auth("recorder")))  # fmt: skip
     try:
         publisher = intruder.declare_publisher(f"rt/{config['run_id']}/mpc/command")
         deadline = time.monotonic() + 10

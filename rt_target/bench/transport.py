@@ -43,16 +43,16 @@ STOP_TICK = -2
 START_MARGIN_NS = 300_000_000
 
 
-def encoders(frame_rows: int = 100) -> dict:
+def encoders(key: bytes, frame_rows: int = 100) -> dict:
     rows = np.zeros((frame_rows, 6))
     return {
-        "sample": lambda tick: encode_sample(MpcSample(tick, 0, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)),
-        "frame": lambda tick: encode_frame(DmdcFrame(tick, 0, rows)),
+        "sample": lambda tick: encode_sample(MpcSample(tick, 0, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0), key),
+        "frame": lambda tick: encode_frame(DmdcFrame(tick, 0, rows), key),
     }
 
 
 def message_bytes() -> dict:
-    return {size: len(encode(0)) for size, encode in encoders().items()}
+    return {size: len(encode(0)) for size, encode in encoders(b"").items()}
 
 
 # ---------------------------------------------------------------- the two children
@@ -71,7 +71,7 @@ def publisher_main(config_path: str, repeats: int, count: int, warmup: int) -> i
     keys = _keys(rt.topics.prefix)
     publishers = {name: session.declare_publisher(key, express=True) for name, key in keys.items()}
     rt.wait_for_subscribers(publishers)
-    encode = encoders()
+    encode = encoders(rt.key)
     for size in SIZES:  # the transport allocates its buffers on the first message of each size
         publishers[size].put(encode[size](-1))
     rt.go_realtime()
@@ -188,6 +188,7 @@ class _Child:
 
 
 def _write_config(private_dir: str, realtime: bool) -> Path:
+    from rt_target import credentials
     from rt_target.heartbeat import Heartbeat
     from rt_target.launch import plan_nodes
     from rt_target.run_config import RunConfig
@@ -200,6 +201,7 @@ def _write_config(private_dir: str, realtime: bool) -> Path:
     config = RunConfig(f"bench-{secrets.token_hex(4)}", private_dir, private_dir, None, "mpc", scenario.noise.case,
                        scenario.noise.seed, 0, endpoints.listen, nodes, realtime, record=False)  # fmt: skip
     Heartbeat(config.heartbeat_path, create=True)
+    credentials.create(private_dir, ("plant", "mpc"))
     path = Path(private_dir) / "run.json"
     config.save(path)
     return path

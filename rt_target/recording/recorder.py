@@ -12,6 +12,12 @@ its first step, so a lost one shows as a gap event).
 The file is chunked (64 KiB, zstd): a recorder killed with SIGKILL leaves every complete
 chunk readable, about 0.1 s of data at most lost (NOTES.md). Ended normally or by
 SIGTERM, it writes the summary and index, so readers can seek.
+
+A writer thread does the file's writes, so the recorder's loop (and its heartbeat) never
+waits on the disk. If the disk falls behind by more than WRITE_QUEUE_BATCHES, batches are
+dropped and counted as a gap; a full or failing disk stops the file where it is (every
+complete chunk stays readable) and the recorder says so in its summary. A message that
+does not decode or authenticate is dropped and counted, whatever its bytes.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from rt_target.recording.shared_columns import SharedColumns
 from rt_target.wire import KIND_EVENT, KIND_MODEL, KIND_RECORD, WireError, decode
 
 CHUNK_BYTES = 64 * 1024
+WRITE_QUEUE_BATCHES = 4096  # each a loop's worth of messages: tens of seconds of a run
 IDLE_SLEEP_S = 0.002
 DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this long
 PLANT_ROWS_AT_ONCE = 50
@@ -71,6 +78,49 @@ class McapRecording:
         self._file.close()
 
 
+class WriterThread(threading.Thread):
+    """Writes the recorder's batches of messages into the file, in order, off its loop."""
+
+    def __init__(self, recording: McapRecording):
+        super().__init__(daemon=True, name="mcap-writer")
+        self.recording = recording
+        self.queue: "queue.Queue[list | None]" = queue.Queue(maxsize=WRITE_QUEUE_BATCHES)
+        self.error: str | None = None
+        self.dropped_messages = 0
+
+    def put(self, batch: list) -> bool:
+        """Queue a batch; False (and counted) when the disk is that far behind or failed."""
+        if self.error is None:
+            try:
+                self.queue.put_nowait(batch)
+                return True
+            except queue.Full:
+                pass
+        self.dropped_messages += len(batch)
+        return False
+
+    def run(self) -> None:
+        while (batch := self.queue.get()) is not None:
+            if self.error is not None:
+                continue
+            try:
+                for message in batch:
+                    self.recording.write(*message)
+            except OSError as exc:
+                self.error = f"the recording stopped: {exc.strerror or exc}"
+        if self.error is None:
+            try:
+                self.recording.close()
+            except OSError as exc:
+                self.error = f"the recording's index was not written: {exc.strerror or exc}"
+
+    def finish(self, timeout_s: float = 60.0) -> None:
+        self.queue.put(None)
+        self.join(timeout_s)
+        if self.is_alive():
+            self.error = self.error or f"the disk did not take the rest of the recording within {timeout_s:.0f} s"
+
+
 class Recorder:
     def __init__(self, rt: NodeRuntime):
         self.rt = rt
@@ -86,6 +136,8 @@ class Recorder:
         self.last_phase = None
         self.gaps = []
         config = rt.config
+        self.keys: dict[str, bytes] = {}
+        self.dropped = 0
         self.file = McapRecording(
             Path(config.run_dir) / "run.mcap",
             {"run_id": config.run_id, "scenario": scenario.name, "controller": scenario.controller,
@@ -94,6 +146,9 @@ class Recorder:
              "run_config": json.dumps(_config_dict(config))},
             scenario_attachments(config.scenario_path),
         )  # fmt: skip
+        self.writer = WriterThread(self.file)
+        self.writer.start()
+        self._batch: list = []
         self.live = None
         if config.live:
             from rt_target.recording.live import LiveView
@@ -107,25 +162,37 @@ class Recorder:
         return self.epoch(self.t0_ns + tick * self.plant_period_ns)
 
     # ---------------------------------------------------------------- messages
+    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
+        """A message for the file: gathered, and handed to the writer thread by `flush`."""
+        self._batch.append((topic, log_time_ns, data, publish_time_ns))
+
+    def flush(self) -> None:
+        if self._batch:
+            self.writer.put(self._batch)
+            self._batch = []
+
     def on_sample(self, sample) -> None:
+        """A record batch, an event or a model; anything that does not decode, authenticate
+        or parse is dropped and counted, with an event saying why."""
         key = str(sample.key_expr)
         try:
-            header = decode(sample.payload.to_bytes(), _kind_of(key))[0]
-        except WireError as exc:
-            self.event({"node": "recorder", "kind": "dropped_message", "tick": -1, "detail": f"{key}: {exc}"})
-            return
-        data = sample.payload.to_bytes()
-        if header.kind == KIND_RECORD:
-            self.on_batch(data[20:])
-        elif header.kind == KIND_EVENT:
-            self.event(decode(data, KIND_EVENT)[1])
-        elif header.kind == KIND_MODEL:
-            update = decode(data, KIND_MODEL)[1]
-            if update.effective_tick >= 0:
-                self.file.write("/dmdc/model", self.tick_time(header.tick), schemas.model_message(update))
-
-    def on_batch(self, payload: bytes) -> None:
-        self.on_rows(*decode_batch(payload))
+            kind = _kind_of(key)
+            owner = self.rt.topics.owner(key)
+            header, message = decode(sample.payload.to_bytes(), kind, self.rt.owner_key(key))
+            if kind == KIND_RECORD:
+                node, rows = decode_batch(message)
+                if node != owner:
+                    raise WireError(f"a {node} record batch on {owner}'s key")
+                self.on_rows(node, rows)
+            elif kind == KIND_EVENT:
+                self.event(message)
+            elif message.effective_tick >= 0:
+                self.write("/dmdc/model", self.tick_time(header.tick), schemas.model_message(message))
+        except Exception as exc:  # noqa: BLE001 - no payload may stop the recorder
+            self.dropped += 1
+            self.rt.count_dropped(key, exc if isinstance(exc, WireError) else WireError(f"{type(exc).__name__}: {exc}"))
+            if self.dropped <= 100:
+                self.event({"node": "recorder", "kind": "dropped_message", "tick": -1, "detail": f"{key}: {exc}"})
 
     def on_rows(self, node: str, rows: dict) -> None:
         """Consecutive steps of one node's records, from a batch or from its shared columns."""
@@ -140,13 +207,13 @@ class Recorder:
         if node == "plant":
             for tick, message, end in zip(rows["step"].tolist(), schemas.plant_tick_messages(rows, self.dt_s),
                                           rows["end_ns"].tolist()):  # fmt: skip
-                self.file.write("/plant/tick", self.tick_time(tick), message, self.epoch(end))
+                self.write("/plant/tick", self.tick_time(tick), message, self.epoch(end))
             self._phase_events(rows)
         if node == "mpc":
             for i, message in schemas.command_messages(rows, ticks_per_step):
-                self.file.write("/mpc/command", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
+                self.write("/mpc/command", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
         for i, message in schemas.timing_messages(node, rows, period_ns, ticks_per_step):
-            self.file.write(f"/{node}/timing", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
+            self.write(f"/{node}/timing", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
         if self.live is not None:
             self.live.on_rows(node, rows)
 
@@ -162,15 +229,23 @@ class Recorder:
         tick = int(event.get("tick", -1))
         when = self.tick_time(tick) if tick >= 0 and self.t0_ns is not None else time.time_ns()
         run_time_s = (time.monotonic_ns() - self.t0_ns) / 1e9 if self.t0_ns is not None else None
-        self.file.write("/events", when, schemas.event_message(event, self.dt_s, run_time_s))
+        self.write("/events", when, schemas.event_message(event, self.dt_s, run_time_s))
         if self.live is not None:
             self.live.on_event(event)
 
     def close(self) -> dict:
         if self.live is not None:
             self.live.close()
-        self.file.close()
-        return {"file": str(self.file.path), "messages": self.file.counts, "gaps": len(self.gaps)}
+        if self.writer.dropped_messages:  # said in the file too, while it can still be
+            self.event({"node": "recorder", "kind": "gap", "tick": -1, "task": "recorder",
+                        "detail": f"{self.writer.dropped_messages} messages dropped: the disk fell behind"})  # fmt: skip
+        self.flush()
+        self.writer.finish()
+        out = {"file": str(self.file.path), "messages": self.file.counts, "gaps": len(self.gaps),
+               "dropped_messages": self.dropped, "lost_to_the_disk": self.writer.dropped_messages}  # fmt: skip
+        if self.writer.error:
+            out["error"] = self.writer.error
+        return out
 
 
 def _kind_of(key: str) -> int:
@@ -250,6 +325,7 @@ def run(config_path: str) -> int:
             finishing_since = now
         if finishing_since is not None and now - max(last_arrival, finishing_since) > DRAIN_QUIET_S:
             break
+        recorder.flush()
         if recorder.live is not None:
             recorder.live.flush()
         beats += 1

@@ -62,9 +62,10 @@ def decode_batch(payload: bytes) -> tuple[str, dict[str, np.ndarray]]:
 class BatchPublisher:
     """Publishes the steps [published, upto) of a node's columns every `every` steps."""
 
-    def __init__(self, node: str, publisher, columns, every: int):
-        """`columns(start, stop)` returns the node's column slices of steps [start, stop)."""
-        self.node, self._publisher, self._columns, self.every = node, publisher, columns, every
+    def __init__(self, node: str, publisher, columns, every: int, key: bytes):
+        """`columns(start, stop)` returns the node's column slices of steps [start, stop);
+        `key`: the node's message key."""
+        self.node, self._publisher, self._columns, self.every, self.key = node, publisher, columns, every, key
         self.published = 0
 
     def maybe_publish(self, upto: int) -> None:
@@ -77,5 +78,5 @@ class BatchPublisher:
         from rt_target.wire import encode_record
 
         payload = encode_batch(self.node, self.published, self._columns(self.published, upto))
-        self._publisher.put(encode_record(upto, payload))
+        self._publisher.put(encode_record(upto, payload, self.key))
         self.published = upto

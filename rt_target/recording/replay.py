@@ -278,6 +278,7 @@ class MpcRerun:
         return sorted(out, key=lambda x: x[0])
 
     def _config(self):
+        from rt_target import credentials
         from rt_target.run_config import RunConfig, make_private_dir
         from rt_target.transport import Endpoints
 
@@ -286,7 +287,8 @@ class MpcRerun:
         layers = [str(p.resolve()) for p in paths]
         scenario_path = None if not layers else layers[0] if len(layers) == 1 else layers
         self.private_dir = make_private_dir("rt-replay-")
-        endpoints = Endpoints.plan(self.private_dir, ["plant", "mpc"], "unix")
+        credentials.create(self.private_dir, ("plant_io", "mpc"))
+        endpoints = Endpoints.plan(self.private_dir, ["mpc", "plant_io"], "unix")
         nodes = self._node_settings(self.loaded.run_config())
         config = RunConfig(
             f"replay-{secrets.token_hex(3)}", str(self.out_dir.resolve()), self.private_dir, scenario_path,
@@ -312,9 +314,10 @@ class MpcRerun:
             return NodeSettings(cpu, priority, r.get("spin_us", DEFAULT_SPIN_US[name]),
                                 r.get("offset_us", DEFAULT_OFFSET_US[name]))  # fmt: skip
 
-        return {"plant": settings("plant"), "mpc": settings("mpc")}
+        return {"plant": settings("plant"), "mpc": settings("mpc"), "plant_io": settings("plant_io")}
 
     def run(self, on_step=None, status=None) -> Comparison:
+        from rt_target.credentials import Credentials
         from rt_target.heartbeat import Heartbeat
         from rt_target.transport import Topics, open_session
         from rt_target.wire import KIND_COMMAND, WireError, decode, encode_model, encode_sample
@@ -322,7 +325,10 @@ class MpcRerun:
         config = self._config()
         Heartbeat(config.heartbeat_path, create=True)
         topics = Topics(config.run_id)
-        session = open_session("plant", config.endpoint_plan)
+        keys = Credentials.load(config.private_dir)
+        # This process plays the plant's I/O process (the samples) and the DMDc (the models).
+        sample_key, model_key, command_key = keys.key("plant_io"), keys.key("dmdc"), keys.key("mpc")
+        session = open_session("plant_io", config.endpoint_plan, keys)
         process = None
         rerun_commands: dict[int, tuple[float, float, bool]] = {}
         wire_errors = 0
@@ -331,7 +337,7 @@ class MpcRerun:
             nonlocal wire_errors
             while (sample := commands.try_recv()) is not None:
                 try:
-                    command = decode(sample.payload.to_bytes(), KIND_COMMAND)[1]
+                    command = decode(sample.payload.to_bytes(), KIND_COMMAND, command_key)[1]
                 except WireError:
                     wire_errors += 1
                     continue
@@ -360,13 +366,13 @@ class MpcRerun:
                 # Inputs go out SAMPLE_LEAD_STEPS periods ahead: the node's mailbox keeps a
                 # message for the step it belongs to, and an early one can never miss it.
                 while models and models[0][0] <= read_tick + self.period_ticks:
-                    pub_model.put(encode_model(models.pop(0)[1]))
+                    pub_model.put(encode_model(models.pop(0)[1], model_key))
                 release = t0 + (j - SAMPLE_LEAD_STEPS) * period_ns
                 while (now := time.monotonic_ns()) < release:
                     time.sleep(min(0.002, (release - now) / 1e9))
                 sample = None if read_tick in self.withheld else self.samples.get(read_tick)
                 if sample is not None:
-                    pub_sample.put(encode_sample(sample))
+                    pub_sample.put(encode_sample(sample, sample_key))
                 drain()
                 if on_step is not None:
                     on_step()
