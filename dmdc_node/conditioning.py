@@ -101,6 +101,18 @@ class Conditioner:
     def rest_state(self, first_row: np.ndarray) -> tuple[np.ndarray, ...]:
         return tuple(f.rest_state(float(v)) for f, v in zip(self.filters, first_row))
 
+    def settle_ticks(self) -> int:
+        """Ticks after a restart from rest (a gap in the data) until every channel's start
+        transient has decayed to 0.1 %: an IIR filter's slowest pole, an FIR filter's length."""
+        ticks = 0
+        for f in self.filters:
+            if len(f.a) > 1:
+                slowest = float(np.max(np.abs(np.roots(f.a))))
+                ticks = max(ticks, int(np.ceil(np.log(1e-3) / np.log(slowest))))
+            else:
+                ticks = max(ticks, len(f.b) - 1)
+        return ticks
+
     def apply(self, state: tuple[np.ndarray, ...], rows: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
         """Filter the (n, 6) rows of consecutive ticks; returns (next state, conditioned rows)."""
         out = np.empty_like(rows)

@@ -39,6 +39,17 @@ class Identification:
     residual_cov: np.ndarray | None = None  # (4, 4) of x_k+1 - A_d x_k - B_d u_k over the training pairs
 
 
+def consecutive_runs(steps) -> list[tuple[int, int]]:
+    """(start, stop) index ranges of the runs of consecutive interval numbers in `steps`."""
+    steps = np.asarray(steps)
+    if steps.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(steps) != 1) + 1
+    starts = np.concatenate([[0], breaks])
+    stops = np.concatenate([breaks, [steps.size]])
+    return [(int(a), int(b)) for a, b in zip(starts, stops)]
+
+
 def identify(
     snapshots: np.ndarray,
     extra_names: tuple[str, ...],
@@ -46,12 +57,15 @@ def identify(
     dt_s: float,
     regression: str = "least_squares",
     noisy_extras: tuple[bool, ...] | None = None,
+    steps=None,
 ) -> Identification:
     """Fit DMDc to snapshot rows [x_k, u_k, extra_k] (one row per sample, in time order).
 
     regression "instrumental_variables" solves G by `InstrumentalDmdc`; `noisy_extras` says
     which extra regressors derive from the measured states (lagged as instruments; the
-    deflections, measured without noise in open loop, instrument themselves).
+    deflections, measured without noise in open loop, instrument themselves). `steps`: the
+    interval number of each row, when data were lost in between: only rows of consecutive
+    intervals form pairs (None: every row follows the one before).
 
     Raises DmdcDataError when the data cannot identify a model, including a discovered
     A_d with an eigenvalue on the negative real axis: no continuous-time system sampled
@@ -61,16 +75,30 @@ def identify(
     if snapshots.ndim != 2 or snapshots.shape[0] < 2:
         count = snapshots.shape[0] if snapshots.ndim == 2 else 0
         raise DmdcDataError(f"too few snapshots: {count}; DMDc needs at least two to form one pair")
-    X = snapshots[:, :N_STATES].T
-    U = snapshots[:-1, N_STATES:].T
+    runs = consecutive_runs(steps) if steps is not None else [(0, snapshots.shape[0])]
     names = (STATE_NAMES, INPUT_NAMES + tuple(extra_names))
-    if regression == "least_squares":
-        dmdc = Dmdc(rank, *names).fit(X, U)
-    elif regression == "instrumental_variables":
-        lagged = (False,) * N_INPUTS + tuple(noisy_extras if noisy_extras is not None else (True,) * len(extra_names))
-        dmdc = InstrumentalDmdc(rank, *names, lagged_inputs=lagged).fit(X, U)
-    else:
+    lagged = (False,) * N_INPUTS + tuple(noisy_extras if noisy_extras is not None else (True,) * len(extra_names))
+    if regression not in ("least_squares", "instrumental_variables"):
         raise ValueError(f"regression = {regression!r}: must be 'least_squares' or 'instrumental_variables'")
+    if len(runs) == 1:
+        X = snapshots[:, :N_STATES].T
+        U = snapshots[:-1, N_STATES:].T
+        if regression == "least_squares":
+            dmdc = Dmdc(rank, *names).fit(X, U)
+        else:
+            dmdc = InstrumentalDmdc(rank, *names, lagged_inputs=lagged).fit(X, U)
+        pairs = X.shape[1] - 1
+    else:  # pairs within each run of consecutive intervals; none across a gap
+        segments = [(snapshots[a:b - 1, :N_STATES].T, snapshots[a:b - 1, N_STATES:].T, snapshots[a + 1:b, :N_STATES].T)
+                    for a, b in runs if b - a >= 2]  # fmt: skip
+        if not segments:
+            raise DmdcDataError("no two consecutive snapshots: every pair was touched by a gap in the data")
+        if regression == "least_squares":
+            X, U, X_next = (np.hstack(parts) for parts in zip(*segments))
+            dmdc = Dmdc(rank, *names).fit(X, U, X_next)
+        else:
+            dmdc = InstrumentalDmdc(rank, *names, lagged_inputs=lagged).fit_segments(segments)
+        pairs = sum(seg[0].shape[1] for seg in segments)
     A, B = dmdc.A, dmdc.B
     lam = np.linalg.eigvals(A)
     negative = [z for z in lam if abs(z.imag) <= 1e-12 and z.real <= 0]
@@ -81,16 +109,21 @@ def identify(
         )
     model = LinearModel(A, B[:, :N_INPUTS], dt_s)
     return Identification(
-        model, B[:, N_INPUTS:], dmdc.singular_values, dmdc.rank_used, X.shape[1] - 1, residual_covariance(model, snapshots)
-    )
+        model, B[:, N_INPUTS:], dmdc.singular_values, dmdc.rank_used, pairs,
+        residual_covariance(model, snapshots, runs),
+    )  # fmt: skip
 
 
-def residual_covariance(model: LinearModel, snapshots: np.ndarray) -> np.ndarray:
+def residual_covariance(model: LinearModel, snapshots: np.ndarray, runs=None) -> np.ndarray:
     """Covariance of the published model's one-step residuals on snapshot rows: what it
-    leaves unexplained per sample (model error, dropped regressors and noise alike)."""
-    x = snapshots[:, :N_STATES]
-    u = snapshots[:-1, N_STATES : N_STATES + N_INPUTS]
-    residuals = x[1:] - x[:-1] @ model.A.T - u @ model.B.T
+    leaves unexplained per sample (model error, dropped regressors and noise alike); with
+    `runs` (consecutive_runs), over the pairs within each run."""
+    parts = []
+    for a, b in runs or [(0, len(snapshots))]:
+        x = snapshots[a:b, :N_STATES]
+        u = snapshots[a:b - 1, N_STATES : N_STATES + N_INPUTS]
+        parts.append(x[1:] - x[:-1] @ model.A.T - u @ model.B.T)
+    residuals = parts[0] if len(parts) == 1 else np.vstack(parts)
     return np.atleast_2d(np.cov(residuals.T))
 
 

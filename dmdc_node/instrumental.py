@@ -102,3 +102,26 @@ class InstrumentalDmdc(Dmdc):
         G = instrumental_solve(X_next[:, self.lag :], omega[:, self.lag :], z, self.rank)
         self._A, self._B = G[:, :n], G[:, n:]
         return self
+
+    def fit_segments(self, segments) -> "InstrumentalDmdc":
+        """Fit from several runs of consecutive snapshots (the data between gaps): each
+        segment (X, U, X') gives its pairs from its own `lag`-th on, instrumented within it."""
+        omegas, zs, nexts = [], [], []
+        n = None
+        for X, U, X_next in segments:
+            X, U, X_next = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (X, U, X_next))
+            if X.shape[1] <= self.lag:
+                continue
+            n = X.shape[0]
+            lagged_inputs = self.lagged_inputs if self.lagged_inputs is not None else (True,) * U.shape[0]
+            omega = np.vstack([X, U])
+            omegas.append(omega[:, self.lag :])
+            zs.append(instruments(omega, (True,) * n + tuple(lagged_inputs), self.lag))
+            nexts.append(X_next[:, self.lag :])
+        if not omegas:
+            raise DmdcDataError(f"no run of more than {self.lag} consecutive snapshots to instrument")
+        omega, z, x_next = np.hstack(omegas), np.hstack(zs), np.hstack(nexts)
+        super(InstrumentalDmdc, self).fit(omega[:n], omega[n:], x_next)  # every refusal, as in `fit`
+        G = instrumental_solve(x_next, omega, z, self.rank)
+        self._A, self._B = G[:, :n], G[:, n:]
+        return self

@@ -67,10 +67,14 @@ def run(config_path: str) -> int:
                 frames_per_step[a:b], published_at[a:b]]  # fmt: skip
 
     records = BatchPublisher("dmdc", pub_record, columns, every=1, key=rt.key)
+    lose = set(rt.config.faults.get("lose_frames", ()))
     for i, release, wake in loop.steps():
         tick = i * period_ticks
         due = frames.take_all_until(tick - 1)
         last = frames.take(tick, release + period_ns - 1_000_000, lambda: loop.stop_requested)
+        if lose:  # injected faults (tools/faults.py): these frames are lost in transport
+            due = [f for f in due if f.tick not in lose]
+            last = None if last is not None and last.tick in lose else last
         work_start = time.monotonic_ns()
         records.maybe_publish(i)
         if last is None:
@@ -96,5 +100,6 @@ def run(config_path: str) -> int:
     arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()},
               "missing_frame_ticks": np.array(missing_frames, dtype=np.int64)}  # fmt: skip
     rt.finish(arrays, {"missing_frames": len(missing_frames), "models_published": published,
+                       "first_missing_frame_tick": missing_frames[0] if missing_frames else None,
                        "identification": task.report(state)})  # fmt: skip
     return 0

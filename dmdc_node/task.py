@@ -6,6 +6,13 @@ after the end of training the model is discovered once from the training snapsho
 published, effective one DMDc period later; a refusal publishes nothing and is kept for
 the report. Sampling goes on through validation so the report can hold the validation
 fit, then stops. Pure: no clocks, no IO; the state is explicit and never mutated.
+
+Lost data: a frame that never came, or one that cannot be used (the wrong shape, a
+non-finite value), is a gap. The conditioning filters restart from rest on the next frame
+and the snapshots of the intervals a gap or the filters' start transient touches are
+dropped; each snapshot keeps its interval number, so pairs form only between consecutive
+intervals. The identification uses every pair that remains, reports how many it lost, and
+refuses only when too few remain to determine the model.
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ from dmdc_node import adaptive
 from dmdc_node.conditioning import make_conditioner
 from dmdc_node.dmdc import DmdcDataError
 from dmdc_node.evaluation import as_pair, mode_errors_pct
-from dmdc_node.identify import Identification, fit_report, identification_report, identify, residual_covariance
+from dmdc_node.identify import (Identification, consecutive_runs, fit_report, identification_report, identify,
+                                residual_covariance)
 from dmdc_node.instrumental import INSTRUMENT_LAG
 from dmdc_node.sampling import IntervalSampler
 from plant_node.linearize import trim_linearization
@@ -31,8 +39,12 @@ class DmdcState:
     next_tick: int  # the tick of the frame expected next
     filters: tuple  # conditioner state, one array per channel
     last_row: np.ndarray | None  # conditioned row of the last tick seen (start of the open interval)
-    snapshots: tuple[np.ndarray, ...]  # one snapshot row per completed interval, in time order
-    data_problem: str | None = None  # first non-finite value or frame gap, in the words of the refusal
+    snapshots: tuple[np.ndarray, ...]  # one snapshot row per completed interval kept, in time order
+    snapshot_steps: tuple[int, ...] = ()  # the interval number k of each (its x_k is at tick k*N)
+    data_problem: str | None = None  # the first frame lost or refused, in words
+    lost_frames: int = 0  # frames that never came (a gap before the frame that did)
+    refused_frames: int = 0  # frames that came but could not be used (shape, non-finite values)
+    resume_tick: int = 0  # after a gap, intervals starting before this tick are dropped (filters settling)
     discovery_tick: int | None = None  # the release at which discovery happened (or refused)
     training_count: int = 0  # snapshots used for discovery
     identification: Identification | None = None
@@ -50,6 +62,7 @@ class DmdcTask:
         self.period_ticks = scenario.dmdc_period_ticks
         self.dt_s = self.period_ticks * scenario.plant_dt_s
         self.conditioner = make_conditioner(cfg.sensor_alignment, scenario.plant_dt_s)
+        self.settle_ticks = self.conditioner.settle_ticks()
         self.sampler = IntervalSampler(cfg.input_sampling, tuple(cfg.nuisance_terms), self.period_ticks)
         self.rank = int(cfg.rank)
         self.regression = cfg.regression
@@ -110,62 +123,86 @@ class DmdcTask:
     def step(self, state: DmdcState, frame: DmdcFrame) -> tuple[DmdcState, ModelUpdate | None]:
         if state.sampling_done:
             return state, None
+        count = len(state.snapshots)
         state = self._take(state, frame)
+        appended = len(state.snapshots) > count
         if frame.tick >= self.sampling_end_tick:
             state = replace(state, sampling_done=True)
         if state.discovery_tick is None and frame.tick >= self.discovery_tick:
             return self._discover(state, frame.tick)
-        if state.recursive is not None and frame.tick > state.discovery_tick:
+        if state.recursive is not None and frame.tick > state.discovery_tick and appended:
             return self._adapt(state, frame.tick)
         return state, None
 
+    def _refuse_frame(self, state: DmdcState, frame: DmdcFrame, why: str) -> DmdcState:
+        """A frame that cannot be used: it counts as lost, and the next one starts afresh."""
+        return replace(state, refused_frames=state.refused_frames + 1, data_problem=state.data_problem or why)
+
     def _take(self, state: DmdcState, frame: DmdcFrame) -> DmdcState:
         """Condition the frame's rows and add the snapshot of the interval they close."""
-        if state.data_problem is not None:
-            return state
         rows = np.asarray(frame.rows, dtype=float)
         expected_rows = 1 if frame.tick == 0 else self.period_ticks
-        if frame.tick != state.next_tick or rows.shape != (expected_rows, len(MEASUREMENT_CHANNELS)):
-            problem = (
-                f"measurement frames are not contiguous: expected the frame of tick {state.next_tick} with "
-                f"{expected_rows} rows of {len(MEASUREMENT_CHANNELS)}, got tick {frame.tick} with shape {rows.shape}"
-            )
-            return replace(state, data_problem=problem)
+        if frame.tick < state.next_tick or frame.tick % self.period_ticks:
+            return self._refuse_frame(state, frame, f"a frame of tick {frame.tick} when tick {state.next_tick} "
+                                                    "was due: out of order or off the DMDc's releases")  # fmt: skip
+        if rows.shape != (expected_rows, len(MEASUREMENT_CHANNELS)):
+            return self._refuse_frame(state, frame, f"the frame of tick {frame.tick} has shape {rows.shape}, "
+                                                    f"not {expected_rows} rows of {len(MEASUREMENT_CHANNELS)}")  # fmt: skip
         bad = np.argwhere(~np.isfinite(rows))
         if bad.size:
             row, col = bad[0]
             tick = frame.tick - rows.shape[0] + 1 + row
-            problem = f"non-finite measurement {rows[row, col]} of '{MEASUREMENT_CHANNELS[col]}' at tick {tick}"
-            return replace(state, data_problem=problem)
-        filters = state.filters if state.last_row is not None else self.conditioner.rest_state(rows[0])
+            return self._refuse_frame(state, frame, f"non-finite measurement {rows[row, col]} of "
+                                                    f"'{MEASUREMENT_CHANNELS[col]}' at tick {tick}")  # fmt: skip
+        lost = (frame.tick - state.next_tick) // self.period_ticks
+        if lost and state.data_problem is None:
+            state = replace(state, data_problem=f"the frame of tick {state.next_tick} was lost")
+        resume_tick = state.resume_tick
+        last_row = state.last_row
+        if state.last_row is None or lost:
+            filters = self.conditioner.rest_state(rows[0])
+            if state.last_row is not None or lost:  # a restart after a gap: let the filters settle
+                resume_tick = frame.tick - rows.shape[0] + 1 + self.settle_ticks
+            last_row = None
+        else:
+            filters = state.filters
         filters, conditioned = self.conditioner.apply(filters, rows)
-        snapshots = state.snapshots
-        if state.last_row is not None:
-            interval = np.vstack([state.last_row[None, :], conditioned])
+        snapshots, steps = state.snapshots, state.snapshot_steps
+        interval_start = frame.tick - self.period_ticks
+        if last_row is not None and interval_start >= resume_tick:
+            interval = np.vstack([last_row[None, :], conditioned])
             snapshots = snapshots + (self.sampler.sample(interval),)
+            steps = steps + (interval_start // self.period_ticks,)
         return replace(
             state,
             next_tick=frame.tick + self.period_ticks,
             filters=filters,
             last_row=conditioned[-1].copy(),
             snapshots=snapshots,
+            snapshot_steps=steps,
+            lost_frames=state.lost_frames + max(lost, 0),
+            resume_tick=resume_tick,
         )
+
+    @staticmethod
+    def _gapped(steps) -> bool:
+        return bool(steps) and steps[-1] - steps[0] + 1 != len(steps)
 
     def _discover(self, state: DmdcState, tick: int) -> tuple[DmdcState, ModelUpdate | None]:
         count = len(state.snapshots)
+        steps = state.snapshot_steps if self._gapped(state.snapshot_steps) else None
         try:
-            if state.data_problem is not None:
-                raise DmdcDataError(state.data_problem)
             ident = identify(
                 np.array(state.snapshots), self.sampler.extra_names, self.rank, self.dt_s, self.regression,
-                self.noisy_extras,
+                self.noisy_extras, steps,
             )
         except DmdcDataError as exc:
-            refused = replace(state, discovery_tick=tick, training_count=count, error=f"no model published: {exc}")
+            lost = f" (data lost before: {self._losses(state)})" if state.data_problem else ""
+            refused = replace(state, discovery_tick=tick, training_count=count, error=f"no model published: {exc}{lost}")
             return refused, None
         state = replace(state, discovery_tick=tick, training_count=count, identification=ident)
         if self.adaptive:
-            state = replace(state, recursive=self._recursive_start(np.array(state.snapshots)))
+            state = replace(state, recursive=self._recursive_start(np.array(state.snapshots), state.snapshot_steps))
         step = tick // self.period_ticks
         update = ModelUpdate(step, tick + self.period_ticks, ident.model, self._report(state, validation=False))
         return state, update
@@ -187,24 +224,33 @@ class DmdcTask:
         z[noisy] = np.asarray(rows[i - INSTRUMENT_LAG])[noisy]
         return z
 
-    def _recursive_start(self, rows: np.ndarray) -> adaptive.RecursiveEstimate:
+    def _pair_ok(self, steps, i: int) -> bool:
+        """Rows i and i + 1 are consecutive intervals (and, for IV, row i's instrument too)."""
+        lag = 0 if self.regression == "least_squares" else INSTRUMENT_LAG
+        return i - lag >= 0 and steps[i + 1] - steps[i] == 1 and steps[i] - steps[i - lag] == lag
+
+    def _recursive_start(self, rows: np.ndarray, steps) -> adaptive.RecursiveEstimate:
         """The batch's sums over the training pairs (the same pairs the discovery used)."""
         first = 0 if self.regression == "least_squares" else INSTRUMENT_LAG
-        pairs = range(first, rows.shape[0] - 1)
-        omega = rows[first:-1].T
+        if not self._gapped(steps):
+            pairs = range(first, rows.shape[0] - 1)
+            omega = rows[first:-1].T
+            z = np.array([self._instrument(rows, i, False) for i in pairs]).T
+            return adaptive.start(omega, z, rows[first + 1 :, :4].T)
+        pairs = [i for i in range(rows.shape[0] - 1) if self._pair_ok(steps, i)]
         z = np.array([self._instrument(rows, i, False) for i in pairs]).T
-        return adaptive.start(omega, z, rows[first + 1 :, :4].T)
+        return adaptive.start(rows[pairs].T, z, rows[[i + 1 for i in pairs], :4].T)
 
     def _adapt(self, state: DmdcState, tick: int) -> tuple[DmdcState, ModelUpdate | None]:
-        """Add the pair the newest snapshot closes; publish at every update tick."""
-        if state.data_problem is not None:
-            return state, None
-        rows = state.snapshots
+        """Add the pair the newest snapshot closes (none across a gap); publish at every update tick."""
+        rows, steps = state.snapshots, state.snapshot_steps
         i = len(rows) - 2  # the newest row closes pair i
-        closed_loop = i * self.period_ticks >= self.control_start_tick
-        recursive = adaptive.add(state.recursive, rows[i], self._instrument(rows, i, closed_loop), rows[-1][:4],
-                                 self.forgetting)  # fmt: skip
-        state = replace(state, recursive=recursive)
+        if self._pair_ok(steps, i):
+            closed_loop = steps[i] * self.period_ticks >= self.control_start_tick
+            recursive = adaptive.add(state.recursive, rows[i], self._instrument(rows, i, closed_loop), rows[-1][:4],
+                                     self.forgetting)  # fmt: skip
+            state = replace(state, recursive=recursive)
+        recursive = state.recursive
         if (tick - state.discovery_tick) % self.update_every_ticks:
             return state, None
         try:
@@ -245,6 +291,7 @@ class DmdcTask:
                 "method": self.method,
                 "options": self.options,
                 "snapshots": state.training_count,
+                "data": self._data_report(state),
             }
         report = self._report(state, validation=True)
         if self.adaptive:
@@ -258,12 +305,45 @@ class DmdcTask:
             }
         return report
 
+    def _losses(self, state: DmdcState) -> str:
+        return (f"{state.lost_frames} frames lost, {state.refused_frames} refused; the first: "
+                f"{state.data_problem}")  # fmt: skip
+
+    def _data_report(self, state: DmdcState) -> dict:
+        """What the identification had to work with, and what gaps cost it."""
+        expected = max(0, self.discovery_tick // self.period_ticks - 1)
+        ident = state.identification
+        return {
+            "lost_frames": state.lost_frames,
+            "refused_frames": state.refused_frames,
+            "first_problem": state.data_problem,
+            "training_pairs_expected": expected,
+            "training_pairs_used": None if ident is None else ident.pairs,
+            "training_pairs_dropped": None if ident is None else expected - ident.pairs,
+        }
+
+    def _window(self, state: DmdcState, snapshots: np.ndarray, first_step: int, end_step: int):
+        """The snapshot rows of intervals first_step .. end_step-1, as one run without a gap:
+        the longest such run when data were lost (None if there are fewer than two rows)."""
+        steps = np.asarray(state.snapshot_steps)
+        inside = np.flatnonzero((steps >= first_step) & (steps < end_step))
+        if inside.size < 2:
+            return None
+        runs = consecutive_runs(steps[inside])
+        a, b = max(runs, key=lambda r: r[1] - r[0])
+        return snapshots[inside[a] : inside[a] + (b - a)]
+
     def _report(self, state: DmdcState, validation: bool) -> dict:
         ident = state.identification
         snapshots = np.array(state.snapshots)
-        training = snapshots[: state.training_count]
-        # Validation starts from the state at the discovery tick, the first snapshot after training.
-        later = snapshots[state.training_count : self.validation_rows] if validation else None
+        if self._gapped(state.snapshot_steps) or state.snapshot_steps[:1] not in ((), (0,)):
+            discovery_step = self.discovery_tick // self.period_ticks
+            training = self._window(state, snapshots, 0, discovery_step)
+            later = self._window(state, snapshots, discovery_step, self.validation_rows) if validation else None
+        else:
+            training = snapshots[: state.training_count]
+            # Validation starts from the state at the discovery tick, the first snapshot after training.
+            later = snapshots[state.training_count : self.validation_rows] if validation else None
         report = identification_report(
             ident,
             self.true_model,
@@ -281,6 +361,8 @@ class DmdcTask:
         }
         report["discovery_tick"] = state.discovery_tick
         report["effective_tick"] = state.discovery_tick + self.period_ticks
+        report["data"] = self._data_report(state)
         if state.data_problem is not None and validation:
-            report["validation_note"] = f"sampling stopped early: {state.data_problem}"
+            report["validation_note"] = (f"data were lost ({self._losses(state)}): the fits are over the longest run "
+                                         "of each window without a gap")  # fmt: skip
         return report

@@ -113,6 +113,17 @@ class StopSignals:
         return None if self.received is None else 128 + getattr(signal.Signals, self.received).value
 
 
+def _faults(specs: list[str]) -> dict:
+    """--fault lose-frame:TICK (repeatable): faults injected for tests (tools/faults.py)."""
+    faults: dict = {}
+    for spec in specs:
+        kind, _, value = spec.partition(":")
+        if kind != "lose-frame" or not value.lstrip("-").isdigit():
+            raise UsageError(f"--fault {spec}: the fault that can be injected is lose-frame:TICK (a DMDc release tick)")
+        faults.setdefault("lose_frames", []).append(int(value))
+    return faults
+
+
 def _make_launcher(args, scenario=None, duration_s=None, status=None):
     from rt_target.launch import Launcher
 
@@ -123,6 +134,7 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
             duration_s=duration_s if duration_s is not None else getattr(args, "duration", None),
             out_dir=args.out, realtime=not args.no_realtime, transport=args.transport,
             record=not args.no_record, live=getattr(args, "live", None), status=status,
+            faults=_faults(getattr(args, "fault", None) or []),
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -285,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stream to Rerun while running: spawn a viewer, or serve one on loopback "
                         "(auto: spawn when a display is available, else serve)")
     p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
+    p.add_argument("--fault", action="append", metavar="KIND:VALUE", help=argparse.SUPPRESS)  # tools/faults.py
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("soak", help="the real-time target for a long time; exit non-zero on too many misses")

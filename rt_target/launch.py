@@ -155,7 +155,8 @@ class Launcher:
     def __init__(self, scenario_path: str | None = None, *, controller: str | None = None,
                  noise: str | None = None, seed: int | None = None, duration_s: float | None = None,
                  out_dir: str | Path | None = None, realtime: bool = True, transport: str = "unix",
-                 record: bool = True, live: str | None = None, stall_s: float = 1.0, status=None):  # fmt: skip
+                 record: bool = True, live: str | None = None, stall_s: float = 1.0, status=None,
+                 faults: dict | None = None):  # fmt: skip
         self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
         end_tick = self.scenario.total_ticks
         if duration_s is not None:
@@ -175,7 +176,7 @@ class Launcher:
             raise RunError(f"cannot make the run directory {self.run_dir} ({exc.strerror or exc})") from None
         self.private_dir = make_private_dir(f"rt-{self.run_id}-")
         try:
-            self._prepare(scenario_path, end_tick, realtime, transport, record, live)
+            self._prepare(scenario_path, end_tick, realtime, transport, record, live, faults or {})
         except OSError as exc:
             shutil.rmtree(self.private_dir, ignore_errors=True)
             raise RunError(f"cannot write the run's files in {self.run_dir} or {self.private_dir} "
@@ -195,7 +196,8 @@ class Launcher:
         self.departure: dict | None = None
         self.phase_stopped: str | None = None
 
-    def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live) -> None:
+    def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live,
+                 faults: dict) -> None:  # fmt: skip
         """Plan the nodes and write run.json and the heartbeat (the files a run needs first)."""
         node_settings, self.warnings = plan_nodes(self.scenario, realtime)
         self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "plant_io", "mpc", "dmdc"]
@@ -205,7 +207,7 @@ class Launcher:
         self.config = RunConfig(
             self.run_id, str(self.run_dir.resolve()), self.private_dir, scenario_path,
             self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, end_tick,
-            endpoints.listen, node_settings, realtime, record or bool(live), live,
+            endpoints.listen, node_settings, realtime, record or bool(live), live, faults,
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
         self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)

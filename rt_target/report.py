@@ -286,13 +286,25 @@ def run_table(summary: dict) -> str:
         lines.append(f"  {node}: {problem}")
     lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
     transfers = summary.get("transfers", {})
-    plant, mpc = transfers.get("plant", {}), transfers.get("mpc", {})
+    plant, mpc, dmdc = transfers.get("plant", {}), transfers.get("mpc", {}), transfers.get("dmdc", {})
     if summary["controller"] == "mpc" and plant:
         lines.append(
             f"  commands missing at their tick: {plant.get('missing_commands', 0)}, arrived late: "
             f"{plant.get('late_commands', 0)}; MPC samples missing: {mpc.get('missing_samples', 0)}, models "
             f"applied late: {len(mpc.get('late_models', []))}; MPC QP fallbacks: {mpc.get('fallbacks', 0)}"
         )
+        data = (summary.get("identification") or {}).get("data") or {}
+        if dmdc.get("missing_frames") or data.get("lost_frames") or data.get("refused_frames"):
+            lines.append(
+                f"  DMDc frames missing: {dmdc.get('missing_frames', 0)}; the identification lost "
+                f"{data.get('lost_frames', 0)} and refused {data.get('refused_frames', 0)}, and dropped "
+                f"{data.get('training_pairs_dropped')} of {data.get('training_pairs_expected')} training pairs"
+            )
+    forged = {n: t.get("forged_messages", 0) for n, t in transfers.items() if (t or {}).get("forged_messages")}
+    dropped = {n: t.get("wire_errors", 0) for n, t in transfers.items() if (t or {}).get("wire_errors")}
+    if dropped:
+        lines.append("  messages dropped (malformed or forged): " + ", ".join(
+            f"{n} {count}" + (f" ({forged[n]} forged)" if forged.get(n) else "") for n, count in dropped.items()))
     if summary.get("control"):
         lines.append("  " + verdict_line(summary["control"]))
     m = summary.get("metrics")

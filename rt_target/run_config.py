@@ -59,6 +59,7 @@ class RunConfig:
     realtime: bool = True
     record: bool = True  # the recorder process records the nodes' records and events
     live: str | None = None  # the recorder also streams to Rerun: "spawn", "serve", or None
+    faults: dict = field(default_factory=dict)  # injected for tests (tools/faults.py): {"lose_frames": [ticks]}
 
     def scenario(self) -> Scenario:
         return load_scenario(self.scenario_path).with_run_options(self.controller, self.noise_case, self.seed)

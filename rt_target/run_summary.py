@@ -93,12 +93,17 @@ def lockstep_comparison(scenario, trace: Trace, should_stop=None) -> dict:
 
 def first_transfer_miss_tick(transfers: dict) -> int | None:
     """The first plant tick at which the real-time run's inputs left the lockstep
-    simulation's: a command missing at its tick, or a model taken by a later MPC step than
-    the one it was due at (the MPC's commands differ from then on)."""
+    simulation's: a command missing at its tick, a model taken by a later MPC step than the
+    one it was due at, or the first model after a lost DMDc frame (discovered from other
+    data than the simulation's) taking effect: the MPC's commands differ from then on."""
     command_miss = (transfers.get("plant") or {}).get("first_command_miss_tick")
     ticks = [effective for _, effective in (transfers.get("mpc") or {}).get("late_models", [])]
     if command_miss is not None:
         ticks.append(command_miss)
+    dmdc = transfers.get("dmdc") or {}
+    if dmdc.get("first_missing_frame_tick") is not None:
+        lost = dmdc["first_missing_frame_tick"]
+        ticks += [effective for _, effective in dmdc.get("models_published", []) if effective > lost][:1]
     return min(ticks, default=None)
 
 

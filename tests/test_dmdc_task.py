@@ -107,6 +107,7 @@ def test_steps_after_validation_do_nothing(scenario, default_run):
 
 
 # ---------------------------------------------------------------- refusals
+# (A lost frame, or one with a non-finite value, is a gap, not a refusal: tests/test_dmdc_gaps.py.)
 
 
 def refused(scenario, rows):
@@ -122,12 +123,6 @@ def test_no_excitation_publishes_nothing(scenario):
     assert "no excitation" in refused(scenario, np.zeros((scenario.training_end_tick + 1, 6)))
 
 
-def test_a_non_finite_measurement_publishes_nothing(scenario, measured_rows):
-    rows = measured_rows.copy()
-    rows[1234, 2] = np.nan
-    assert "non-finite measurement nan of 'r' at tick 1234" in refused(scenario, rows)
-
-
 def test_dependent_deflections_publish_nothing(scenario, measured_rows):
     rows = measured_rows.copy()
     rows[:, 5] = -rows[:, 4]  # rudder slaved to the aileron
@@ -137,17 +132,6 @@ def test_dependent_deflections_publish_nothing(scenario, measured_rows):
 def test_too_short_a_training_window_publishes_nothing(scenario, measured_rows):
     short = scenario.with_overrides(phases=replace(scenario.phases, training_end_s=0.5))
     assert "too few snapshots" in refused(short, measured_rows)
-
-
-def test_a_missing_frame_publishes_nothing(scenario, measured_rows):
-    task = DmdcTask(scenario)
-    state = task.initial_state()
-    for frame in frames(measured_rows[: scenario.training_end_tick + 1], task.period_ticks):
-        if frame.tick == 5000:
-            continue  # lost in transport
-        state, update = task.step(state, frame)
-        assert update is None
-    assert "not contiguous: expected the frame of tick 5000" in task.report(state)["error"]
 
 
 def test_a_rank_larger_than_omega_is_a_configuration_error(scenario):

@@ -165,11 +165,29 @@ def test_a_model_with_nan_is_rejected_and_the_previous_model_kept(default_scenar
 
 
 def test_a_model_on_another_timebase_is_refused_with_the_valid_value(default_scenario):
+    """Checked where it is taken: dropped and counted, the MPC carries on (a ValueError out of
+    the step would have killed the MPC's process)."""
     task = MpcTask(default_scenario)
-    with pytest.raises(ValueError, match=r"dt_s = 0.05.*ts_s = 0.1"):
-        task.step(task.initial_state(), sample(25_100), update(true_discrete_model(0.05)))
-    with pytest.raises(ValueError, match="discrete"):
-        task.step(task.initial_state(), sample(25_100), update(trim_linearization()))
+    state, _ = task.step(task.initial_state(), sample(25_100), update(true_discrete_model(0.05)))
+    assert state.rejected_models == 1 and state.controller is None
+    assert "dt_s = 0.05: the model must be sampled every 0.1 s" in state.note
+    state, _ = task.step(state, sample(25_110), update(trim_linearization()))
+    assert state.rejected_models == 2 and "dt_s = 0.0" in state.note
+
+
+def test_a_model_of_the_wrong_shape_or_with_a_negative_real_eigenvalue_is_refused(default_scenario):
+    from rt_target.linear_model import LinearModel
+
+    task = MpcTask(default_scenario)
+    good = true_discrete_model(0.1)
+    state, _ = task.step(task.initial_state(), sample(25_100), update(good))
+    assert state.controller is not None
+    for bad in (LinearModel(np.eye(3), np.ones((3, 2)), 0.1), LinearModel(np.eye(4), np.ones((4, 3)), 0.1),
+                LinearModel(np.diag([0.9, 0.9, 0.9, -0.5]), good.B, 0.1)):  # fmt: skip
+        before = state.controller
+        state, _ = task.step(state, sample(25_110), update(bad))
+        assert state.controller is before  # the previous model stays
+    assert state.rejected_models == 3 and "negative real axis" in state.note
 
 
 def test_integral_gains_take_their_signs_from_the_delivered_model(default_scenario):
