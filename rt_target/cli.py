@@ -39,14 +39,14 @@ def cmd_sim(args) -> int:
     from rt_target.lockstep import simulate
 
     scenario = _scenario_from_args(args)
+    out = _output_dir(args.out) if args.out else None  # before the work, not after it
     show_progress = not args.json or sys.stderr.isatty()
     progress = report.Progress("sim", sys.stderr) if show_progress else None
     result = simulate(scenario, progress=progress)
     if progress:
         progress.done()
     data = finite(report.sim_json(result))
-    if args.out:
-        out = _output_dir(args.out)
+    if out is not None:
         try:
             write_atomic(out / "summary.json", dumps(data) + "\n")
             result.trace.save_csv(out / "timeseries.csv")
@@ -183,9 +183,19 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
     if baseline:
         summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
     problem = write_summary(Path(result.config.run_dir), summary)
-    if problem:
-        print(f"rt-target {launcher.command}: error: {problem}", file=sys.stderr)
-    return result, summary, problem is None
+    lost = storage_losses(summary)
+    if problem or lost:
+        print(f"rt-target {launcher.command}: error: " + "; ".join(filter(None, [problem, *lost])), file=sys.stderr)
+    return result, summary, problem is None and not lost
+
+
+def storage_losses(summary: dict) -> list[str]:
+    """What the run could not write (a full or failing disk): each node's log, the recording."""
+    lost = [t["log_error"] for t in summary.get("transfers", {}).values() if (t or {}).get("log_error")]
+    recording = summary.get("recording") or {}
+    if recording.get("error"):
+        lost.append(f"run.mcap: {recording['error']} (its complete chunks stay readable)")
+    return lost
 
 
 def _exit_code(result, summary: dict, written: bool, signals: StopSignals) -> int:
@@ -201,6 +211,8 @@ def _exit_code(result, summary: dict, written: bool, signals: StopSignals) -> in
 
 
 def cmd_run(args) -> int:
+    if args.out:
+        _output_dir(args.out)
     status = report.StatusLine(sys.stderr)
     with StopSignals() as signals:
         launcher = _make_launcher(args, status=status)

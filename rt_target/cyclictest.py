@@ -15,6 +15,7 @@ import subprocess
 import numpy as np
 
 from rt_target.loop import episodes
+from rt_target.realtime import dies_with_us
 
 
 def run_cyclictest(cpu: int, seconds: float, interval_us: int = 1000, priority: int = 80) -> dict:
@@ -91,7 +92,9 @@ class CyclictestBeside:
         if self.phase_us is not None:
             cmd.append(f"--secaligned={self.phase_us}")
         self.command = " ".join(cmd)
-        self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # SIGINT if we die: cyclictest then exits as it does when stopped (never left running).
+        self.process = subprocess.Popen(dies_with_us(cmd, "INT"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True)  # fmt: skip
 
     def stop(self) -> dict:
         """Stop it (SIGINT: cyclictest then prints its spikes) and return what it saw."""

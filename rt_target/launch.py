@@ -38,6 +38,7 @@ from rt_target.node import LAUNCHER_PID_ENV
 from rt_target.realtime import available_cpus
 from rt_target.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, RELEASE_PHASE_US,
                                   NodeSettings, RunConfig, make_private_dir, write_private)
+from rt_target.run_summary import reserve_summary_space
 from rt_target.scenario import Scenario, load_scenario
 from rt_target.transport import NODES, Endpoints
 
@@ -210,6 +211,7 @@ class Launcher:
             endpoints.listen, node_settings, realtime, record or bool(live), live, faults,
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
+        reserve_summary_space(self.run_dir)
         self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
         credentials.create(self.private_dir, self.node_names)  # the run's passwords and message keys
 

@@ -102,7 +102,10 @@ class NodeRuntime:
         return pub_record, pub_event
 
     def log(self, message: str) -> None:
-        print(f"[{self.name}] {message}", file=sys.stderr, flush=True)
+        try:
+            print(f"[{self.name}] {message}", file=sys.stderr, flush=True)
+        except OSError:  # a full disk under the node's log: the message is lost, the node goes on
+            pass
 
     def open_transport(self):
         """Zenoh's I/O threads start here, before this thread is pinned, and inherit the

@@ -13,6 +13,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import shutil
 import threading
 from dataclasses import dataclass, field
 
@@ -75,6 +76,14 @@ class RealtimeReport:
 # The CPUs the process may use, read once at import, before any thread is pinned (after
 # pinning, sched_getaffinity(0) would report the calling thread's narrower set).
 _PROCESS_CPUS = frozenset(os.sched_getaffinity(0))
+
+
+def dies_with_us(command: list[str], signal_name: str = "TERM") -> list[str]:
+    """`command` so that the kernel signals it when the process that starts it dies, even by
+    SIGKILL (util-linux's setpriv sets PR_SET_PDEATHSIG across the exec): a cyclictest left
+    behind would go on waking above a CPU's real-time tasks. As it is where setpriv is missing."""
+    setpriv = shutil.which("setpriv")
+    return [setpriv, f"--pdeathsig={signal_name}", "--", *command] if setpriv else list(command)
 
 
 def available_cpus() -> set[int]:

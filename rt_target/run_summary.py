@@ -4,6 +4,7 @@ comparison with the lockstep simulation of the same scenario."""
 from __future__ import annotations
 
 import errno
+import os
 import zipfile
 from pathlib import Path
 
@@ -168,12 +169,28 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
     return summary
 
 
+SUMMARY_RESERVE = ".summary-reserve"
+SUMMARY_RESERVE_BYTES = 1 << 20
+
+
+def reserve_summary_space(run_dir: Path) -> None:
+    """Hold space for summary.json from the start: a disk the run fills (its recording, its
+    logs) still takes the summary, which frees the reserve just before it is written."""
+    fd = os.open(Path(run_dir) / SUMMARY_RESERVE, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.posix_fallocate(fd, 0, SUMMARY_RESERVE_BYTES)
+    finally:
+        os.close(fd)
+
+
 def write_summary(run_dir: Path, summary: dict) -> str | None:
     """Write summary.json (valid JSON, atomically); None, or why it could not be written.
 
-    On a full disk the run's torn or empty logs (useless, and the only space there is to
-    win) are removed and the write tried once more: the small summary comes first."""
+    The space reserved at the start is given back first. On a full disk the run's torn or
+    empty logs (useless, and the only space there is to win) are removed and the write
+    tried once more: the small summary comes first."""
     path = Path(run_dir) / "summary.json"
+    (Path(run_dir) / SUMMARY_RESERVE).unlink(missing_ok=True)
     text = dumps(summary) + "\n"
     try:
         write_atomic(path, text)

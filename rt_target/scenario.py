@@ -230,8 +230,12 @@ def scenario_layer_text(layer) -> tuple[str, str]:
     if isinstance(layer, str) and layer in builtin_scenarios() and not Path(layer).exists():
         return layer, resources.files("rt_target").joinpath(f"scenarios/{layer}.toml").read_text()
     path = Path(layer)
+    if path.exists() and not path.is_file():
+        raise ScenarioError(f"{path}: not a regular file; a scenario is a TOML file")
     try:
-        return str(path), path.read_text()
+        return str(path), path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); a scenario is a TOML file") from None
     except OSError as exc:
         raise ScenarioError(
             f"{path}: cannot read scenario file ({exc.strerror}); built-in scenarios: "

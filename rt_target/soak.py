@@ -19,6 +19,7 @@ import numpy as np
 
 from rt_target.report import beside_lines
 from rt_target.scenario import Scenario, load_scenario
+from rt_target.realtime import dies_with_us
 
 DURATION = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*(s|m|min|h)?\s*$")
 
@@ -72,7 +73,7 @@ def start_load(duration_s: float) -> tuple[subprocess.Popen, str]:
         raise FileNotFoundError("--load needs stress-ng, which is not installed (apt-get install stress-ng)")
     cmd = [exe, "--cpu", "0", "--cpu-load", "50", "--vm", "1", "--vm-bytes", "256M", "--hdd", "1",
            "--hdd-bytes", "64M", "--timeout", f"{int(duration_s) + 30}s", "--quiet"]  # fmt: skip
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), " ".join(cmd)
+    return subprocess.Popen(dies_with_us(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), " ".join(cmd)
 
 
 def miss_times(run_dir: Path, task: str) -> list[float]:

@@ -7,6 +7,7 @@ per-task timing logs, the plant's per-tick columns and the scenario from the mes
 
 from __future__ import annotations
 
+import io
 import json
 import struct
 import tempfile
@@ -18,7 +19,7 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Metadata
 from mcap.stream_reader import StreamReader
 
-from rt_target.recording.reader import RecordedMessage, Recording, RecordingError, read_recording
+from rt_target.recording.reader import RecordedMessage, Recording, RecordingError, Bounded, data_end, read_recording
 from rt_target.recording.schemas import PHASE_NAMES
 
 TASKS = ("plant", "mpc", "dmdc")
@@ -105,7 +106,8 @@ def _file_head(path: Path) -> tuple[dict, dict]:
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     try:
-        with open(path, "rb") as f:
+        with open(path, "rb", buffering=0) as raw:
+            f = io.BufferedReader(Bounded(raw, data_end(raw)))
             for record in StreamReader(f, skip_magic=False, emit_chunks=True).records:
                 if isinstance(record, Metadata):
                     metadata[record.name] = dict(record.metadata)
@@ -183,13 +185,22 @@ def _period_from_releases(task: str, steps: np.ndarray, releases: np.ndarray) ->
     return period
 
 
-def all_task_timing(loaded: Loaded) -> dict[str, TaskTiming]:
+def all_task_timing(loaded: Loaded, problems: list | None = None) -> dict[str, TaskTiming]:
+    """Each task's timing log the file has; a task whose log cannot be rebuilt (a file cut
+    short after its first step, say) is left out, and why goes to `problems` when given
+    (else the RecordingError is raised)."""
     plant_period = int(loaded.run.get("plant_period_ns", 0)) or None
-    return {
-        task: task_timing(task, loaded.topics[topic], plant_period)
-        for task, topic in TIMING_TOPICS.items()
-        if loaded.topics.get(topic)
-    }
+    out = {}
+    for task, topic in TIMING_TOPICS.items():
+        if not loaded.topics.get(topic):
+            continue
+        try:
+            out[task] = task_timing(task, loaded.topics[topic], plant_period)
+        except RecordingError as exc:
+            if problems is None:
+                raise
+            problems.append(f"{task} left out: {exc}")
+    return out
 
 
 # ---------------------------------------------------------------- plant ticks

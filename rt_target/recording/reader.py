@@ -2,12 +2,18 @@
 
 A file closed normally has a summary and an index; one whose writer was killed has
 neither. `read_recording` tries the indexed reader first and falls back to streaming
-the file record by record, which yields every complete chunk of a truncated file.
+the file record by record, which yields every complete chunk of a truncated file. Only
+regular files are read (a FIFO would block forever), and a file's tail of zero bytes (a
+preallocated or sparse file whose writer died) ends the stream where the data end: MCAP
+has no record of opcode 0, and stepping through zeros nine bytes at a time takes hours on
+a large file.
 """
 
 from __future__ import annotations
 
+import io
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -45,6 +51,8 @@ def iter_messages(path: str | Path, recording: Recording | None = None) -> Itera
     path = Path(path)
     if not path.exists():
         raise RecordingError(f"{path}: no such file")
+    if not path.is_file():
+        raise RecordingError(f"{path}: not a regular file (a recording is a run's run.mcap)")
     rec = recording if recording is not None else Recording(path, truncated=False)
     with open(path, "rb") as f:
         magic = f.read(8)
@@ -71,10 +79,56 @@ def iter_messages(path: str | Path, recording: Recording | None = None) -> Itera
     yield from _stream(path, rec)
 
 
+class Bounded(io.RawIOBase):
+    """A file read up to `end` bytes only."""
+
+    def __init__(self, f, end: int):
+        self._f, self._left = f, end
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        n = self._f.readinto(memoryview(buffer)[: max(0, min(len(buffer), self._left))])
+        self._left -= n
+        return n
+
+
+def _last_extent_end(fd: int) -> int:
+    """The end of a file's last data extent (its size where holes cannot be told apart)."""
+    size = os.fstat(fd).st_size
+    last = position = 0
+    try:
+        while True:
+            position = os.lseek(fd, os.lseek(fd, position, os.SEEK_DATA), os.SEEK_HOLE)
+            last = position
+    except OSError:  # ENXIO: no data past `position`
+        pass
+    return last if last else size
+
+
+def data_end(f) -> int:
+    """Where a file's data end: past its last non-zero byte. Holes of a sparse file are
+    skipped without reading them; a written zero tail is read backwards in 1 MiB blocks."""
+    end = _last_extent_end(f.fileno())
+    block = 1 << 20
+    while end > 0:
+        start = max(0, end - block)
+        f.seek(start)
+        chunk = f.read(end - start).rstrip(b"\0")
+        if chunk:
+            end = start + len(chunk)
+            break
+        end = start
+    f.seek(0)
+    return end
+
+
 def _stream(path: Path, rec: Recording) -> Iterator[RecordedMessage]:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    with open(path, "rb") as f:
+    with open(path, "rb", buffering=0) as raw:
+        f = io.BufferedReader(Bounded(raw, data_end(raw)))
         records = StreamReader(f, skip_magic=False, validate_crcs=True).records
         while True:
             try:

@@ -21,9 +21,11 @@ def analyse(path: str | Path) -> tuple[Loaded, dict[str, TaskTiming], dict]:
     """(the recording, each task's rebuilt timing log, the report). RecordingError if the
     file cannot be read or has no timing messages at all."""
     loaded = load(path)
-    timing = all_task_timing(loaded)
+    problems: list[str] = []
+    timing = all_task_timing(loaded, problems)
     if not timing:
-        raise RecordingError(f"{loaded.path}: no /plant/timing, /mpc/timing or /dmdc/timing messages in the file")
+        why = f" ({'; '.join(problems)})" if problems else ""
+        raise RecordingError(f"{loaded.path}: no usable /plant/timing, /mpc/timing or /dmdc/timing messages{why}")
     tasks = {}
     for task, log in timing.items():
         stats = log.stats()
@@ -43,7 +45,7 @@ def analyse(path: str | Path) -> tuple[Loaded, dict[str, TaskTiming], dict]:
         "end_tick": int(run["end_tick"]) if run.get("end_tick", "").isdigit() else None,
         "tasks": tasks,
         "gaps": loaded.gaps(),
-        "notes": notes(loaded, timing),
+        "notes": problems + notes(loaded, timing),
     }
     return loaded, timing, report
 
