@@ -39,6 +39,7 @@ def test_bad_scenario_files_fail_before_anything_runs(tmp_path, text, fragment):
     assert not (tmp_path / "out" / "pids.json").exists()  # nothing was started
 
 
+@pytest.mark.realtime
 def test_a_core_map_naming_missing_cpus_warns_once_and_runs_unpinned(tmp_path):
     scenario = tmp_path / "cores.toml"
     scenario.write_text(Path(SHORT).read_text() + "\n[cores]\nplant = 64\nmpc = 0\ndmdc = 0\n")

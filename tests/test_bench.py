@@ -59,6 +59,7 @@ def expected_figures() -> list[str]:
     return names
 
 
+@pytest.mark.realtime
 def test_quick_suite_reports_every_figure_and_each_is_positive(quick):
     results, _ = quick
     figures = report.figures(results)
@@ -76,6 +77,7 @@ def test_quick_suite_reports_every_figure_and_each_is_positive(quick):
     assert results["realtime"]["summary"]["commands_per_run"][0] > 0
 
 
+@pytest.mark.realtime
 def test_quick_markdown_has_every_section_and_describes_the_machine(quick):
     results, markdown = quick
     for section in report.SECTIONS:

@@ -12,6 +12,7 @@ import c_task_floor  # noqa: E402
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 
 
+@pytest.mark.realtime
 def test_the_c_task_runs_its_ticks_and_every_miss_episode_is_told_one_way_or_the_other():
     report = c_task_floor.measure(cpu=0, priority=0, pages=64, seconds=2)
     assert report["seconds"] == pytest.approx(2.0)

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from realrun import ended_well
 
 from rt_target.recording.reader import read_recording
 
@@ -186,7 +187,7 @@ def test_a_recorder_stalled_for_seconds_fails_nothing_and_loses_no_plant_tick(tm
     time.sleep(3.0)
     os.kill(pids["recorder"], signal.SIGCONT)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
+    assert ended_well(proc.returncode, tmp_path), err
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["failure"] is None and summary["recording"]["messages"]["/plant/tick"] == 30_000
 
@@ -196,7 +197,7 @@ def test_a_recorder_hung_for_good_is_given_up_on_and_the_run_flies_to_its_end(tm
     proc, pids = start_run(tmp_path)
     os.kill(pids["recorder"], signal.SIGSTOP)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
+    assert ended_well(proc.returncode, tmp_path), err
     assert "the recorder stopped answering" in err and "the run goes on unrecorded" in err
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["failure"] is None and summary["tasks"]["plant"]["steps"] == 30_000

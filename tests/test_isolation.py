@@ -8,6 +8,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from realrun import ended_well
 import zenoh
 
 from rt_target.credentials import Credentials
@@ -47,7 +48,7 @@ def test_a_running_run_listens_on_loopback_only(tmp_path, transport):
         addresses = inet_listeners(pids)
     finally:
         proc.communicate(timeout=120)
-    assert proc.returncode == 0
+    assert ended_well(proc.returncode, tmp_path)
     assert all(ip in ("127.0.0.1", "::1") for ip in addresses), addresses
     if transport == "tcp":
         assert addresses, "the TCP transport should listen (on loopback)"

@@ -40,6 +40,7 @@ def _listening(process: psutil.Process) -> list:
     return sockets
 
 
+@pytest.mark.realtime
 def test_live_serve_run_prints_the_url_listens_on_loopback_only_and_ends_its_server(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "rt_target.cli", "run", "--scenario", SHORT, "--out", str(tmp_path), "--live", "serve"],

@@ -11,8 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from realrun import ended_well
 from test_faults import events_of
 
+pytestmark = pytest.mark.realtime
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 
 
@@ -56,7 +58,7 @@ def test_classic_run_is_bit_identical_to_lockstep(tmp_path):
 
 def test_mpc_run_of_three_processes_equals_lockstep(tmp_path):
     proc, summary = rt_run(tmp_path)
-    assert proc.returncode == 0, proc.stderr
+    assert ended_well(proc.returncode, tmp_path), proc.stderr
     assert set(summary["tasks"]) == {"plant", "mpc", "dmdc"}
     for task, rate in (("plant", 1000), ("mpc", 100), ("dmdc", 10)):
         t = summary["tasks"][task]
@@ -97,7 +99,7 @@ def test_a_model_held_up_past_its_effective_tick_is_taken_late_and_counted(tmp_p
     time.sleep(max(0.0, (t0_ns + 3_300_000_000 - time.monotonic_ns()) / 1e9))
     os.kill(dmdc, signal.SIGCONT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
+    assert ended_well(proc.returncode, tmp_path), err
     if stopped_at_s > 3.0:
         pytest.skip(f"this machine let the test stop the DMDc only {stopped_at_s:.3f} s after t0, past its discovery")
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -123,7 +125,7 @@ def test_two_runs_at_once_stay_apart(tmp_path):
     summaries = []
     for out, proc in runs:
         _, err = proc.communicate(timeout=180)
-        assert proc.returncode == 0, err
+        assert ended_well(proc.returncode, out), err
         summaries.append(json.loads((out / "summary.json").read_text()))
     assert summaries[0]["run_id"] != summaries[1]["run_id"]
     for summary in summaries:

@@ -11,10 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from realrun import ended_well
 from mcap.reader import make_reader
 
 from rt_target.recording.reader import read_recording
 
+pytestmark = pytest.mark.realtime
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 
 
@@ -23,7 +25,7 @@ def recorded_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("recorded")
     proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", SHORT, "--out", str(out)],
                           capture_output=True, text=True, timeout=180)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    assert ended_well(proc.returncode, out), proc.stderr
     return out, json.loads((out / "summary.json").read_text())
 
 

@@ -17,6 +17,7 @@ def recording(tmp_path_factory) -> Path:
     return short_recording(tmp_path_factory)
 
 
+@pytest.mark.realtime
 def test_replay_as_fast_as_possible_writes_an_rrd_that_rerun_verifies(recording, tmp_path):
     rrd = tmp_path / "replay.rrd"
     code, out, err = rt_target("replay", recording / "run.mcap", "--speed", "max", "--save", rrd)
@@ -30,6 +31,7 @@ def test_replay_as_fast_as_possible_writes_an_rrd_that_rerun_verifies(recording,
         assert f"{entity}:" in stats.stdout, entity
 
 
+@pytest.mark.realtime
 def test_replay_plays_every_recorded_row_once_in_log_time_order(recording):
     from rt_target.recording.messages import load
     from rt_target.recording.replay import Player
@@ -70,6 +72,7 @@ def _disturbed(result) -> bool:
     return any(s >= first for s in result["rerun_skipped_steps"]) or any(t >= first * 10 for t in lacked)
 
 
+@pytest.mark.realtime
 def test_rerun_of_the_mpc_against_a_clean_recording_equals_it_bit_for_bit(recording, tmp_path):
     for attempt in range(2):  # a second try only when the machine stalled the re-run itself
         code, out, err = rt_target("replay", recording / "run.mcap", "--rerun-node", "mpc", "--out", tmp_path,
@@ -101,6 +104,7 @@ def test_comparison_is_bit_for_bit():
     assert not Comparison({}, {}).result()["equal"]  # nothing compared is no proof
 
 
+@pytest.mark.realtime
 def test_replay_mistakes_get_one_line_and_exit_2(recording, tmp_path):
     code, _, err = rt_target("replay", recording / "run.mcap", "--rerun-node", "mpc", "--speed", "4")
     assert code == 2 and "Traceback" not in err

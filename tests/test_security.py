@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from realrun import ended_well
 
 pytestmark = pytest.mark.realtime
 
@@ -47,10 +48,10 @@ def intrude(config: dict, *args, as_user: tuple[int, int] | None = None, seconds
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def finish(proc) -> dict:
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err[-2000:]
-    return out
+def finish(proc, out: Path) -> str:
+    stdout, err = proc.communicate(timeout=120)
+    assert ended_well(proc.returncode, out), err[-2000:]
+    return stdout
 
 
 def summary_of(out: Path) -> dict:
@@ -80,7 +81,7 @@ def assert_untouched(summary: dict) -> None:
 def test_another_user_cannot_connect_subscribe_or_inject(tmp_path, transport, stranger):
     proc, config = start_run(tmp_path, transport)
     seen = intrude(config, as_user=stranger)
-    finish(proc)
+    finish(proc, tmp_path)
     assert seen["peers"] == 0
     assert all(key.endswith("/mpc/command") for key in seen["heard_keys"]), seen  # only its own puts, looped back
     assert_untouched(summary_of(tmp_path))
@@ -90,7 +91,7 @@ def test_another_user_cannot_connect_subscribe_or_inject(tmp_path, transport, st
 def test_the_runs_own_user_without_the_credentials_cannot_join(tmp_path, transport):
     proc, config = start_run(tmp_path, transport)
     seen = intrude(config)
-    finish(proc)
+    finish(proc, tmp_path)
     assert seen["peers"] == 0 and all(key.endswith("/mpc/command") for key in seen["heard_keys"]), seen
     assert_untouched(summary_of(tmp_path))
 
@@ -101,7 +102,7 @@ def test_a_stolen_transport_password_without_the_message_secret_is_dropped_and_c
     users = Path(config["private_dir"]) / "zenoh-users"
     receiver = "plant_io" if forge == "command" else "mpc"
     seen = intrude(config, "--users", str(users), "--as", "recorder", "--forge", forge, seconds=4.0, node=receiver)
-    finish(proc)
+    finish(proc, tmp_path)
     assert seen["peers"] >= 1  # joined: the transport's password was enough for that
     summary = summary_of(tmp_path)
     forged = summary["transfers"][receiver]["forged_messages"]
@@ -117,7 +118,7 @@ def test_no_world_readable_file_of_a_run_lets_a_process_join(tmp_path):
     modes = {p.name: p.stat().st_mode & 0o777 for p in private.iterdir() if p.is_file()}
     dir_mode = private.stat().st_mode & 0o777
     run_files = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir() if p.name in ("run.json", "start.json")}
-    finish(proc)
+    finish(proc, tmp_path)
     assert dir_mode == 0o700
     assert modes["secret"] == 0o600 and modes["zenoh-users"] == 0o600
     assert run_files == {"run.json": 0o600, "start.json": 0o600}

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from realrun import ended_well
 
 from rt_target.scenario import load_scenario
 from rt_target.loop import episodes
@@ -40,6 +41,7 @@ def test_misses_in_consecutive_steps_are_one_episode():
     assert episodes([1000, 1001, 1002, 5000, 5001, 9000]) == 3
 
 
+@pytest.mark.realtime
 def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
     out = tmp_path / "soak"
     proc = subprocess.run(
@@ -47,7 +49,7 @@ def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
          "--max-misses", "1000000", "--cyclictest", "0", "--no-record", "--beside"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    assert ended_well(proc.returncode, out), proc.stderr
     report = json.loads((out / "soak.json").read_text())
     assert set(report["tasks"]) == {"plant", "mpc", "dmdc"}
     plant = report["tasks"]["plant"]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from realrun import ended_well
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
@@ -25,7 +26,7 @@ def short_recording(tmp_path_factory) -> Path:
         out = tmp_path_factory.mktemp("short-run")
         proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", SHORT, "--out", str(out)],
                               capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
-        assert proc.returncode == 0, proc.stderr
+        assert ended_well(proc.returncode, out), proc.stderr
         _RECORDING["dir"] = out
     return _RECORDING["dir"]
 
@@ -35,6 +36,7 @@ def recording(tmp_path_factory) -> Path:
     return short_recording(tmp_path_factory)
 
 
+@pytest.mark.realtime
 def test_tet_figures_equal_summary_json(recording, tmp_path):
     code, out, err = rt_target("tet", recording / "run.mcap", "--out", tmp_path, "--json", "--rrd")
     assert code == 0, err
@@ -55,6 +57,7 @@ def test_tet_figures_equal_summary_json(recording, tmp_path):
     assert verify.returncode == 0, verify.stderr
 
 
+@pytest.mark.realtime
 def test_tet_table_names_every_task_and_figure(recording, tmp_path):
     code, out, err = rt_target("tet", recording / "run.mcap", "--out", tmp_path)
     assert code == 0, err
@@ -101,6 +104,7 @@ def _no_traceback(err: str) -> None:
     assert "Traceback" not in err, err
 
 
+@pytest.mark.realtime
 def test_tet_on_a_truncated_file_says_so_and_analyses_what_survived(recording, tmp_path):
     data = (recording / "run.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -127,6 +131,7 @@ def test_tet_on_a_file_that_is_not_mcap_exits_2_with_one_line(tmp_path):
                                         "(it does not start with the MCAP magic bytes)"]  # fmt: skip
 
 
+@pytest.mark.realtime
 def test_tet_on_a_damaged_file_exits_2_with_the_reason(recording, tmp_path):
     from mcap.reader import make_reader
 

@@ -1,0 +1,446 @@
+"""Fault injection: every way a real-time run can be hurt, driven against real runs, each
+observed and written up as a row of docs/faults.md.
+
+    python tools/faults.py                 every case (about 15 minutes; some need root)
+    python tools/faults.py --list          the cases' ids
+    python tools/faults.py --case ID ...   some of them
+    python tools/faults.py --out docs/faults.md
+
+Each case starts `rt-target run` (a short scenario unless it needs the default), does the
+harm (a signal to a node or to the launcher, an intruder, a forged or malformed message,
+a lost frame, a full disk), waits for the run to end and reads what it left: exit status,
+summary.json, the recording, /dev/shm, the processes. A row says what was expected, what
+was observed, what was lost, and whether the two agree; the tool exits 1 if any disagrees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pwd
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+SHORT = str(ROOT / "tests" / "scenarios" / "short.toml")
+INTRUDER = str(ROOT / "tools" / "intruder.py")
+STRANGER = "rt-target-stranger"
+
+
+@dataclass
+class Outcome:
+    observed: str
+    lost: str
+    ok: bool
+
+
+@dataclass
+class Case:
+    id: str
+    what: str
+    expected: str
+    action: Callable[[Path], Outcome]
+    needs_root: bool = False
+
+
+@dataclass
+class Run:
+    out: Path
+    proc: subprocess.Popen
+    pids: dict = field(default_factory=dict)
+    config: dict = field(default_factory=dict)
+    stdout: str = ""
+    stderr: str = ""
+
+    def wait(self, timeout: float = 300) -> int:
+        self.stdout, self.stderr = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode
+
+    @property
+    def summary(self) -> dict:
+        try:
+            return json.loads((self.out / "summary.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            return {}
+
+
+def cli(*args) -> list[str]:
+    return [sys.executable, "-m", "rt_target.cli", *args]
+
+
+def start(out: Path, *args, scenario: str | None = SHORT, wait_for: str = "start.json") -> Run:
+    extra = ["--scenario", scenario] if scenario else []
+    proc = subprocess.Popen(cli("run", "--out", str(out), *extra, *args), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+    run = Run(out, proc)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and not (out / wait_for).exists():
+        if proc.poll() is not None:
+            break
+        time.sleep(0.02)
+    if (out / "pids.json").exists():
+        run.pids = json.loads((out / "pids.json").read_text())
+    if (out / "run.json").exists():
+        run.config = json.loads((out / "run.json").read_text())
+    return run
+
+
+def after_start(run: Run, seconds: float) -> None:
+    """Sleep until `seconds` after the run's t0."""
+    t0 = json.loads((run.out / "start.json").read_text())["t0_ns"]
+    time.sleep(max(0.0, (t0 + seconds * 1e9 - time.monotonic_ns()) / 1e9))
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def recording_state(out: Path) -> str:
+    from rt_target.recording.reader import RecordingError, read_recording
+
+    try:
+        rec, topics = read_recording(out / "run.mcap")
+    except RecordingError as exc:
+        return f"run.mcap unreadable ({exc})"
+    ticks = len(topics.get("/plant/tick", []))
+    return f"run.mcap {'truncated, ' if rec.truncated else 'complete, '}{ticks} plant ticks"
+
+
+def first_line(text: str) -> str:
+    lines = [line for line in text.strip().splitlines() if "error" in line or "warning" in line]
+    return (lines[0] if lines else text.strip().splitlines()[0] if text.strip() else "")[:160]
+
+
+def shm_entries() -> set:
+    return {p for p in os.listdir("/dev/shm") if p.startswith("rt-")}
+
+
+# ---------------------------------------------------------------- the cases
+
+
+def kill_node(node: str) -> Callable[[Path], Outcome]:
+    def act(out: Path) -> Outcome:
+        run = start(out, "--duration", "6")
+        after_start(run, 2.0)
+        killed = time.monotonic()
+        os.kill(run.pids[node], signal.SIGKILL)
+        code = run.wait()
+        noticed = time.monotonic() - killed
+        s = run.summary
+        if node == "recorder":
+            ok = code == 0 and "recorder" in run.stderr and s.get("failure") is None
+            return Outcome(f"exit {code}; {first_line(run.stderr)}; the run flew to its end "
+                           f"({s.get('tasks', {}).get('plant', {}).get('steps')} plant ticks)",
+                           f"{recording_state(out)}: the recording from the kill on", ok)  # fmt: skip
+        ok = code == 1 and f"{node} died (killed by SIGKILL)" in run.stderr and bool(s)
+        return Outcome(f"exit {code} after {noticed:.1f} s; failure: {str(s.get('failure'))[:90]}",
+                       f"{recording_state(out)}; the run from the kill on", ok)  # fmt: skip
+
+    return act
+
+
+def stop_node(node: str, seconds: float | None) -> Callable[[Path], Outcome]:
+    def act(out: Path) -> Outcome:
+        run = start(out, "--duration", "30" if node == "recorder" else "6")
+        after_start(run, 2.0)
+        os.kill(run.pids[node], signal.SIGSTOP)
+        if seconds is not None:
+            time.sleep(seconds)
+            os.kill(run.pids[node], signal.SIGCONT)
+        code = run.wait()
+        s = run.summary
+        if node == "recorder":
+            lost_for_good = seconds is None
+            ok = code == 0 and s.get("failure") is None and (("unrecorded" in run.stderr) == lost_for_good)
+            return Outcome(f"exit {code}; " + (first_line(run.stderr) if lost_for_good else "nothing reported"),
+                           recording_state(out), ok)  # fmt: skip
+        ok = code == 1 and f"{node} stopped answering" in run.stderr
+        return Outcome(f"exit {code}; failure: {str(s.get('failure'))[:100]}", recording_state(out), ok)
+
+    return act
+
+
+def signal_launcher(sig: signal.Signals, code_expected: int) -> Callable[[Path], Outcome]:
+    def act(out: Path) -> Outcome:
+        run = start(out, "--duration", "6")
+        after_start(run, 2.0)
+        run.proc.send_signal(sig)
+        code = run.wait()
+        s = run.summary
+        ok = code == code_expected and s.get("interrupted") is True
+        return Outcome(f"exit {code}; summary.json interrupted={s.get('interrupted')}", recording_state(out), ok)
+
+    return act
+
+
+def sigkill_launcher(out: Path) -> Outcome:
+    run = start(out, "--duration", "6")
+    after_start(run, 2.0)
+    private = Path(run.config["private_dir"])
+    os.kill(run.pids["launcher"], signal.SIGKILL)
+    run.wait()
+    nodes = [pid for name, pid in run.pids.items() if name != "launcher"]
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and (any(alive(p) for p in nodes) or private.exists()):
+        time.sleep(0.1)
+    left = [name for name, pid in run.pids.items() if name != "launcher" and alive(pid)]
+    ok = not left and not private.exists()
+    return Outcome(f"orphaned nodes: {left or 'none'}; /dev/shm private directory "
+                   f"{'left behind' if private.exists() else 'removed'}",
+                   f"no summary (the launcher is dead); {recording_state(out)}; node logs kept", ok)  # fmt: skip
+
+
+def sigterm_at_start_up(out: Path) -> Outcome:
+    run = start(out, wait_for="pids.json")
+    run.proc.send_signal(signal.SIGTERM)
+    code = run.wait()
+    s = run.summary
+    ok = code == 143 and s.get("stopped_in") == "start-up"
+    return Outcome(f"exit {code}; summary.json stopped_in={s.get('stopped_in')}", "the run (it never started)", ok)
+
+
+def sigterm_in_summary(out: Path) -> Outcome:
+    run = start(out, "--duration", "40", "--no-record", scenario=None)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not all((out / f"{n}.npz").exists() for n in ("plant", "mpc", "dmdc")):
+        time.sleep(0.01)
+    time.sleep(0.3)
+    run.proc.send_signal(signal.SIGTERM)
+    code = run.wait()
+    s = run.summary
+    ok = code == 143 and bool(s.get("lockstep_skipped"))
+    return Outcome(f"exit {code}; summary.json written, lockstep_skipped: {bool(s.get('lockstep_skipped'))}",
+                   "the lockstep comparison", ok)  # fmt: skip
+
+
+def intruder(*args, node="plant_io", as_user=None, seconds=3.0, **run_args):
+    def act(out: Path) -> Outcome:
+        run = start(out, *run_args.get("extra", ()))
+        config = run.config
+        command = [sys.executable, INTRUDER, "--connect", config["endpoints"][node], "--run-id", config["run_id"],
+                   "--seconds", str(seconds), *[a.replace("{private}", config["private_dir"]) for a in args]]
+        if as_user is not None:
+            uid, gid = as_user()
+            command = ["setpriv", f"--reuid={uid}", f"--regid={gid}", "--clear-groups", *command]
+        seen = subprocess.run(command, capture_output=True, text=True, timeout=60, cwd="/")
+        code = run.wait()
+        s = run.summary
+        try:
+            got = json.loads(seen.stdout.strip().splitlines()[-1])
+        except (IndexError, json.JSONDecodeError):
+            got = {"error": seen.stderr.strip()[-200:]}
+        return run_args["judge"](code, s, got)
+
+    return act
+
+
+def stranger_user():
+    if os.geteuid() != 0:
+        raise PermissionError("needs root")
+    subprocess.run(["userdel", STRANGER], capture_output=True)
+    subprocess.run(["useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", STRANGER], check=True)
+    entry = pwd.getpwnam(STRANGER)
+    return entry.pw_uid, entry.pw_gid
+
+
+def judge_locked_out(code, s, got) -> Outcome:
+    heard_others = [k for k in got.get("heard_keys", []) if not k.endswith("/mpc/command")]
+    ok = code == 0 and got.get("peers") == 0 and not heard_others and s.get("bit_identical") is True
+    return Outcome(f"peers reached {got.get('peers')}, heard {len(heard_others)} of the run's keys; exit {code}, "
+                   f"lockstep bit for bit: {s.get('bit_identical')}", "nothing", ok)  # fmt: skip
+
+
+def judge_forged(receiver: str):
+    def judge(code, s, got) -> Outcome:
+        t = s.get("transfers", {}).get(receiver, {})
+        ok = code == 0 and got.get("peers", 0) >= 1 and t.get("forged_messages", 0) > 0 and s.get("bit_identical")
+        return Outcome(f"joined ({got.get('peers')} peer), sent {got.get('sent')}; {receiver} dropped "
+                       f"{t.get('forged_messages')} as forged; exit {code}, lockstep bit for bit: "
+                       f"{s.get('bit_identical')}", "nothing", ok)  # fmt: skip
+
+    return judge
+
+
+def judge_nan(code, s, got) -> Outcome:
+    control = s.get("control") or {}
+    ok = code == 3 and control.get("rejected_commands", 0) > 0 and control.get("reversions") and not control.get("departure")
+    return Outcome(f"exit {code}; {control.get('rejected_commands')} commands rejected, reverted at "
+                   f"{[r['t_s'] for r in control.get('reversions', [])][:2]} s; departure: {control.get('departure')}",
+                   "the MPC's control of the rest of the phase (the classical law flew it)", bool(ok))  # fmt: skip
+
+
+def judge_malformed(receiver: str):
+    def judge(code, s, got) -> Outcome:
+        t = s.get("transfers", {}).get(receiver, {})
+        dropped = t.get("wire_errors", 0) or (s.get("recording") or {}).get("dropped_messages", 0)
+        ok = code == 0 and dropped > 0 and s.get("failure") is None
+        return Outcome(f"exit {code}; {receiver} dropped {dropped} malformed messages and flew on", "nothing", ok)
+
+    return judge
+
+
+def lost_frame(out: Path) -> Outcome:
+    run = start(out, "--fault", "lose-frame:2000")
+    code = run.wait()
+    s = run.summary
+    data = (s.get("identification") or {}).get("data") or {}
+    ok = code == 0 and (s.get("control") or {}).get("ok") and data.get("lost_frames") == 1
+    return Outcome(f"exit {code}; model published from {data.get('training_pairs_used')} of "
+                   f"{data.get('training_pairs_expected')} pairs; control ok: {(s.get('control') or {}).get('ok')}",
+                   f"{data.get('training_pairs_dropped')} training pairs", bool(ok))  # fmt: skip
+
+
+def full_disk(before_start: bool) -> Callable[[Path], Outcome]:
+    def act(out: Path) -> Outcome:
+        if os.geteuid() != 0:
+            raise PermissionError("needs root")
+        disk = out / "disk"
+        disk.mkdir(parents=True)
+        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={'256k' if before_start else '2m'}", "tmpfs", str(disk)],
+                       check=True)  # fmt: skip
+        try:
+            if before_start:
+                with open(disk / "filler", "wb") as f:
+                    try:
+                        while True:
+                            f.write(b"\0" * 65536)
+                            f.flush()
+                    except OSError:
+                        pass
+            shm = shm_entries()
+            proc = subprocess.run(cli("run", "--scenario", SHORT, "--out", str(disk / "run")), capture_output=True,
+                                  text=True, timeout=300, cwd=ROOT)  # fmt: skip
+            summary_kept = (disk / "run" / "summary.json").exists()
+            leaked = shm_entries() - shm
+            line = first_line(proc.stderr)
+            ok = proc.returncode == 1 and "Traceback" not in proc.stderr and not leaked and (before_start or summary_kept)
+            return Outcome(f"exit {proc.returncode}; \"{line[:120]}\"; summary.json {'kept' if summary_kept else 'none'}; "
+                           f"/dev/shm {'leaked ' + str(leaked) if leaked else 'clean'}",
+                           "the run" if before_start else "the node logs that did not fit; the recording's tail", ok)  # fmt: skip
+        finally:
+            subprocess.run(["umount", "-l", str(disk)], check=False)
+
+    return act
+
+
+CASES = [
+    *[Case(f"kill-{n}", f"SIGKILL the {n} mid-run",
+           "the run goes on unrecorded to its end, exit 0, a warning line" if n == "recorder" else
+           "noticed within a second, the others stopped, exit 1 naming it; summary and recording kept",
+           kill_node(n)) for n in ("plant", "plant_io", "mpc", "dmdc", "recorder")],  # fmt: skip
+    *[Case(f"stop-{n}", f"SIGSTOP the {n} mid-run", "noticed after 1 s without progress, killed, named, exit 1",
+           stop_node(n, None)) for n in ("plant", "plant_io", "mpc", "dmdc")],  # fmt: skip
+    Case("stall-recorder", "SIGSTOP the recorder for 3 s", "nothing: a slow recorder catches up, exit 0",
+         stop_node("recorder", 3.0)),
+    Case("stop-recorder", "SIGSTOP the recorder for good", "given up after 10 s, the run flies on unrecorded, exit 0",
+         stop_node("recorder", None)),
+    Case("sigint", "SIGINT (Ctrl-C) to the launcher", "exit 130, summary, complete recording",
+         signal_launcher(signal.SIGINT, 130)),
+    Case("sigterm", "SIGTERM to the launcher", "exit 143, summary, complete recording",
+         signal_launcher(signal.SIGTERM, 143)),
+    Case("sighup", "SIGHUP (the terminal closed)", "as SIGTERM: exit 129, summary, complete recording",
+         signal_launcher(signal.SIGHUP, 129)),
+    Case("sigkill-launcher", "SIGKILL the launcher", "every node stops within a second, nothing left in /dev/shm",
+         sigkill_launcher),
+    Case("sigterm-start-up", "SIGTERM while the nodes start", "exit 143 and a summary saying so", sigterm_at_start_up),
+    Case("sigterm-summary", "SIGTERM while the summary is built", "exit 143, the summary without the lockstep comparison",
+         sigterm_in_summary),
+    Case("intruder-same-user", "the run's own user, without its credentials, connects, subscribes to ** and "
+         "sends full-deflection commands", "cannot connect: hears nothing, flies nothing",
+         intruder(judge=judge_locked_out)),
+    Case("intruder-tcp", "the same over --transport tcp", "cannot connect: hears nothing, flies nothing",
+         intruder(judge=judge_locked_out, extra=("--transport", "tcp"))),
+    Case("intruder-other-user", "another local user tries the same (TCP)", "cannot connect: hears nothing, flies nothing",
+         intruder(judge=judge_locked_out, as_user=stranger_user, extra=("--transport", "tcp")), needs_root=True),
+    Case("forged-commands", "stolen transport passwords, no message secret: forged commands",
+         "joins, but every forged command is dropped and counted; the flight is untouched",
+         intruder("--users", "{private}/zenoh-users", "--as", "recorder", judge=judge_forged("plant_io"))),
+    Case("forged-model", "the same with a forged (wild) model", "dropped and counted by the MPC; flight untouched",
+         intruder("--users", "{private}/zenoh-users", "--as", "recorder", "--forge", "model", node="mpc",
+                  judge=judge_forged("mpc"))),
+    Case("nan-commands", "an insider (the run's secret) sends NaN commands", "rejected where the plant takes them, "
+         "reversion to the classical law, exit 3", intruder("--users", "{private}/zenoh-users", "--as", "recorder",
+                                                           "--secret", "{private}", "--sign-as", "mpc", "--forge",
+                                                           "nan-command", seconds=6.0, judge=judge_nan)),
+    Case("malformed-model", "an insider sends a model whose payload is []", "dropped and counted, the MPC lives",
+         intruder("--users", "{private}/zenoh-users", "--as", "recorder", "--secret", "{private}", "--sign-as", "dmdc",
+                  "--forge", "malformed-model", node="mpc", judge=judge_malformed("mpc"))),
+    Case("malformed-event", "an insider sends an event [1, 2]", "dropped and counted, the recorder lives",
+         intruder("--users", "{private}/zenoh-users", "--as", "dmdc", "--secret", "{private}", "--sign-as", "mpc",
+                  "--forge", "malformed-event", node="recorder", judge=judge_malformed("recorder"))),
+    Case("lost-frame", "one DMDc frame lost in transport (--fault lose-frame:2000)",
+         "the model is discovered from the pairs left and flown; the loss reported", lost_frame),
+    Case("disk-full-before", "a full disk before the start", "one line, exit 1, nothing in /dev/shm",
+         full_disk(True), needs_root=True),
+    Case("disk-full-during", "a disk that fills during the run", "one line, exit 1, the summary kept, nothing in /dev/shm",
+         full_disk(False), needs_root=True),
+]
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| case | harm | expected | observed | lost | agrees | reproduce |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cell = lambda text: str(text).replace("|", "\\|")  # noqa: E731
+        lines.append(f"| {r['id']} | {cell(r['what'])} | {cell(r['expected'])} | {cell(r['observed'])} | "
+                     f"{cell(r['lost'])} | {'yes' if r['ok'] else '**no**'} | `python tools/faults.py --case {r['id']}` |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--case", nargs="+", metavar="ID", help="only these cases (see --list)")
+    parser.add_argument("--list", action="store_true", help="list the cases and exit")
+    parser.add_argument("--out", metavar="FILE", help="write the Markdown table to FILE (else print it)")
+    parser.add_argument("--json", metavar="FILE", help="also write every row as JSON")
+    args = parser.parse_args(argv)
+    if args.list:
+        for case in CASES:
+            print(f"{case.id:<22} {case.what}")
+        return 0
+    chosen = [c for c in CASES if not args.case or c.id in args.case]
+    unknown = set(args.case or ()) - {c.id for c in CASES}
+    if unknown:
+        print(f"faults.py: error: no case {sorted(unknown)[0]!r} (--list shows them)", file=sys.stderr)
+        return 2
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rt-faults-") as tmp:
+        for i, case in enumerate(chosen, 1):
+            print(f"[{i}/{len(chosen)}] {case.id}: {case.what}", file=sys.stderr, flush=True)
+            out = Path(tmp) / case.id
+            try:
+                if case.needs_root and os.geteuid() != 0:
+                    raise PermissionError("needs root")
+                outcome = case.action(out)
+            except PermissionError as exc:
+                outcome = Outcome(f"not run ({exc})", "-", True)
+            except Exception as exc:  # noqa: BLE001 - a case that breaks is a row that says so
+                outcome = Outcome(f"the case itself failed: {type(exc).__name__}: {exc}", "?", False)
+            rows.append({"id": case.id, "what": case.what, "expected": case.expected, **outcome.__dict__})
+            print(f"    {'ok' if outcome.ok else 'DISAGREES'}: {outcome.observed}", file=sys.stderr, flush=True)
+    if shutil.which("userdel"):
+        subprocess.run(["userdel", STRANGER], capture_output=True)
+    table = markdown(rows)
+    if args.out:
+        Path(args.out).write_text(table + "\n")
+    else:
+        print(table)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0 if all(r["ok"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
