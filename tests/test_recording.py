@@ -88,7 +88,7 @@ def test_counts_equal_the_steps_each_task_ran_without_gaps(recorded_run):
     assert summary["recording"]["gaps"] == 0
 
 
-def test_a_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
+def test_a_recorder_killed_with_sigkill_leaves_a_readable_file_and_the_run_flies_on(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "rt_target.cli", "run", "--out", str(out), "--duration", "20"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -99,20 +99,20 @@ def test_a_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     mcap = out / "run.mcap"
     while time.monotonic() < deadline and not (mcap.exists() and mcap.stat().st_size > 400_000):
         time.sleep(0.2)  # until the plant has flown a few seconds
-    killed_at = time.monotonic()
     killed_ns = time.monotonic_ns()
     os.kill(pids["recorder"], signal.SIGKILL)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode != 0 and "recorder died (killed by SIGKILL)" in err
-    assert time.monotonic() - killed_at < 10
+    # Not a real-time task: the run flies on to its end, unrecorded from there, and says so.
+    assert ended_well(proc.returncode, out) and "the recorder died (killed by SIGKILL)" in err
     rec, messages = read_recording(out / "run.mcap")
     assert rec.truncated
     ticks = [m.data["tick"] for m in messages["/plant/tick"]]
     assert ticks == list(range(len(ticks))) and len(ticks) > 1000  # what survived is complete up to a point
-    # The plant stopped cleanly after the failure; of the ticks it had run when the
-    # recorder died, at most about one second is missing from the file.
     summary = json.loads((out / "summary.json").read_text())
-    assert "recorder" in summary["failure"]
+    assert summary["failure"] is None and summary["tasks"]["plant"]["steps"] == 20_000
+    assert [e["reason"] for e in summary["events"] if e.get("event") == "recorder_lost"] == ["died (killed by SIGKILL)"]
+    # Of the ticks the plant had run when the recorder died, at most about one second is
+    # missing from the file.
     with np.load(out / "plant.npz") as plant:
         ticks_at_kill = int(np.count_nonzero(plant["timing_end_ns"] < killed_ns))
     assert ticks_at_kill - 1000 <= len(ticks) <= ticks_at_kill + 50

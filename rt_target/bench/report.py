@@ -16,6 +16,7 @@ SECTIONS = (
     "## 3. Plant step, the node's tick and lockstep simulation",
     "## 4. Transport: zenoh one-way latency and the end-to-end delay",
     "## 5. TET as a fraction of the period",
+    "## 6. What the safety checks cost",
 )
 
 
@@ -515,6 +516,34 @@ def _plant(results: dict) -> list[str]:
     ]
 
 
+def _checks(results: dict) -> list[str]:
+    c = results.get("checks")
+    if not c:
+        return []
+    rows = []
+    for kind, t in c["tag"].items():
+        rows.append([f"{kind} ({t['bytes']} B): the tag (keyed BLAKE2b-128)", sp(t["tag"], unit=" us"),
+                     f"encode, tag included: {sp(t['encode'], unit=' us')}; decode with verification: "
+                     f"{sp(t['decode'], unit=' us')}"])  # fmt: skip
+    sup = c["supervision"]
+    rows.append(["the plant's supervision of the MPC command (`PlantTask.supervise`), per MPC effective tick",
+                 sp(sup["supervise_per_mpc_tick_us"], unit=" us"),
+                 f"**{sp(sup['supervise_per_plant_tick_us'], unit=' us')} a plant tick** (once every "
+                 f"{results['plant'].get('mpc_period_ticks', 10) if 'plant' in results else 10} ticks); the compiled "
+                 "tick's departure check is a few comparisons inside its C call (§ 3)"])  # fmt: skip
+    rows.append(["the departure check in Python (the Python tick and the lockstep, every tick)",
+                 sp(sup["departure_check_python_us"], unit=" us"), ""])
+    return [
+        "## 6. What the safety checks cost",
+        "",
+        "Per call, medians over the repeats (min-max): the tag every message carries and every receiver verifies "
+        "(rt_target.wire, docs/faults.md), and the plant's checks of what it takes from the MPC "
+        "(plant_node/supervision.py).",
+        "",
+        *_table(["check", "median", "beside"], rows),
+    ]
+
+
 def _transport(results: dict) -> list[str]:
     t = results["transport"]
     rows = []
@@ -730,6 +759,8 @@ def markdown(results: dict) -> str:
         *_transport(results),
         "",
         *_tet(results),
+        "",
+        *_checks(results),
         "",
         *_notes(results),
     ]

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import rt_target.realtime  # noqa: F401  (reads the process's CPUs at import, before anything else runs)
-from rt_target.bench import dmdc, machine, mpc, plant, realtime, transport
+from rt_target.bench import checks, dmdc, machine, mpc, plant, realtime, transport
 from rt_target.bench.timing import single_blas_thread
 
 
@@ -83,6 +83,9 @@ def run_suite(quick: bool = False, progress=None, keep_runs: Path | None = None)
             gc.collect()
             progress.section("plant step and the lockstep scenario")
             results["plant"] = plant.run(profile.repeats, profile.plant_ticks, progress=progress)
+            gc.collect()
+            progress.section("the safety checks: message tags and the plant's supervision")
+            results["checks"] = checks.run(profile.repeats, profile.dmdc_budget_s * 2, progress=progress)
         finally:
             if was_enabled:
                 gc.enable()
