@@ -300,18 +300,30 @@ class Launcher:
             except (BrokenPipeError, OSError):
                 pass
 
-    def _finish_recorder(self, timeout_s: float = 30.0) -> None:
+    def _finish_recorder(self, timeout_s: float = 60.0) -> None:
+        """Tell the recorder to write the rest and close its file, and wait while it makes
+        progress; one that makes none for RECORDER_STALL_S (or takes over `timeout_s`) is
+        killed, and the run's summary says so."""
         recorder = self.nodes.get("recorder")
         if recorder is None or recorder.process.poll() is not None:
             return
         try:
             recorder.send({"finish": True})
-            recorder.process.wait(timeout_s)
         except (BrokenPipeError, OSError):
             pass
-        except subprocess.TimeoutExpired:
-            recorder.process.terminate()
-            recorder.process.wait(5)
+        watch = ProgressWatch(RECORDER_STALL_S)
+        index = NODES.index("recorder")
+        deadline = time.monotonic() + timeout_s
+        while recorder.process.poll() is None:
+            now = time.monotonic()
+            quiet = watch.quiet_for("recorder", self.heartbeat.steps(index), self.heartbeat.phase(index), now)
+            if quiet is not None or now > deadline:
+                recorder.process.kill()
+                recorder.process.wait()
+                self._recorder_lost(recorder, f"did not finish its file (no progress for {quiet or timeout_s:.0f} s) "
+                                              "and was killed")  # fmt: skip
+                return
+            time.sleep(0.05)
 
     @property
     def stop_reason(self) -> str | None:
@@ -386,8 +398,10 @@ class Launcher:
         node.lost = True
         self._event({"event": "recorder_lost", "node": "recorder", "reason": what,
                      "exit_status": node.process.poll()})  # fmt: skip
-        print(f"rt-target run: warning: the recorder {what}; the run goes on unrecorded from here "
-              f"(run.mcap keeps what it wrote; its log: {node.log_path})", file=sys.stderr)  # fmt: skip
+        flying = any(n.process.poll() is None for n in self.nodes.values() if n.name != "recorder")
+        goes_on = "the run goes on unrecorded from here" if flying else "the recording's end is lost"
+        print(f"rt-target run: warning: the recorder {what}; {goes_on} (run.mcap keeps what it wrote; its log: "
+              f"{node.log_path.name})", file=sys.stderr)  # fmt: skip
 
     def _wait_ready(self) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S

@@ -146,7 +146,8 @@ def kill_node(node: str) -> Callable[[Path], Outcome]:
                            f"({s.get('tasks', {}).get('plant', {}).get('steps')} plant ticks)",
                            f"{recording_state(out)}: the recording from the kill on", ok)  # fmt: skip
         ok = code == 1 and f"{node} died (killed by SIGKILL)" in run.stderr and bool(s)
-        return Outcome(f"exit {code} after {noticed:.1f} s; failure: {str(s.get('failure'))[:90]}",
+        failure = str(s.get("failure")).split(". Its log")[0]
+        return Outcome(f"exit {code} after {noticed:.1f} s; failure: {failure}",
                        f"{recording_state(out)}; the run from the kill on", ok)  # fmt: skip
 
     return act
@@ -154,7 +155,8 @@ def kill_node(node: str) -> Callable[[Path], Outcome]:
 
 def stop_node(node: str, seconds: float | None) -> Callable[[Path], Outcome]:
     def act(out: Path) -> Outcome:
-        run = start(out, "--duration", "30" if node == "recorder" else "6")
+        # the recorder's limit is 10 s: its cases fly the default scenario's first 30 s
+        run = start(out, "--duration", "30", scenario=None) if node == "recorder" else start(out, "--duration", "6")
         after_start(run, 2.0)
         os.kill(run.pids[node], signal.SIGSTOP)
         if seconds is not None:
@@ -168,7 +170,8 @@ def stop_node(node: str, seconds: float | None) -> Callable[[Path], Outcome]:
             return Outcome(f"exit {code}; " + (first_line(run.stderr) if lost_for_good else "nothing reported"),
                            recording_state(out), ok)  # fmt: skip
         ok = code == 1 and f"{node} stopped answering" in run.stderr
-        return Outcome(f"exit {code}; failure: {str(s.get('failure'))[:100]}", recording_state(out), ok)
+        failure = str(s.get("failure")).split(". Its log")[0]
+        return Outcome(f"exit {code}; failure: {failure}", recording_state(out), ok)
 
     return act
 
@@ -231,7 +234,8 @@ def intruder(*args, node="plant_io", as_user=None, seconds=3.0, **run_args):
         run = start(out, *run_args.get("extra", ()))
         config = run.config
         command = [sys.executable, INTRUDER, "--connect", config["endpoints"][node], "--run-id", config["run_id"],
-                   "--seconds", str(seconds), *[a.replace("{private}", config["private_dir"]) for a in args]]
+                   "--seconds", str(seconds),
+                   *[a.replace("{private}", config["private_dir"]).replace("{out}", str(out)) for a in args]]
         if as_user is not None:
             uid, gid = as_user()
             command = ["setpriv", f"--reuid={uid}", f"--regid={gid}", "--clear-groups", *command]
@@ -374,7 +378,8 @@ CASES = [
     Case("nan-commands", "an insider (the run's secret) sends NaN commands", "rejected where the plant takes them, "
          "reversion to the classical law, exit 3", intruder("--users", "{private}/zenoh-users", "--as", "recorder",
                                                            "--secret", "{private}", "--sign-as", "mpc", "--forge",
-                                                           "nan-command", seconds=6.0, judge=judge_nan)),
+                                                           "nan-command", "--aim", "{out}/start.json", seconds=6.0,
+                                                           judge=judge_nan)),
     Case("malformed-model", "an insider sends a model whose payload is []", "dropped and counted, the MPC lives",
          intruder("--users", "{private}/zenoh-users", "--as", "recorder", "--secret", "{private}", "--sign-as", "dmdc",
                   "--forge", "malformed-model", node="mpc", judge=judge_malformed("mpc"))),
@@ -397,6 +402,20 @@ def markdown(rows: list[dict]) -> str:
         lines.append(f"| {r['id']} | {cell(r['what'])} | {cell(r['expected'])} | {cell(r['observed'])} | "
                      f"{cell(r['lost'])} | {'yes' if r['ok'] else '**no**'} | `python tools/faults.py --case {r['id']}` |")
     return "\n".join(lines)
+
+
+BEGIN, END = "<!-- faults table", "<!-- end of faults table -->"
+
+
+def write_table(path: Path, table: str) -> None:
+    """Into the marked place of a document (docs/faults.md), or as the whole file."""
+    text = path.read_text() if path.exists() else ""
+    if BEGIN in text and END in text:
+        head = text[: text.index("\n", text.index(BEGIN)) + 1]
+        tail = text[text.index(END) :]
+        path.write_text(head + table + "\n" + tail)
+    else:
+        path.write_text(table + "\n")
 
 
 def main(argv=None) -> int:
@@ -434,7 +453,7 @@ def main(argv=None) -> int:
         subprocess.run(["userdel", STRANGER], capture_output=True)
     table = markdown(rows)
     if args.out:
-        Path(args.out).write_text(table + "\n")
+        write_table(Path(args.out), table)
     else:
         print(table)
     if args.json:

@@ -4,7 +4,7 @@
                              [--secret DIR --sign-as NODE] [--forge KIND] [--seconds S]
 
 It connects to ENDPOINT (a node's unix socket or TCP listener), subscribes to every key
-(`**`), and publishes forged messages for every MPC tick of the control phase: KIND
+(`**`), and publishes forged messages (commands for every MPC tick of a 70 s run): KIND
 "command" (full deflection), "nan-command", "model" (a wild one), "malformed-model" (a
 payload of `[]`) or "malformed-event" (`[1, 2]`). They are tagged with a key of its own,
 unless `--secret` (the run's private directory) and `--sign-as` make it an insider, a
@@ -36,6 +36,7 @@ from rt_target.transport import session_config  # noqa: E402
 from rt_target.wire import HEADER, KIND_EVENT, KIND_MODEL, SCHEMA_VERSION, encode_command, encode_model, tag  # noqa: E402
 
 FORGERIES = ("command", "nan-command", "model", "malformed-model", "malformed-event")
+COMMAND_TICKS = range(10, 70_010, 10)  # every MPC effective tick of a run up to 70 s
 
 
 def forged_messages(kind: str, prefix: str, key: bytes) -> tuple[str, list[bytes]]:
@@ -43,7 +44,7 @@ def forged_messages(kind: str, prefix: str, key: bytes) -> tuple[str, list[bytes
     if kind in ("command", "nan-command"):
         value = (0.43, -0.5) if kind == "command" else (float("nan"), float("nan"))
         return f"{prefix}/mpc/command", [encode_command(MpcCommand(t // 10 - 1, t, value), key)
-                                         for t in range(50_000, 70_000, 10)]  # fmt: skip
+                                         for t in COMMAND_TICKS]  # fmt: skip
     if kind == "model":
         wild = LinearModel(np.eye(4) * 1.5, np.full((4, 2), 3.0), 0.1)
         return f"{prefix}/dmdc/model", [encode_model(ModelUpdate(250 + i, 25_100 + 100 * i, wild, {}), key)
@@ -68,6 +69,8 @@ def main(argv=None) -> int:
     parser.add_argument("--secret", metavar="DIR", help="the run's private directory: sign with its secret (an insider)")
     parser.add_argument("--sign-as", default="mpc", help="with --secret: whose key signs (default mpc)")
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--aim", metavar="START_JSON", help="the run's start.json: send each forged command a "
+                        "millisecond or two before its tick, after the MPC's own (commands only)")
     args = parser.parse_args(argv)
 
     auth = None
@@ -87,8 +90,18 @@ def main(argv=None) -> int:
         publisher = session.declare_publisher(key_expr)
         deadline = time.monotonic() + args.seconds
         peers = 0
+        t0_ns = json.loads(Path(args.aim).read_text())["t0_ns"] if args.aim else None
+        by_tick = dict(zip(COMMAND_TICKS, messages)) if args.forge.endswith("command") else {}
         while time.monotonic() < deadline:
             peers = max(peers, len(list(session.info.peers_zid())))
+            if t0_ns is not None and by_tick:  # the next effective tick, just before the plant takes it
+                tick = (time.monotonic_ns() - t0_ns) // 1_000_000
+                due = -(-(tick + 1) // 10) * 10
+                if due in by_tick and due - tick <= 3:
+                    publisher.put(by_tick[due])
+                    sent += 1
+                time.sleep(0.0005)
+                continue
             for message in messages[:50]:
                 publisher.put(message)
                 sent += 1

@@ -40,7 +40,8 @@ STOP_TIMEOUT_S = 3.0
 DEG = 180.0 / np.pi
 
 _WARN_KINDS = {"missing_command", "late_command", "missing_sample", "missing_frame", "qp_fallback", "gap",
-               "node_failed", "killed", "dropped_message", "identification_refused", "stop_requested"}  # fmt: skip
+               "node_failed", "killed", "dropped_message", "identification_refused", "stop_requested",
+               "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
 _BLUE, _ORANGE, _GREEN, _RED, _GREY = [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [150, 150, 150]
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
+from rt_target.heartbeat import Heartbeat
 from rt_target.node import NodeRuntime
 from rt_target.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
@@ -332,6 +333,7 @@ def run(config_path: str) -> int:
         rt.heartbeat.beat(rt.index, beats)
         if not got:
             time.sleep(IDLE_SLEEP_S)
+    rt.heartbeat.set_phase(rt.index, Heartbeat.WRITING)  # the file's index can take a while to write
     summary = recorder.close()
     rt.finish({}, summary)
     return 0
