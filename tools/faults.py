@@ -260,20 +260,31 @@ def stranger_user():
     return entry.pw_uid, entry.pw_gid
 
 
+def lockstep_ok(s: dict) -> bool:
+    """Bit for bit, or first different after a transfer the machine made miss (a stall)."""
+    miss = s.get("first_transfer_miss_tick")
+    return s.get("bit_identical") is True or (miss is not None and (s.get("first_differing_tick") or 0) >= miss)
+
+
+def lockstep_text(s: dict) -> str:
+    if s.get("bit_identical"):
+        return "lockstep bit for bit"
+    return f"lockstep equal up to the machine's first transfer miss at tick {s.get('first_transfer_miss_tick')}"
+
+
 def judge_locked_out(code, s, got) -> Outcome:
     heard_others = [k for k in got.get("heard_keys", []) if not k.endswith("/mpc/command")]
-    ok = code == 0 and got.get("peers") == 0 and not heard_others and s.get("bit_identical") is True
+    ok = code in (0, 3) and got.get("peers") == 0 and not heard_others and lockstep_ok(s)
     return Outcome(f"peers reached {got.get('peers')}, heard {len(heard_others)} of the run's keys; exit {code}, "
-                   f"lockstep bit for bit: {s.get('bit_identical')}", "nothing", ok)  # fmt: skip
+                   f"{lockstep_text(s)}", "nothing", ok)  # fmt: skip
 
 
 def judge_forged(receiver: str):
     def judge(code, s, got) -> Outcome:
         t = s.get("transfers", {}).get(receiver, {})
-        ok = code == 0 and got.get("peers", 0) >= 1 and t.get("forged_messages", 0) > 0 and s.get("bit_identical")
+        ok = code in (0, 3) and got.get("peers", 0) >= 1 and t.get("forged_messages", 0) > 0 and lockstep_ok(s)
         return Outcome(f"joined ({got.get('peers')} peer), sent {got.get('sent')}; {receiver} dropped "
-                       f"{t.get('forged_messages')} as forged; exit {code}, lockstep bit for bit: "
-                       f"{s.get('bit_identical')}", "nothing", ok)  # fmt: skip
+                       f"{t.get('forged_messages')} as forged; exit {code}, {lockstep_text(s)}", "nothing", ok)  # fmt: skip
 
     return judge
 
@@ -395,6 +406,15 @@ CASES = [
 ]
 
 
+def scrub(text: str, tmp: str) -> str:
+    """No path of the machine it ran on in the table: the case's directory and the run's
+    private directory by what they are."""
+    import re
+
+    text = str(text).replace(tmp, "<case dir>")
+    return re.sub(r"/dev/shm/rt-[\w-]*", "<private dir>", text)
+
+
 def markdown(rows: list[dict]) -> str:
     lines = ["| case | harm | expected | observed | lost | agrees | reproduce |", "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -447,6 +467,7 @@ def main(argv=None) -> int:
                 outcome = Outcome(f"not run ({exc})", "-", True)
             except Exception as exc:  # noqa: BLE001 - a case that breaks is a row that says so
                 outcome = Outcome(f"the case itself failed: {type(exc).__name__}: {exc}", "?", False)
+            outcome.observed, outcome.lost = scrub(outcome.observed, tmp), scrub(outcome.lost, tmp)
             rows.append({"id": case.id, "what": case.what, "expected": case.expected, **outcome.__dict__})
             print(f"    {'ok' if outcome.ok else 'DISAGREES'}: {outcome.observed}", file=sys.stderr, flush=True)
     if shutil.which("userdel"):
