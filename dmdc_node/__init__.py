@@ -1,4 +1,4 @@
 """DMDc model discovery as deterministic step components (docs/dmdc.md).
 
-Kept import-free so that `rt_target.scenario` can read `dmdc_node.options` cheaply.
+Kept import-free so that `rt_target.config.scenario` can read `dmdc_node.options` cheaply.
 """

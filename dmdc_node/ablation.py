@@ -18,8 +18,8 @@ import numpy as np
 from dmdc_node.options import NUISANCE_TERMS
 from dmdc_node.replay import frames
 from dmdc_node.task import DmdcTask
-from rt_target import thesis
-from rt_target.scenario import load_scenario
+from rt_target.core import thesis
+from rt_target.config.scenario import load_scenario
 
 # (label, input_sampling, sensor_alignment, nuisance_terms)
 VARIANTS = (

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dmdc_node.dmdc import RELATIVE_RANK_TOLERANCE, DmdcDataError
-from rt_target.linear_model import discrete_model_problem
+from rt_target.core.linear_model import discrete_model_problem
 
 
 @dataclass(frozen=True)
@@ -72,5 +72,5 @@ def effective_memory(forgetting: float) -> int:
 
 def model_problem(model) -> str | None:
     """Why a re-estimated model must not be published, or None (the MPC's own rule,
-    rt_target.linear_model.discrete_model_problem, which the discovery obeys too)."""
+    rt_target.core.linear_model.discrete_model_problem, which the discovery obeys too)."""
     return discrete_model_problem(model, model.A.shape[0], model.B.shape[1], model.dt_s)

@@ -27,7 +27,7 @@ import numpy as np
 from scipy import signal
 
 from plant_node.sensors import SENSORS, SensorTransferFunction
-from rt_target.signals import MEASUREMENT_CHANNELS
+from rt_target.core.signals import MEASUREMENT_CHANNELS
 
 # The sensor of each measured channel; the deflections are measured directly (None).
 CHANNEL_SENSORS: tuple[SensorTransferFunction | None, ...] = (

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rt_target.linear_model import LinearModel
+from rt_target.core.linear_model import LinearModel
 
 # Omega's rows are scaled to unit RMS before its rank is judged, so that the test does not
 # depend on units (a beta^3 regressor is ~1e-4 rad^3 beside rates of ~0.1 rad/s). Below this

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from dmdc_node.modes import MODES, label_modes
-from rt_target import thesis
+from rt_target.core import thesis
 
 
 def element_error_pct(discovered: np.ndarray, true: np.ndarray, divide_by: str = "discovered") -> np.ndarray:

@@ -23,8 +23,8 @@ from dmdc_node.evaluation import (
 )
 from dmdc_node.modes import MODES, label_modes
 from dmdc_node.sampling import INPUT_NAMES, STATE_NAMES
-from rt_target import thesis
-from rt_target.linear_model import LinearModel
+from rt_target.core import thesis
+from rt_target.core.linear_model import LinearModel
 
 N_STATES, N_INPUTS = len(STATE_NAMES), len(INPUT_NAMES)
 

@@ -6,7 +6,7 @@ from itertools import permutations
 
 import numpy as np
 
-from rt_target import thesis
+from rt_target.core import thesis
 
 MODES = ("dutch_roll", "roll", "spiral")
 _IMAG_TOL = 1e-9

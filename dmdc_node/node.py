@@ -14,19 +14,19 @@ import time
 import numpy as np
 
 from dmdc_node.task import DmdcTask
-from rt_target.loop import FixedRateLoop
-from rt_target.mailbox import Mailbox
-from rt_target.node import NodeRuntime
-from rt_target.recording.records import BatchPublisher
-from rt_target.signals import DmdcFrame
-from rt_target.wire import KIND_FRAME, encode_model
+from rt_target.runtime.loop import FixedRateLoop
+from rt_target.runtime.mailbox import Mailbox
+from rt_target.runtime.node import NodeRuntime
+from rt_target.runtime.records import BatchPublisher
+from rt_target.core.signals import DmdcFrame
+from rt_target.transport.wire import KIND_FRAME, encode_model
 
 
 def warm_up(task: DmdcTask, scenario, pub_model, key: bytes) -> None:
     """A throwaway discovery before memory is locked: the first one imports and allocates
     (150 ms when it happened inside the loop). The frames come from a quick in-process
     run of the plant over the training phase (open loop, so any controller gives them)."""
-    from rt_target.lockstep import simulate
+    from rt_target.sim.lockstep import simulate
 
     trace = simulate(scenario, "classic", end_tick=scenario.training_end_tick + 1).trace
     state = task.initial_state()

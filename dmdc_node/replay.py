@@ -7,8 +7,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from rt_target.rate_transition import MeasurementFrame
-from rt_target.signals import DmdcFrame, ModelUpdate
+from rt_target.core.rate_transition import MeasurementFrame
+from rt_target.core.signals import DmdcFrame, ModelUpdate
 
 
 def frames(rows: np.ndarray, period_ticks: int, phases: np.ndarray | None = None) -> Iterator[DmdcFrame]:

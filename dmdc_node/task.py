@@ -30,8 +30,8 @@ from dmdc_node.identify import (Identification, consecutive_runs, fit_report, id
 from dmdc_node.instrumental import INSTRUMENT_LAG
 from dmdc_node.sampling import IntervalSampler
 from plant_node.linearize import trim_linearization
-from rt_target.linear_model import LinearModel
-from rt_target.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
+from rt_target.core.linear_model import LinearModel
+from rt_target.core.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from mpc_node.limiter import limit_command
 from mpc_node.prediction import prediction_matrices
 from mpc_node.qp import MpcQp
 from mpc_node.schedule import move_limits
-from rt_target.linear_model import LinearModel
+from rt_target.core.linear_model import LinearModel
 
 
 @dataclass(frozen=True)

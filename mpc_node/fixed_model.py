@@ -3,7 +3,7 @@
 `FixedModelSource` plays the DMDc task's part: it publishes one model (by default the
 true discrete model, `plant_node.linearize.true_discrete_model`) at the end of
 training, effective one DMDc period later, exactly when a discovered model would be.
-`simulate_with_fixed_model` runs `rt_target.lockstep.simulate` with it, so the MPC's own
+`simulate_with_fixed_model` runs `rt_target.sim.lockstep.simulate` with it, so the MPC's own
 closed-loop figures can be measured apart from identification errors.
 """
 
@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from unittest import mock
 
-import rt_target.lockstep as lockstep
+import rt_target.sim.lockstep as lockstep
 from mpc_node.task import MpcTask
 from plant_node.linearize import true_discrete_model
 from plant_node.task import PlantTask
-from rt_target.signals import ModelUpdate
+from rt_target.core.signals import ModelUpdate
 
 
 class FixedModelSource:

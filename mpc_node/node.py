@@ -15,12 +15,12 @@ import numpy as np
 
 from mpc_node.model_intake import ModelIntake
 from mpc_node.task import MpcTask
-from rt_target.loop import FixedRateLoop
-from rt_target.mailbox import Mailbox
-from rt_target.node import NodeRuntime
-from rt_target.recording.records import BatchPublisher
-from rt_target.signals import MpcSample
-from rt_target.wire import KIND_MODEL, KIND_SAMPLE, encode_command
+from rt_target.runtime.loop import FixedRateLoop
+from rt_target.runtime.mailbox import Mailbox
+from rt_target.runtime.node import NodeRuntime
+from rt_target.runtime.records import BatchPublisher
+from rt_target.core.signals import MpcSample
+from rt_target.transport.wire import KIND_MODEL, KIND_SAMPLE, encode_command
 
 
 def run(config_path: str) -> int:
@@ -39,7 +39,7 @@ def run(config_path: str) -> int:
     # Warm up: one solve on the true model, thrown away, so that the first real solve
     # does not pay for loading and first-call costs.
     from plant_node.linearize import true_discrete_model
-    from rt_target.signals import ModelUpdate
+    from rt_target.core.signals import ModelUpdate
 
     warm_state = task.initial_state()
     warm_sample = MpcSample(scenario.control_start_tick, 2, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)

@@ -14,11 +14,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dmdc_node.estimator import EstimatorUnavailable, SteadyStateKalman
+from mpc_node.estimator import EstimatorUnavailable, SteadyStateKalman
 from mpc_node.controller import ModelController
 from plant_node.noise import NoiseSpec
-from rt_target.linear_model import discrete_model_problem
-from rt_target.signals import ModelUpdate, MpcCommand, MpcSample
+from rt_target.core.linear_model import discrete_model_problem
+from rt_target.core.signals import ModelUpdate, MpcCommand, MpcSample
 
 
 class ModelRejected(ValueError):
@@ -64,7 +64,7 @@ class MpcTask:
     def build_controller(self, model) -> ModelController:
         """The QP of a model; raises ModelRejected for one the MPC must not fly: the wrong
         shape or timebase, non-finite entries, an eigenvalue of A_d on the negative real
-        axis (rt_target.linear_model.discrete_model_problem)."""
+        axis (rt_target.core.linear_model.discrete_model_problem)."""
         problem = discrete_model_problem(model, len(self.config.output_weights), len(self.config.input_limits_deg),
                                          self.config.ts_s)  # fmt: skip
         if problem is not None:

@@ -3,7 +3,7 @@
 Why: the plant's 1 kHz tick in Python (measurement, references, command choice, the
 tick's record and its row writes around the compiled Heun step) ran 15-30 us of
 interpreted code a tick, and a tick that finds its core's caches cold stretches with the
-code it walks (docs/soak.md, "Where a miss's time went"). `CompiledTick` (_heun16.c) does
+code it walks (docs/soak.md, "Where a miss's time went"). `CompiledTick` (_plant_tick.c) does
 all of it in C over a few hundred bytes.
 
 It flies what `PlantTask.step` flies, bit for bit (tests/test_compiled_tick.py): what is a
@@ -20,7 +20,7 @@ from plant_node.plant import COMPILED_STEP_MISSING
 from plant_node.task import PlantTask
 
 try:  # built with the compiled plant step (pyproject.toml)
-    from plant_node._heun16 import CompiledTick
+    from plant_node._plant_tick import CompiledTick
 except ImportError:
     CompiledTick = None
 

@@ -4,7 +4,7 @@ A zenoh put cost the plant's tick 80-250 us (p50; more when the machine was busy
 1 ms, draining a command 85 us, and the plant's overruns that no machine stall explained
 fell mostly on the ticks that did either. The plant writes every tick's rows into its
 record columns anyway, a file mapping this process maps too, and reads its commands from
-command slots (rt_target.command_slots) that this process fills. So on another CPU this
+command slots (rt_target.runtime.command_slots) that this process fills. So on another CPU this
 process
 - reads the rows of each release tick as soon as the plant has written them and puts the
   messages the plant would have sent: the MPC sample of tick 10j, and at a DMDc release
@@ -30,12 +30,12 @@ import time
 
 import numpy as np
 
-from rt_target.command_slots import CommandSlots
-from rt_target.loop import FixedRateLoop
-from rt_target.node import NodeRuntime
-from rt_target.recording.shared_columns import SharedColumns
-from rt_target.signals import DmdcFrame, MpcSample
-from rt_target.wire import KIND_COMMAND, encode_frame, encode_sample
+from rt_target.runtime.command_slots import CommandSlots
+from rt_target.runtime.loop import FixedRateLoop
+from rt_target.runtime.node import NodeRuntime
+from rt_target.runtime.shared_columns import SharedColumns
+from rt_target.core.signals import DmdcFrame, MpcSample
+from rt_target.transport.wire import KIND_COMMAND, encode_frame, encode_sample
 
 POLL_S = 20e-6  # sleeps between looks at the plant's progress (50-70 us with the wake-up)
 
@@ -50,7 +50,7 @@ def sample_of(columns: dict[str, np.ndarray], tick: int) -> MpcSample:
 
 def frame_of(columns: dict[str, np.ndarray], tick: int, period_ticks: int) -> DmdcFrame:
     """The DMDc frame of release `tick`: the measurements of ticks (tick - N, tick], those of
-    tick 0 alone at tick 0 (rt_target.rate_transition.MeasurementFrame)."""
+    tick 0 alone at tick 0 (rt_target.core.rate_transition.MeasurementFrame)."""
     rows = np.array(columns["measurement"][max(0, tick - period_ticks + 1) : tick + 1])
     return DmdcFrame(tick, int(columns["phase"][tick]), rows)
 

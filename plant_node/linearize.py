@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from plant_node.aircraft import AircraftDynamics, AircraftParams
-from rt_target.linear_model import LinearModel
+from rt_target.core.linear_model import LinearModel
 
 
 def jacobian(f, x0: np.ndarray, u0: np.ndarray, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

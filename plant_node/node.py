@@ -16,11 +16,11 @@ import numpy as np
 from plant_node.compiled_tick import compiled_tick_for
 from plant_node.plant import COMPILED_STEP_MISSING
 from plant_node.task import PlantTask
-from rt_target.command_slots import CommandSlots
-from rt_target.loop import FixedRateLoop
-from rt_target.node import NodeRuntime
-from rt_target.rate_transition import RateTransition
-from rt_target.recording.shared_columns import SharedColumns
+from rt_target.runtime.command_slots import CommandSlots
+from rt_target.runtime.loop import FixedRateLoop
+from rt_target.runtime.node import NodeRuntime
+from rt_target.core.rate_transition import RateTransition
+from rt_target.runtime.shared_columns import SharedColumns
 
 
 class PlantLog:

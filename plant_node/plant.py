@@ -19,7 +19,7 @@ from plant_node.noise import MeasurementNoise, NoiseSpec
 from plant_node.sensors import SENSORS, SensorFilter
 
 try:  # built by `pip install` where a C compiler is found (pyproject.toml); else the Python step runs
-    from plant_node._heun16 import CompiledPlant
+    from plant_node._plant_tick import CompiledPlant
 except ImportError as missing:
     CompiledPlant = None
     COMPILED_STEP_MISSING = str(missing)
@@ -90,7 +90,7 @@ class Plant:
 
     @property
     def implementation(self) -> str:
-        """Which code steps this plant: "compiled" (_heun16.c) or "python"."""
+        """Which code steps this plant: "compiled" (_plant_tick.c) or "python"."""
         return "python" if self._compiled is None else "compiled"
 
     @staticmethod
@@ -128,7 +128,7 @@ class Plant:
         return heun_step(lambda s: self.derivatives(s, da_cmd, dr_cmd), x, self.dt_s, self._clamp)
 
     def compiled_constants(self) -> tuple[float, ...]:
-        """Every constant of `step`, in the order the compiled step (_heun16.c) reads them."""
+        """Every constant of `step`, in the order the compiled step (_plant_tick.c) reads them."""
         a = self.aircraft
         values = [a._k_side, a._k_roll, a._k_yaw, a._rate_scale, a._sin_a, a._cos_a, a._tan_a,
                   a._g_cos_a_over_v, float(a._nonlinear)]  # fmt: skip

@@ -10,11 +10,11 @@ import sys
 import time
 from pathlib import Path
 
-from rt_target import report
-from rt_target.control_verdict import CONTROL_NOT_OK
-from rt_target.errors import RunError, UsageError
-from rt_target.json_files import dumps, finite, write_atomic
-from rt_target.scenario import NOISE_CASES, ScenarioError, load_scenario
+from rt_target.reports import tables as report
+from rt_target.reports.control_verdict import CONTROL_NOT_OK
+from rt_target.core.errors import RunError, UsageError
+from rt_target.core.json_files import dumps, finite, write_atomic
+from rt_target.config.scenario import NOISE_CASES, ScenarioError, load_scenario
 
 
 def _scenario_from_args(args):
@@ -36,7 +36,7 @@ def cmd_model(args) -> int:
 
 
 def cmd_sim(args) -> int:
-    from rt_target.lockstep import simulate
+    from rt_target.sim.lockstep import simulate
 
     scenario = _scenario_from_args(args)
     out = _output_dir(args.out) if args.out else None  # before the work, not after it
@@ -125,7 +125,7 @@ def _faults(specs: list[str]) -> dict:
 
 
 def _make_launcher(args, scenario=None, duration_s=None, status=None):
-    from rt_target.launch import Launcher
+    from rt_target.runtime.launch import Launcher
 
     try:
         return Launcher(
@@ -143,14 +143,14 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
 def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compare: bool = True, beside: bool = False):
     """Run a launcher, with an optional cyclictest baseline before and after and an optional
     cyclictest beside the tasks; returns (result, summary, summary written)."""
-    from rt_target.run_summary import build_summary, write_summary
+    from rt_target.reports.summary import build_summary, write_summary
 
     for warning in launcher.warnings:
         print(f"rt-target {launcher.command}: {warning}", file=sys.stderr)
     plant_cpu = launcher.config.nodes["plant"].cpu
     baseline = {}
     if cyclictest_s and plant_cpu is not None and not signals.received:
-        from rt_target.cyclictest import run_cyclictest
+        from rt_target.witness.cyclictest import run_cyclictest
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
@@ -158,7 +158,7 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
     witnesses = {}
     try:
         if beside:
-            from rt_target.beside import start_beside
+            from rt_target.witness.beside import start_beside
 
             witnesses = start_beside(launcher)
         result = launcher.run()
@@ -169,7 +169,7 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
         raise
     status.clear()
     if witnesses:
-        from rt_target.beside import beside_report
+        from rt_target.witness.beside import beside_report
 
         baseline["during"] = beside_report({cpu: w.stop() for cpu, w in witnesses.items()}, launcher.config)
     if result.failure:
@@ -223,7 +223,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_soak(args) -> int:
-    from rt_target import soak
+    from rt_target.apps import soak
 
     try:
         duration_s = soak.parse_duration(args.duration)
@@ -328,9 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")
     p.set_defaults(func=cmd_soak)
 
-    from rt_target.bench.cli import add_parser as add_bench_command
-    from rt_target.recording.cli import add_parsers as add_recording_commands
-    from rt_target.study.cli import add_parser as add_study_command
+    from rt_target.apps.bench.cli import add_parser as add_bench_command
+    from rt_target.apps.recordings import add_parsers as add_recording_commands
+    from rt_target.apps.study.cli import add_parser as add_study_command
 
     add_recording_commands(sub)
     add_study_command(sub)

@@ -96,7 +96,7 @@ def test_values_beyond_what_can_work_are_refused_with_the_bound(tmp_path, text, 
 
 
 def test_the_documented_noise_sigma_override_is_accepted(tmp_path):
-    from rt_target.scenario import load_scenario
+    from rt_target.config.scenario import load_scenario
 
     layer = tmp_path / "sigma.toml"
     layer.write_text("[noise]\ncase = \"high\"\nsigma = [0.0056, 0.02, 0.071]\n")

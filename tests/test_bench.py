@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
-from rt_target.bench import report
-from rt_target.bench.dmdc import SNAPSHOTS, STATES
-from rt_target.bench.mpc import grid_cells
-from rt_target.bench.timing import loglog_fit, series_fits, spread
+from rt_target.apps.bench import report
+from rt_target.apps.bench.dmdc import SNAPSHOTS, STATES
+from rt_target.apps.bench.mpc import grid_cells
+from rt_target.apps.bench.timing import loglog_fit, series_fits, spread
 
 
 def bench(*args, timeout=240):

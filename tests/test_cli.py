@@ -62,7 +62,8 @@ def test_a_run_that_fails_to_start_leaves_no_cyclictest_beside_behind(monkeypatc
     # stopped on every way out of a run, a Ctrl-C during start-up or a launcher error.
     from types import SimpleNamespace
 
-    from rt_target import beside, cli
+    from rt_target import cli
+    from rt_target.witness import beside
 
     stopped = []
     witness = SimpleNamespace(stop=lambda: stopped.append(True) or {})

@@ -1,4 +1,4 @@
-"""The compiled plant step (plant_node/_heun16.c) computes what the Python step does, bit for bit.
+"""The compiled plant step (plant_node/_plant_tick.c) computes what the Python step does, bit for bit.
 
 Equality, not closeness: the lockstep simulator and the real-time plant both step with the
 compiled code when it is built, and the Python step stays the readable reference and the
@@ -14,7 +14,7 @@ from plant_node import plant as plant_module
 from plant_node.aircraft import AircraftParams
 from plant_node.plant import Plant, PlantParams
 from plant_node.task import PlantTask
-from rt_target.scenario import load_scenario
+from rt_target.config.scenario import load_scenario
 
 pytestmark = pytest.mark.skipif(plant_module.CompiledPlant is None, reason="compiled plant step not built")
 
@@ -76,7 +76,7 @@ def test_other_sequences_are_accepted_and_wrong_ones_named():
 
 def test_asking_for_a_compiled_step_that_is_not_built_says_so(monkeypatch):
     monkeypatch.setattr(plant_module, "CompiledPlant", None)
-    monkeypatch.setattr(plant_module, "COMPILED_STEP_MISSING", "No module named 'plant_node._heun16'")
-    with pytest.raises(RuntimeError, match="not built.*_heun16.*C compiler"):
+    monkeypatch.setattr(plant_module, "COMPILED_STEP_MISSING", "No module named 'plant_node._plant_tick'")
+    with pytest.raises(RuntimeError, match="not built.*_plant_tick.*C compiler"):
         Plant(compiled=True)
     assert Plant().implementation == "python"

@@ -15,8 +15,8 @@ from plant_node import compiled_tick as compiled_tick_module
 from plant_node.compiled_tick import COLUMNS, compiled_tick_for
 from plant_node.node import PlantLog
 from plant_node.task import ActuatorInputOffset, PlantTask
-from rt_target.recording.shared_columns import SharedColumns
-from rt_target.scenario import load_scenario
+from rt_target.runtime.shared_columns import SharedColumns
+from rt_target.config.scenario import load_scenario
 
 pytestmark = pytest.mark.skipif(compiled_tick_module.CompiledTick is None, reason="compiled plant tick not built")
 
@@ -92,7 +92,7 @@ def test_a_departure_is_flagged_at_the_same_tick_as_the_python_tick():
 
 
 def test_a_soaks_rolls_and_a_short_run_write_the_same_bytes(tmp_path):
-    from rt_target.soak import soak_overlay
+    from rt_target.apps.soak import soak_overlay
 
     layer = tmp_path / "soak.toml"
     layer.write_text(soak_overlay(load_scenario(), 200.0))

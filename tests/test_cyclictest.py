@@ -4,7 +4,7 @@ machine's (cyclictest stalled then too) or ours (it did not)."""
 import numpy as np
 import pytest
 
-from rt_target.cyclictest import attribute_misses, parse_quiet_summary, parse_spikes
+from rt_target.witness.cyclictest import attribute_misses, parse_quiet_summary, parse_spikes
 
 PERIOD_NS = 1_000_000
 
@@ -98,9 +98,9 @@ def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_o
     # beside the MPC (10 ms) that rate only preempts it, so that CPU's witness wakes every 1 ms.
     from types import SimpleNamespace
 
-    from rt_target import beside
-    from rt_target.run_config import DEFAULT_SPIN_US, RELEASE_PHASE_US, NodeSettings
-    from rt_target.scenario import load_scenario
+    from rt_target.witness import beside
+    from rt_target.runtime.run_config import DEFAULT_SPIN_US, RELEASE_PHASE_US, NodeSettings
+    from rt_target.config.scenario import load_scenario
 
     started = []
 
@@ -127,7 +127,7 @@ def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_o
 
 
 def test_the_start_is_the_release_phase_past_a_whole_millisecond():
-    from rt_target.launch import aligned_start_ns
+    from rt_target.runtime.launch import aligned_start_ns
 
     for earliest in (0, 1, 499_999, 500_000, 500_001, 7_000_123_456):
         t0 = aligned_start_ns(earliest)
@@ -144,8 +144,8 @@ def test_a_late_wake_up_below_the_stall_bar_excuses_nothing():
 
 
 def test_each_miss_left_ours_says_where_its_time_went(tmp_path):
-    from rt_target.beside import explain_ours
-    from rt_target.report import ours_explained_lines
+    from rt_target.witness.beside import explain_ours
+    from rt_target.reports.tables import ours_explained_lines
 
     n = 2000
     release, end, ran = plant_timing(n, [1500])

@@ -7,8 +7,8 @@ import pytest
 
 from dmdc_node import adaptive
 from plant_node.linearize import true_discrete_model
-from rt_target.lockstep import simulate
-from rt_target.scenario import load_scenario
+from rt_target.sim.lockstep import simulate
+from rt_target.config.scenario import load_scenario
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 
@@ -104,7 +104,7 @@ def test_the_mpc_flies_each_model_from_its_effective_tick(adaptive_run):
     from dmdc_node.task import DmdcTask
     from mpc_node.task import MpcTask
     from plant_node.task import PlantTask
-    from rt_target.study.segments import SegmentedLockstep
+    from rt_target.sim.segments import SegmentedLockstep
 
     scenario, result = adaptive_run
     update = result.model_updates[3]

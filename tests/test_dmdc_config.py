@@ -2,7 +2,7 @@
 
 import pytest
 
-from rt_target.scenario import ScenarioError, load_scenario
+from rt_target.config.scenario import ScenarioError, load_scenario
 
 
 def load(tmp_path, text):

@@ -6,7 +6,7 @@ import numpy as np
 
 from dmdc_node.evaluation import element_error_pct, fit_pct, json_matrix, mean_error_pct, mode_errors_pct
 from dmdc_node.modes import label_modes
-from rt_target import thesis
+from rt_target.core import thesis
 
 
 def test_eq_5_5_divides_by_the_discovered_element_as_printed():

@@ -8,8 +8,8 @@ import pytest
 
 from dmdc_node.replay import frames
 from dmdc_node.task import DmdcTask
-from rt_target.scenario import load_scenario
-from rt_target.signals import DmdcFrame
+from rt_target.config.scenario import load_scenario
+from rt_target.core.signals import DmdcFrame
 
 
 @pytest.fixture(scope="module")

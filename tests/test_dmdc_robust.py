@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from dmdc_node.dmdc import Dmdc, DmdcDataError
-from dmdc_node.estimator import EstimatorUnavailable, SteadyStateKalman
+from mpc_node.estimator import EstimatorUnavailable, SteadyStateKalman
 from dmdc_node.instrumental import InstrumentalDmdc, instruments
 from plant_node.linearize import true_discrete_model
-from rt_target.linear_model import LinearModel
-from rt_target.scenario import ScenarioError, load_scenario
+from rt_target.core.linear_model import LinearModel
+from rt_target.config.scenario import ScenarioError, load_scenario
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 
@@ -104,7 +104,7 @@ def test_kalman_needs_the_residual_covariance(aircraft):
 
 
 def test_the_mpc_uses_the_filter_when_the_scenario_asks(tmp_path):
-    from rt_target.lockstep import simulate as lockstep
+    from rt_target.sim.lockstep import simulate as lockstep
 
     path = tmp_path / "kf.toml"
     path.write_text('[dmdc]\nregression = "instrumental_variables"\n[mpc]\nstate_estimator = "kalman"\n')
@@ -118,7 +118,7 @@ def test_the_mpc_uses_the_filter_when_the_scenario_asks(tmp_path):
 
 def test_a_model_the_qp_cannot_be_built_for_is_rejected_not_fatal(default_scenario, aircraft):
     from mpc_node.task import MpcTask
-    from rt_target.signals import ModelUpdate
+    from rt_target.core.signals import ModelUpdate
 
     task = MpcTask(default_scenario)
     wild = LinearModel(np.diag([87.0, 1.7, 0.98, 0.98]), aircraft.B, 0.1)
@@ -156,7 +156,7 @@ def test_an_unknown_state_estimator_is_refused_naming_the_key(tmp_path):
 
 
 def test_the_fast_model_is_the_zoh_model_at_the_task_period(aircraft):
-    from dmdc_node.estimator import fast_model
+    from mpc_node.estimator import fast_model
 
     A_f, B_f = fast_model(aircraft.A, aircraft.B, 10)
     reference = aircraft.to_continuous().discretize(0.01)
@@ -169,7 +169,7 @@ def test_the_fast_model_is_the_zoh_model_at_the_task_period(aircraft):
 def test_the_doubling_riccati_solution_is_scipys(aircraft):
     from scipy import linalg
 
-    from dmdc_node.estimator import fast_model, filter_riccati
+    from mpc_node.estimator import fast_model, filter_riccati
 
     A_f, _ = fast_model(aircraft.A, aircraft.B, 10)
     Q, R = np.eye(4) * 1e-8, np.diag([0.0056, 0.02, 0.0071, 1e-6]) ** 2

@@ -8,8 +8,8 @@ import pytest
 
 from dmdc_node.replay import frames, replay
 from dmdc_node.task import DmdcTask
-from rt_target.scenario import load_scenario
-from rt_target.signals import DmdcFrame
+from rt_target.config.scenario import load_scenario
+from rt_target.core.signals import DmdcFrame
 
 THESIS_SLACK_PCT = 1.0  # the issue allows one point of slack over Table 5.1
 TABLE_5_1 = {"dutch_roll": 2.08, "roll": 0.82}
@@ -23,7 +23,7 @@ def scenario():
 @pytest.fixture(scope="module")
 def measured_rows(scenario):
     """Measured rows of the open-loop 0-50 s, clean data (the same as an MPC run's)."""
-    from rt_target.lockstep import simulate
+    from rt_target.sim.lockstep import simulate
 
     return simulate(scenario, "classic", end_tick=scenario.control_start_tick + 1).trace.measurement
 

@@ -85,8 +85,8 @@ def test_ctrl_c_or_sigterm_ends_the_run_cleanly_with_a_complete_recording(tmp_pa
 
 
 def test_a_node_saving_its_logs_is_busy_not_hung():
-    from rt_target.heartbeat import Heartbeat
-    from rt_target.launch import WRITING_TIMEOUT_S, ProgressWatch
+    from rt_target.runtime.heartbeat import Heartbeat
+    from rt_target.runtime.launch import WRITING_TIMEOUT_S, ProgressWatch
 
     watch = ProgressWatch(stall_s=1.0)
     assert watch.quiet_for("plant", 100, Heartbeat.LOOPING, now=0.0) is None
@@ -101,7 +101,7 @@ def test_a_node_saving_its_logs_is_busy_not_hung():
 def test_a_node_log_cut_short_is_named_not_a_traceback(tmp_path):
     import numpy as np
 
-    from rt_target.run_summary import UnreadableLog, load_node_arrays
+    from rt_target.reports.summary import UnreadableLog, load_node_arrays
 
     np.savez(tmp_path / "plant.npz", timing_end_ns=np.arange(100_000))
     whole = (tmp_path / "plant.npz").read_bytes()

@@ -7,10 +7,10 @@ import numpy as np
 from plant_node.node import PlantLog
 from plant_node.io_process import frame_of, sample_of
 from plant_node.task import PlantTask
-from rt_target.rate_transition import MeasurementFrame, RateTransition
-from rt_target.recording.shared_columns import SharedColumns
-from rt_target.scenario import load_scenario
-from rt_target.signals import MpcSample
+from rt_target.core.rate_transition import MeasurementFrame, RateTransition
+from rt_target.runtime.shared_columns import SharedColumns
+from rt_target.config.scenario import load_scenario
+from rt_target.core.signals import MpcSample
 
 
 def test_samples_and_frames_read_from_the_columns_equal_the_plants_own():
@@ -43,7 +43,7 @@ def test_samples_and_frames_read_from_the_columns_equal_the_plants_own():
 
 
 def test_a_command_is_taken_at_its_effective_tick_only_once_its_slot_is_full(tmp_path):
-    from rt_target.command_slots import CommandSlots
+    from rt_target.runtime.command_slots import CommandSlots
 
     writer = CommandSlots(tmp_path / "plant.commands", 5, 10, create=True)
     reader = CommandSlots(tmp_path / "plant.commands", 5, 10)
@@ -57,7 +57,7 @@ def test_a_command_is_taken_at_its_effective_tick_only_once_its_slot_is_full(tmp
 
 def test_a_missing_command_is_held_counted_and_never_applied_when_it_lands_late(tmp_path):
     from plant_node.node import CommandIntake
-    from rt_target.command_slots import CommandSlots
+    from rt_target.runtime.command_slots import CommandSlots
 
     slots = CommandSlots(tmp_path / "plant.commands", 10, 10, create=True)
     intake = CommandIntake(slots, period_ticks=10, control_start_tick=20)

@@ -11,9 +11,9 @@ import pytest
 from realrun import ended_well
 import zenoh
 
-from rt_target.credentials import Credentials
-from rt_target.transport import session_config
-from rt_target.wire import HEADER, SCHEMA_VERSION, KIND_COMMAND
+from rt_target.transport.credentials import Credentials
+from rt_target.transport.sessions import session_config
+from rt_target.transport.wire import HEADER, SCHEMA_VERSION, KIND_COMMAND
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 pytestmark = pytest.mark.realtime

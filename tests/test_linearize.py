@@ -3,7 +3,7 @@ import pytest
 
 from dmdc_node.modes import label_modes
 from plant_node.linearize import trim_linearization, true_discrete_model
-from rt_target import thesis
+from rt_target.core import thesis
 
 
 def test_jacobian_reproduces_eq_4_30_within_5_percent():

@@ -1,8 +1,8 @@
 import numpy as np
 
 from plant_node.task import PlantTask
-from rt_target.lockstep import simulate
-from rt_target.rate_transition import MeasurementFrame, RateTransition
+from rt_target.sim.lockstep import simulate
+from rt_target.core.rate_transition import MeasurementFrame, RateTransition
 
 
 def test_rate_transition_tick_arithmetic():
@@ -25,7 +25,7 @@ def test_classic_run_covers_70_s_and_reports_the_table_5_6_figures(classic_run):
     trace = classic_run.trace
     assert len(trace) == 70_000 and classic_run.sim_s == 70.0
     assert set(np.unique(trace.phase)) == {0, 1, 2}
-    from rt_target.metrics import control_metrics
+    from plant_node.metrics import control_metrics
 
     m = control_metrics(trace)
     # The thesis's classical law: tau_r 0.59 s, p_max >= 30 deg/s, fails |beta| <= 2 deg.

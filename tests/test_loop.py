@@ -3,8 +3,8 @@ import time
 import numpy as np
 import pytest
 
-from rt_target.loop import FixedRateLoop, timing_stats
-from rt_target.mailbox import Mailbox
+from rt_target.runtime.loop import FixedRateLoop, timing_stats
+from rt_target.runtime.mailbox import Mailbox
 
 
 def run_loop(policy, work_s, n=20, period_ns=2_000_000):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from plant_node.task import ActuatorInputOffset, PlantTask
-from rt_target.scenario import load_scenario
-from rt_target.study.margins import StabilityCriterion, Verdict, first_loss_of_stability, gain_db, gain_factor
+from rt_target.config.scenario import load_scenario
+from rt_target.apps.study.margins import StabilityCriterion, Verdict, first_loss_of_stability, gain_db, gain_factor
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 
@@ -181,8 +181,8 @@ def test_bad_offsets_are_refused(kwargs, message):
 def test_the_aircraft_margin_runs_judge_a_nominal_and_a_large_gain(short):
     """The study's margin runs on the short scenario's classical law: the loop as designed
     settles; ten times the aileron gain does not."""
-    from rt_target.study.margin_runs import MarginRuns
-    from rt_target.study.seed_run import case_tasks, prefix, resume_point
+    from rt_target.apps.study.margin_runs import MarginRuns
+    from rt_target.apps.study.seed_run import case_tasks, prefix, resume_point
 
     run = case_tasks(short, "classic")
     runs = MarginRuns(short, "classic", None, None, resume_point(run, prefix(short)))

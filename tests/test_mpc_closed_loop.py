@@ -14,7 +14,7 @@ from mpc_node.fixed_model import simulate_with_fixed_model
 from mpc_node.task import MpcTask
 from plant_node.aircraft import AircraftParams
 from plant_node.task import PlantTask
-from rt_target.metrics import control_metrics
+from plant_node.metrics import control_metrics
 
 
 class RecordingMpcTask(MpcTask):
@@ -63,7 +63,7 @@ def test_sideslip_criterion_over_the_whole_control_phase(true_model_run):
 
 @pytest.fixture(scope="module")
 def bank_to_bank():
-    from rt_target.scenario import load_scenario
+    from rt_target.config.scenario import load_scenario
 
     return load_scenario("bank_to_bank")
 

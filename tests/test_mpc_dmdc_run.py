@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from rt_target.cli import main
-from rt_target.lockstep import simulate
-from rt_target.metrics import control_metrics
+from rt_target.sim.lockstep import simulate
+from plant_node.metrics import control_metrics
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ import pytest
 from mpc_node.prediction import prediction_matrices
 from mpc_node.task import MpcTask
 from plant_node.linearize import trim_linearization, true_discrete_model
-from rt_target.linear_model import LinearModel
-from rt_target.signals import ModelUpdate, MpcSample
+from rt_target.core.linear_model import LinearModel
+from rt_target.core.signals import ModelUpdate, MpcSample
 
 START = 50_000  # control_start_tick of the default scenario
 
@@ -176,7 +176,7 @@ def test_a_model_on_another_timebase_is_refused_with_the_valid_value(default_sce
 
 
 def test_a_model_of_the_wrong_shape_or_with_a_negative_real_eigenvalue_is_refused(default_scenario):
-    from rt_target.linear_model import LinearModel
+    from rt_target.core.linear_model import LinearModel
 
     task = MpcTask(default_scenario)
     good = true_discrete_model(0.1)

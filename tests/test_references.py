@@ -4,8 +4,8 @@ import math
 import random
 
 from plant_node.references import References
-from rt_target.scenario import RollCommand, load_scenario
-from rt_target.soak import soak_overlay
+from rt_target.config.scenario import RollCommand, load_scenario
+from rt_target.apps.soak import soak_overlay
 
 
 def scanned(rolls, beta_com_deg, control_start_s, t_s):

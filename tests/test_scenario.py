@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rt_target.scenario import ScenarioError, load_scenario
+from rt_target.config.scenario import ScenarioError, load_scenario
 
 
 def write(tmp_path, text):

@@ -6,9 +6,9 @@ import os
 import numpy as np
 import pytest
 
-from rt_target.recording import shared_columns
-from rt_target.recording.records import COLUMNS
-from rt_target.recording.shared_columns import SharedColumns, layout
+from rt_target.runtime import shared_columns
+from rt_target.runtime.records import COLUMNS
+from rt_target.runtime.shared_columns import SharedColumns, layout
 
 
 def fill(columns: dict, start: int, stop: int) -> None:

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from realrun import ended_well
 
-from rt_target.scenario import load_scenario
-from rt_target.loop import episodes
-from rt_target.soak import parse_duration, soak_overlay
+from rt_target.config.scenario import load_scenario
+from rt_target.runtime.loop import episodes
+from rt_target.apps.soak import parse_duration, soak_overlay
 
 
 def test_durations_parse_with_units_and_bad_ones_are_named():

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from rt_target.cli import UsageError
-from rt_target.study import margin_runs
-from rt_target.study.cli import add_parser
+from rt_target.apps.study import margin_runs
+from rt_target.apps.study.cli import add_parser
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 SIM_KEYS = {"scenario", "controller", "noise", "metrics", "thesis", "wall_s", "sim_s", "realtime_ratio"}

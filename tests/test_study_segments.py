@@ -8,9 +8,9 @@ import pytest
 from dmdc_node.task import DmdcTask
 from mpc_node.task import MpcTask
 from plant_node.task import PlantTask
-from rt_target.lockstep import simulate
-from rt_target.scenario import load_scenario
-from rt_target.study.segments import SegmentedLockstep, build_trace, with_plant_state
+from rt_target.sim.lockstep import simulate
+from rt_target.config.scenario import load_scenario
+from rt_target.sim.segments import SegmentedLockstep, build_trace, with_plant_state
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 

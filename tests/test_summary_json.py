@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from rt_target.json_files import dumps, finite, write_atomic
-from rt_target.lockstep import simulate
-from rt_target.run_summary import lockstep_comparison
-from rt_target.scenario import load_scenario
-from rt_target.trace import Trace
+from rt_target.core.json_files import dumps, finite, write_atomic
+from rt_target.sim.lockstep import simulate
+from rt_target.reports.summary import lockstep_comparison
+from rt_target.config.scenario import load_scenario
+from plant_node.trace import Trace
 
 
 def test_non_finite_numbers_become_null_and_say_where_they_were():

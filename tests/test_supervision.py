@@ -12,9 +12,9 @@ import pytest
 
 from plant_node.supervision import CommandSupervisor, SupervisionConfig
 from plant_node.task import PlantTask
-from rt_target.lockstep import simulate
-from rt_target.report import sim_json
-from rt_target.scenario import load_scenario
+from rt_target.sim.lockstep import simulate
+from rt_target.reports.tables import sim_json
+from rt_target.config.scenario import load_scenario
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 LIMITS = (math.radians(25.0), math.radians(30.0))
@@ -125,7 +125,7 @@ def test_a_diverging_classical_law_departs_ends_the_simulation_and_exits_3(tmp_p
 def test_the_mpc_plans_from_the_command_in_effect_when_it_was_not_its_own():
     from mpc_node.task import MpcTask
     from plant_node.linearize import true_discrete_model
-    from rt_target.signals import ModelUpdate, MpcSample
+    from rt_target.core.signals import ModelUpdate, MpcSample
 
     scenario = load_scenario()
     task = MpcTask(scenario)

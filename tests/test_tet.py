@@ -75,7 +75,7 @@ def test_tet_table_names_every_task_and_figure(recording, tmp_path):
 def test_skipped_steps_are_rebuilt_as_misses():
     """The MPC's overrun policy "skip" leaves no message for a skipped step: the rebuilt
     `ran` mask must count it, as timing_stats does on the node's own arrays."""
-    from rt_target.loop import timing_stats
+    from rt_target.runtime.loop import timing_stats
     from rt_target.recording.messages import task_timing
     from rt_target.recording.reader import RecordedMessage
     from rt_target.recording.schemas import timing_messages

@@ -5,10 +5,10 @@ import struct
 import numpy as np
 import pytest
 
-from rt_target import wire
-from rt_target.credentials import node_key
-from rt_target.linear_model import LinearModel
-from rt_target.signals import DmdcFrame, ModelUpdate, MpcCommand, MpcSample
+from rt_target.transport import wire
+from rt_target.transport.credentials import node_key
+from rt_target.core.linear_model import LinearModel
+from rt_target.core.signals import DmdcFrame, ModelUpdate, MpcCommand, MpcSample
 
 KEY = node_key(b"s" * 32, "mpc")
 OTHER = node_key(b"s" * 32, "plant_io")

@@ -4,7 +4,7 @@
     .venv/bin/python tools/bench_mpc.py --schemes     # closed-loop comparison of 100 Hz schemes
 
 The timing is one repeat of the Table 5.7 cell of `rt-target bench`'s MPC grid
-(rt_target/bench/mpc.py, which says what is timed); `rt-target bench` runs the whole grid
+(rt_target/apps/bench/mpc.py, which says what is timed); `rt-target bench` runs the whole grid
 of horizons with repeats. Figures are wall-clock per call on this machine; a noisy VM
 inflates p99 (see NOTES.md).
 
@@ -28,15 +28,15 @@ from mpc_node.controller import ControlMemory, ModelController, StepOutcome  # n
 from mpc_node.fixed_model import simulate_with_fixed_model  # noqa: E402
 from mpc_node.limiter import limit_command  # noqa: E402
 from mpc_node.task import MpcTask  # noqa: E402
-from rt_target.bench import mpc as bench_mpc  # noqa: E402
-from rt_target.metrics import control_metrics  # noqa: E402
-from rt_target.scenario import load_scenario  # noqa: E402
+from rt_target.apps.bench import mpc as bench_mpc  # noqa: E402
+from plant_node.metrics import control_metrics  # noqa: E402
+from rt_target.config.scenario import load_scenario  # noqa: E402
 
 WARMUP_STEPS = 200
 
 
 def bench(n_steps: int) -> dict:
-    """The Table 5.7 cell of `rt-target bench`'s MPC grid (rt_target/bench/mpc.py), one repeat."""
+    """The Table 5.7 cell of `rt-target bench`'s MPC grid (rt_target/apps/bench/mpc.py), one repeat."""
     scenario = load_scenario()
     P, M = scenario.mpc.prediction_horizon, scenario.mpc.control_horizon
     r = bench_mpc.fly(P, M, n_steps, WARMUP_STEPS, scenario)

@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from rt_target.bench.timing import call_stats_us
-from rt_target.cyclictest import CyclictestBeside, attribute_misses
-from rt_target.realtime import available_cpus
-from rt_target.run_config import DEFAULT_PRIORITIES
-from rt_target.scenario import load_scenario
+from rt_target.apps.bench.timing import call_stats_us
+from rt_target.witness.cyclictest import CyclictestBeside, attribute_misses
+from rt_target.runtime.realtime import available_cpus
+from rt_target.runtime.run_config import DEFAULT_PRIORITIES
+from rt_target.config.scenario import load_scenario
 
 SOURCE = Path(__file__).with_name("c_task.c")
 PERIOD_US = 1000

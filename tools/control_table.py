@@ -12,10 +12,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rt_target import thesis  # noqa: E402
-from rt_target.lockstep import simulate  # noqa: E402
-from rt_target.metrics import control_metrics  # noqa: E402
-from rt_target.scenario import load_scenario  # noqa: E402
+from rt_target.core import thesis  # noqa: E402
+from rt_target.sim.lockstep import simulate  # noqa: E402
+from plant_node.metrics import control_metrics  # noqa: E402
+from rt_target.config.scenario import load_scenario  # noqa: E402
 
 NOISES = ("clean", "medium", "high")
 

@@ -29,11 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 
-from rt_target.credentials import Credentials  # noqa: E402
-from rt_target.linear_model import LinearModel  # noqa: E402
-from rt_target.signals import ModelUpdate, MpcCommand  # noqa: E402
-from rt_target.transport import session_config  # noqa: E402
-from rt_target.wire import HEADER, KIND_EVENT, KIND_MODEL, SCHEMA_VERSION, encode_command, encode_model, tag  # noqa: E402
+from rt_target.transport.credentials import Credentials  # noqa: E402
+from rt_target.core.linear_model import LinearModel  # noqa: E402
+from rt_target.core.signals import ModelUpdate, MpcCommand  # noqa: E402
+from rt_target.transport.sessions import session_config  # noqa: E402
+from rt_target.transport.wire import HEADER, KIND_EVENT, KIND_MODEL, SCHEMA_VERSION, encode_command, encode_model, tag  # noqa: E402
 
 FORGERIES = ("command", "nan-command", "model", "malformed-model", "malformed-event")
 COMMAND_TICKS = range(10, 70_010, 10)  # every MPC effective tick of a run up to 70 s

@@ -14,9 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-from rt_target import soak
-from rt_target.beside import beside_report
-from rt_target.run_config import RunConfig
+from rt_target.apps import soak
+from rt_target.witness.beside import beside_report
+from rt_target.runtime.run_config import RunConfig
 
 
 def reattribute(run_dir: Path) -> dict:

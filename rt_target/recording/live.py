@@ -460,7 +460,7 @@ class LiveView:
         return self.viewer.pid
 
     def on_rows(self, node: str, columns: dict) -> None:
-        """A record batch's columns (rt_target.recording.records.COLUMNS[node] plus `step`)."""
+        """A record batch's columns (rt_target.runtime.records.COLUMNS[node] plus `step`)."""
         layout = self.layout
         if node == "plant":
             layout.plant(columns["step"], columns["phase"], columns["state"], columns["measurement"],

@@ -123,7 +123,7 @@ def _file_head(path: Path) -> tuple[dict, dict]:
 # ---------------------------------------------------------------- timing
 @dataclass
 class TaskTiming:
-    """A task's timing log as `rt_target.loop.TimingLog.arrays()` had it: one slot per step
+    """A task's timing log as `rt_target.runtime.loop.TimingLog.arrays()` had it: one slot per step
     up to the last step that ran, `ran` False for the steps that did not (skipped)."""
 
     task: str
@@ -140,7 +140,7 @@ class TaskTiming:
         return np.flatnonzero(self.ran)
 
     def stats(self) -> dict:
-        from rt_target.loop import timing_stats
+        from rt_target.runtime.loop import timing_stats
 
         return timing_stats(self.release_ns, self.wake_ns, self.start_ns, self.end_ns, self.ran, self.period_ns)
 
@@ -258,7 +258,7 @@ def run_options(loaded: Loaded) -> tuple:
 
 
 def load_layers(paths: list[Path], options: tuple):
-    from rt_target.scenario import load_scenario
+    from rt_target.config.scenario import load_scenario
 
     layers = [str(p) for p in paths]
     scenario = load_scenario(None if not layers else layers[0] if len(layers) == 1 else layers)
@@ -269,7 +269,7 @@ def recorded_scenario(loaded: Loaded, directory: Path | None = None):
     """(scenario, the layer files it was loaded from) of the run: the scenario files
     attached to the recording and the run's options (controller, noise, seed) from its
     metadata. The files go to `directory` (a temporary one, removed, if None)."""
-    from rt_target.scenario import ScenarioError
+    from rt_target.config.scenario import ScenarioError
 
     def attempt(where: Path):
         try:

@@ -32,13 +32,13 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from rt_target.heartbeat import Heartbeat
-from rt_target.node import NodeRuntime
-from rt_target.realtime import other_cpus, pin_thread
+from rt_target.runtime.heartbeat import Heartbeat
+from rt_target.runtime.node import NodeRuntime
+from rt_target.runtime.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
-from rt_target.recording.records import decode_batch
-from rt_target.recording.shared_columns import SharedColumns
-from rt_target.wire import KIND_EVENT, KIND_MODEL, KIND_RECORD, WireError, decode
+from rt_target.runtime.records import decode_batch
+from rt_target.runtime.shared_columns import SharedColumns
+from rt_target.transport.wire import KIND_EVENT, KIND_MODEL, KIND_RECORD, WireError, decode
 
 CHUNK_BYTES = 64 * 1024
 WRITE_QUEUE_BATCHES = 4096  # each a loop's worth of messages: tens of seconds of a run
@@ -256,7 +256,7 @@ def _kind_of(key: str) -> int:
 
 def scenario_attachments(path) -> dict[str, str]:
     """The default scenario and every layer laid over it, so the file tells what ran."""
-    from rt_target.scenario import scenario_layer_text, default_scenario_text
+    from rt_target.config.scenario import scenario_layer_text, default_scenario_text
 
     layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
     texts = {"default.toml": default_scenario_text()}

@@ -218,7 +218,7 @@ class MpcRerun:
     """The real MPC process, fed the recorded samples and models over zenoh, in real time."""
 
     def __init__(self, loaded: Loaded, out_dir: Path, realtime: bool | None = None):
-        from rt_target.signals import MpcSample
+        from rt_target.core.signals import MpcSample
 
         self.loaded = loaded
         self.out_dir = Path(out_dir)
@@ -264,8 +264,8 @@ class MpcRerun:
         """(tick to hand over at, ModelUpdate): each recorded model at the read tick of the
         MPC step that applied it in the recording (its `model_applied` event), else at its
         effective tick."""
-        from rt_target.linear_model import LinearModel
-        from rt_target.signals import ModelUpdate
+        from rt_target.core.linear_model import LinearModel
+        from rt_target.core.signals import ModelUpdate
 
         applied = {int(e["dmdc_step"]): int(e["tick"]) for e in self.loaded.events()
                    if e.get("kind") == "model_applied" and "dmdc_step" in e}  # fmt: skip
@@ -278,9 +278,9 @@ class MpcRerun:
         return sorted(out, key=lambda x: x[0])
 
     def _config(self):
-        from rt_target import credentials
-        from rt_target.run_config import RunConfig, make_private_dir
-        from rt_target.transport import Endpoints
+        from rt_target.transport import credentials
+        from rt_target.runtime.run_config import RunConfig, make_private_dir
+        from rt_target.transport.sessions import Endpoints
 
         self.out_dir.mkdir(parents=True, exist_ok=True)
         _, paths = recorded_scenario(self.loaded, self.out_dir / "scenario")
@@ -301,8 +301,8 @@ class MpcRerun:
     def _node_settings(self, run: dict) -> dict:
         """The recorded run's CPU and SCHED_FIFO priority for the node (CPUs this machine
         lacks are dropped), or none of them without real-time settings."""
-        from rt_target.realtime import available_cpus
-        from rt_target.run_config import DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings
+        from rt_target.runtime.realtime import available_cpus
+        from rt_target.runtime.run_config import DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings
 
         recorded = run.get("nodes", {})
         offered = available_cpus()
@@ -317,10 +317,10 @@ class MpcRerun:
         return {"plant": settings("plant"), "mpc": settings("mpc"), "plant_io": settings("plant_io")}
 
     def run(self, on_step=None, status=None) -> Comparison:
-        from rt_target.credentials import Credentials
-        from rt_target.heartbeat import Heartbeat
-        from rt_target.transport import Topics, open_session
-        from rt_target.wire import KIND_COMMAND, WireError, decode, encode_model, encode_sample
+        from rt_target.transport.credentials import Credentials
+        from rt_target.runtime.heartbeat import Heartbeat
+        from rt_target.transport.sessions import Topics, open_session
+        from rt_target.transport.wire import KIND_COMMAND, WireError, decode, encode_model, encode_sample
 
         config = self._config()
         Heartbeat(config.heartbeat_path, create=True)
@@ -402,7 +402,7 @@ class MpcRerun:
         return Comparison(self.recorded, rerun_commands, facts)
 
     def _facts(self, summary: dict, ready: dict, wire_errors: int) -> dict:
-        from rt_target.run_summary import load_node_arrays, task_timing
+        from rt_target.reports.summary import load_node_arrays, task_timing
 
         arrays = load_node_arrays(self.out_dir, "mpc")
         timing = task_timing(arrays) if arrays is not None else None
@@ -424,11 +424,9 @@ class MpcRerun:
         }
 
     def _spawn(self, config):
-        env = dict(os.environ)
-        root = str(Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            env.setdefault(var, "1")
+        from rt_target.runtime.spawn import child_env
+
+        env = child_env()
         log = open(self.out_dir / "mpc.log", "w")
         process = subprocess.Popen(
             [sys.executable, "-m", "mpc_node", "--config", str(self.out_dir / "run.json")],

@@ -96,7 +96,7 @@ def _finite(*arrays) -> bool:
 
 
 def plant_tick_messages(rows: dict, dt_s: float) -> list[bytes]:
-    """One /plant/tick message per tick of a plant record batch (columns, rt_target.recording.records)."""
+    """One /plant/tick message per tick of a plant record batch (columns, rt_target.runtime.records)."""
     if not _finite(rows["state"], rows["measurement"], rows["command"], rows["reference"]):
         return [_plant_tick_slow({k: v[i] for k, v in rows.items()}, dt_s) for i in range(len(rows["step"]))]
     out = []

@@ -2,7 +2,7 @@
 
 The figures come from the recording's /plant/timing, /mpc/timing and /dmdc/timing
 messages, rebuilt into the arrays each node kept and passed through the same
-`rt_target.loop.timing_stats` that summary.json uses, so the two agree exactly.
+`rt_target.runtime.loop.timing_stats` that summary.json uses, so the two agree exactly.
 """
 
 from __future__ import annotations

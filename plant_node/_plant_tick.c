@@ -1,0 +1,580 @@
+/* The plant's Heun step compiled: the same arithmetic as plant.Plant.step in Python.
+ *
+ * Why it exists: a 1 kHz tick that finds its core's caches cold (the hypervisor ran
+ * something else there) takes several times longer in Python, whose interpreter walks a
+ * large footprint of code and objects; this step touches a few hundred bytes.
+ *
+ * Bit-for-bit with the Python step is the contract (tests/test_compiled_plant.py):
+ * every expression below evaluates in the order Python evaluates its twin, min/max keep
+ * Python's tie rules, sin/cos come from the same libm, and the build turns floating-point
+ * contraction off so no multiply-add is fused behind our back.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define N_STATES 16
+
+typedef struct {
+    double beta3, beta2, beta, p, r, da, dr;
+} Coefficients;
+
+typedef struct {
+    double wn2, two_zeta_wn, position_limit, rate_limit;
+} ActuatorConstants;
+
+typedef struct {
+    double a11, a12, a21, a22, b1, b2, c1, c2, d;
+} SensorConstants;
+
+typedef struct {
+    PyObject_HEAD
+    double k_side, k_roll, k_yaw, rate_scale, sin_a, cos_a, tan_a, g_cos_a_over_v;
+    int nonlinear;
+    Coefficients cy, cl, cn;
+    ActuatorConstants aileron, rudder;
+    SensorConstants sensor_p, sensor_r, sensor_beta, sensor_phi;
+    double dt;
+} CompiledPlant;
+
+/* Python's max(a, b) and min(a, b): the first argument unless the second is strictly
+ * beyond it, which decides the sign of a zero result as Python does. */
+static inline double py_max(double a, double b) { return b > a ? b : a; }
+static inline double py_min(double a, double b) { return b < a ? b : a; }
+/* min(max(value, -limit), limit), as the Python step writes it. */
+static inline double saturate(double value, double limit) { return py_min(py_max(value, -limit), limit); }
+
+static double coefficient(const CompiledPlant *c, const Coefficients *k, double beta, double p, double r,
+                          double da, double dr) {
+    double linear = k->beta * beta + (k->p * p + k->r * r) * c->rate_scale + k->da * da + k->dr * dr;
+    if (c->nonlinear)
+        return linear + (k->beta3 * beta + k->beta2) * beta * beta;
+    return linear;
+}
+
+static void actuator_derivatives(const ActuatorConstants *a, double position, double rate, double command,
+                                 double *out) {
+    out[0] = saturate(rate, a->rate_limit);
+    out[1] = a->wn2 * (command - position) - a->two_zeta_wn * rate;
+}
+
+static void sensor_derivatives(const SensorConstants *s, double x1, double x2, double true_value, double *out) {
+    out[0] = s->a11 * x1 + s->a12 * x2 + s->b1 * true_value;
+    out[1] = s->a21 * x1 + s->a22 * x2 + s->b2 * true_value;
+}
+
+static void derivatives(const CompiledPlant *c, const double *x, double da_cmd, double dr_cmd, double *out) {
+    double beta = x[0], p = x[1], r = x[2], phi = x[3], da = x[4], dr = x[6];
+    double cy = coefficient(c, &c->cy, beta, p, r, da, dr);
+    double cl = coefficient(c, &c->cl, beta, p, r, da, dr);
+    double cn = coefficient(c, &c->cn, beta, p, r, da, dr);
+    double gravity, phi_dot;
+    if (c->nonlinear) {
+        gravity = c->g_cos_a_over_v * sin(phi);
+        phi_dot = p + r * c->tan_a * cos(phi);
+    } else {
+        gravity = c->g_cos_a_over_v * phi;
+        phi_dot = p + r * c->tan_a;
+    }
+    out[0] = c->k_side * cy - r * c->cos_a + p * c->sin_a + gravity;
+    out[1] = c->k_roll * cl;
+    out[2] = c->k_yaw * cn;
+    out[3] = phi_dot;
+    actuator_derivatives(&c->aileron, x[4], x[5], da_cmd, out + 4);
+    actuator_derivatives(&c->rudder, x[6], x[7], dr_cmd, out + 6);
+    sensor_derivatives(&c->sensor_p, x[8], x[9], p, out + 8);
+    sensor_derivatives(&c->sensor_r, x[10], x[11], r, out + 10);
+    sensor_derivatives(&c->sensor_beta, x[12], x[13], beta, out + 12);
+    sensor_derivatives(&c->sensor_phi, x[14], x[15], phi, out + 14);
+}
+
+/* Saturating integrators: limit the rate, then stop at a position stop. */
+static void clamp_actuator(const ActuatorConstants *a, double *position, double *rate) {
+    double limited = saturate(*rate, a->rate_limit);
+    if (*position >= a->position_limit) {
+        *position = a->position_limit;
+        *rate = py_min(limited, 0.0);
+    } else if (*position <= -a->position_limit) {
+        *position = -a->position_limit;
+        *rate = py_max(limited, 0.0);
+    } else {
+        *rate = limited;
+    }
+}
+
+static void clamp(const CompiledPlant *c, double *x) {
+    clamp_actuator(&c->aileron, &x[4], &x[5]);
+    clamp_actuator(&c->rudder, &x[6], &x[7]);
+}
+
+/* `n` floats from a sequence; `what` names it in the error. */
+static int read_doubles(PyObject *seq, double *out, Py_ssize_t n, const char *what) {
+    PyObject *fast = PySequence_Fast(seq, "a sequence of floats was expected");
+    if (fast == NULL)
+        return -1;
+    if (PySequence_Fast_GET_SIZE(fast) != n) {
+        PyErr_Format(PyExc_ValueError, "%s has %zd values, %zd expected", what, PySequence_Fast_GET_SIZE(fast), n);
+        Py_DECREF(fast);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(fast);
+            return -1;
+        }
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+static PyObject *tuple_of(const double *values, int n) {
+    PyObject *out = PyTuple_New(n);
+    if (out == NULL)
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *item = PyFloat_FromDouble(values[i]);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, i, item);
+    }
+    return out;
+}
+
+/* One Heun step of the state x under the surface commands (da_in, dr_in), into out. */
+static void heun(const CompiledPlant *self, const double *x, double da_in, double dr_in, double *out) {
+    double k1[N_STATES], k2[N_STATES], predictor[N_STATES];
+    double da_cmd = saturate(da_in, self->aileron.position_limit);
+    double dr_cmd = saturate(dr_in, self->rudder.position_limit);
+
+    derivatives(self, x, da_cmd, dr_cmd, k1);
+    for (int i = 0; i < N_STATES; i++)
+        predictor[i] = x[i] + self->dt * k1[i];
+    clamp(self, predictor);
+    derivatives(self, predictor, da_cmd, dr_cmd, k2);
+    double half_h = 0.5 * self->dt;
+    for (int i = 0; i < N_STATES; i++)
+        out[i] = x[i] + half_h * (k1[i] + k2[i]);
+    clamp(self, out);
+}
+
+static PyObject *step(CompiledPlant *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "step(state, da_command_rad, dr_command_rad)");
+        return NULL;
+    }
+    double x[N_STATES], next[N_STATES];
+    if (read_doubles(args[0], x, N_STATES, "the plant state") < 0)
+        return NULL;
+    double da_in = PyFloat_AsDouble(args[1]);
+    if (da_in == -1.0 && PyErr_Occurred())
+        return NULL;
+    double dr_in = PyFloat_AsDouble(args[2]);
+    if (dr_in == -1.0 && PyErr_Occurred())
+        return NULL;
+    heun(self, x, da_in, dr_in, next);
+    return tuple_of(next, N_STATES);
+}
+
+/* The constants, in this order, as plant.Plant.compiled_constants() lists them. */
+#define N_CONSTANTS (8 + 1 + 3 * 7 + 2 * 4 + 4 * 9 + 1)
+
+static int init(CompiledPlant *self, PyObject *args, PyObject *kwargs) {
+    static char *keywords[] = {"constants", NULL};
+    PyObject *seq;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "O", keywords, &seq))
+        return -1;
+    double v[N_CONSTANTS];
+    if (read_doubles(seq, v, N_CONSTANTS, "CompiledPlant(constants)") < 0)
+        return -1;
+    const double *c = v;
+    self->k_side = *c++;
+    self->k_roll = *c++;
+    self->k_yaw = *c++;
+    self->rate_scale = *c++;
+    self->sin_a = *c++;
+    self->cos_a = *c++;
+    self->tan_a = *c++;
+    self->g_cos_a_over_v = *c++;
+    self->nonlinear = *c++ != 0.0;
+    Coefficients *coefficients[3] = {&self->cy, &self->cl, &self->cn};
+    for (int i = 0; i < 3; i++) {
+        Coefficients *k = coefficients[i];
+        k->beta3 = *c++;
+        k->beta2 = *c++;
+        k->beta = *c++;
+        k->p = *c++;
+        k->r = *c++;
+        k->da = *c++;
+        k->dr = *c++;
+    }
+    ActuatorConstants *actuators[2] = {&self->aileron, &self->rudder};
+    for (int i = 0; i < 2; i++) {
+        ActuatorConstants *a = actuators[i];
+        a->wn2 = *c++;
+        a->two_zeta_wn = *c++;
+        a->position_limit = *c++;
+        a->rate_limit = *c++;
+    }
+    SensorConstants *sensors[4] = {&self->sensor_p, &self->sensor_r, &self->sensor_beta, &self->sensor_phi};
+    for (int i = 0; i < 4; i++) {
+        SensorConstants *s = sensors[i];
+        s->a11 = *c++;
+        s->a12 = *c++;
+        s->a21 = *c++;
+        s->a22 = *c++;
+        s->b1 = *c++;
+        s->b2 = *c++;
+        s->c1 = *c++;
+        s->c2 = *c++;
+        s->d = *c++;
+    }
+    self->dt = *c++;
+    return 0;
+}
+
+static PyMethodDef methods[] = {
+    {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
+     "step(state, da_command_rad, dr_command_rad) -> the next state: one Heun step, as plant.Plant.step."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject CompiledPlantType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "plant_node._plant_tick.CompiledPlant",
+    .tp_basicsize = sizeof(CompiledPlant),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The plant's Heun step with its constants folded in, compiled.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)init,
+    .tp_methods = methods,
+};
+
+/* ---- The whole plant tick compiled (plant_node/compiled_tick.py builds and explains it).
+ *
+ * One call does what task.PlantTask.step and node.PlantLog.add do in Python for one tick:
+ * measure y_k (sensor outputs plus the tick's noise), look the references up, choose the
+ * command (open-loop table, classical law, the MPC's command or the held one), write the
+ * tick's row into the record columns, and advance the state with the Heun step above.
+ * What is a pure function of time (noise, open-loop commands, the roll table) comes in as
+ * tables the Python code computed, so those values are Python's own; the rest is written
+ * in the order Python evaluates it (bit for bit: tests/test_compiled_tick.py). */
+
+enum { COL_PHASE, COL_MPC_APPLIED, COL_STATE, COL_MEASUREMENT, COL_COMMAND, COL_REFERENCE,
+       TABLE_NOISE, TABLE_OPEN_LOOP, TABLE_EDGES, TABLE_P_COM, N_VIEWS };
+static const char *view_names[N_VIEWS] = {"phase", "mpc_applied", "state", "measurement", "command", "reference",
+                                          "noise", "open_loop", "reference_edges", "reference_p_com"};
+/* Bytes per row of each view: every view must hold whole rows. */
+static const Py_ssize_t row_bytes[N_VIEWS] = {1, 1, 8 * N_STATES, 8 * 6, 8 * 2, 8 * 2, 8 * 3, 8 * 2, 8, 8};
+
+typedef struct {
+    PyObject_HEAD
+    CompiledPlant *plant;
+    Py_buffer views[N_VIEWS];
+    int held_views;
+    Py_ssize_t n_ticks, n_open_loop, n_edges;
+    int noisy, classic;
+    long long training_end_tick, control_start_tick;
+    double dt, control_start_s, beta_com;
+    double k_p, k_p_int, k_r, k_beta, k_beta_int, k_ari, claw_dt;
+    double departure_beta, departure_p;
+    /* The task's state before the next tick. */
+    long long tick;
+    double x[N_STATES];
+    double p_error_integral, beta_error_integral;
+    double held[2];
+} CompiledTick;
+
+static void tick_dealloc(CompiledTick *self) {
+    for (int i = 0; i < self->held_views; i++)
+        PyBuffer_Release(&self->views[i]);
+    Py_XDECREF(self->plant);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* CompiledTick(plant, views, settings, initial): `views` the 10 arrays of view_names
+ * (C-contiguous; the columns writable; noise None when the run is noise-free), `settings`
+ * (dt, control_start_s, beta_com, training_end_tick, control_start_tick, classic, k_p,
+ * k_p_int, k_r, k_beta, k_beta_int, k_ari, claw_dt, departure_beta, departure_p), `initial`
+ * the 16 states, the claw's two integrals and the held command (da, dr). */
+#define N_SETTINGS 15
+#define N_INITIAL (N_STATES + 4)
+
+static int tick_init(CompiledTick *self, PyObject *args, PyObject *kwargs) {
+    static char *keywords[] = {"plant", "views", "settings", "initial", NULL};
+    PyObject *plant, *views, *settings_seq, *initial_seq;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "O!OOO", keywords, &CompiledPlantType, &plant, &views,
+                                     &settings_seq, &initial_seq))
+        return -1;
+    if (self->plant != NULL || self->held_views) {
+        PyErr_SetString(PyExc_RuntimeError, "CompiledTick is initialised once");
+        return -1;
+    }
+    double settings[N_SETTINGS], initial[N_INITIAL];
+    if (read_doubles(settings_seq, settings, N_SETTINGS, "CompiledTick settings") < 0 ||
+        read_doubles(initial_seq, initial, N_INITIAL, "CompiledTick initial state") < 0)
+        return -1;
+    PyObject *fast = PySequence_Fast(views, "CompiledTick views must be a sequence of arrays");
+    if (fast == NULL)
+        return -1;
+    if (PySequence_Fast_GET_SIZE(fast) != N_VIEWS) {
+        PyErr_Format(PyExc_ValueError, "CompiledTick: %zd views given, %d expected", PySequence_Fast_GET_SIZE(fast),
+                     N_VIEWS);
+        Py_DECREF(fast);
+        return -1;
+    }
+    Py_ssize_t rows[N_VIEWS];
+    for (int i = 0; i < N_VIEWS; i++) {
+        PyObject *item = PySequence_Fast_GET_ITEM(fast, i);
+        if (i == TABLE_NOISE && item == Py_None) {
+            memset(&self->views[i], 0, sizeof(Py_buffer));
+            self->held_views++;
+            rows[i] = -1;
+            continue;
+        }
+        int flags = PyBUF_C_CONTIGUOUS | (i <= COL_REFERENCE ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(item, &self->views[i], flags) < 0) {
+            Py_DECREF(fast);
+            return -1;
+        }
+        self->held_views++;
+        if (self->views[i].len % row_bytes[i]) {
+            PyErr_Format(PyExc_ValueError, "CompiledTick view %s: %zd bytes, not whole rows of %zd", view_names[i],
+                         self->views[i].len, row_bytes[i]);
+            Py_DECREF(fast);
+            return -1;
+        }
+        rows[i] = self->views[i].len / row_bytes[i];
+    }
+    Py_DECREF(fast);
+    self->n_ticks = rows[COL_STATE];
+    for (int i = 0; i <= COL_REFERENCE; i++)
+        if (rows[i] != self->n_ticks) {
+            PyErr_Format(PyExc_ValueError, "CompiledTick column %s holds %zd ticks, the state column %zd",
+                         view_names[i], rows[i], self->n_ticks);
+            return -1;
+        }
+    if (rows[TABLE_NOISE] >= 0 && rows[TABLE_NOISE] < self->n_ticks) {
+        PyErr_Format(PyExc_ValueError, "CompiledTick noise table: %zd ticks, the columns %zd", rows[TABLE_NOISE],
+                     self->n_ticks);
+        return -1;
+    }
+    if (rows[TABLE_EDGES] != rows[TABLE_P_COM]) {
+        PyErr_Format(PyExc_ValueError, "CompiledTick reference table: %zd edges, %zd values", rows[TABLE_EDGES],
+                     rows[TABLE_P_COM]);
+        return -1;
+    }
+    self->noisy = rows[TABLE_NOISE] >= 0;
+    self->n_open_loop = rows[TABLE_OPEN_LOOP];
+    self->n_edges = rows[TABLE_EDGES];
+    const double *s = settings;
+    self->dt = *s++;
+    self->control_start_s = *s++;
+    self->beta_com = *s++;
+    self->training_end_tick = (long long)*s++;
+    self->control_start_tick = (long long)*s++;
+    self->classic = *s++ != 0.0;
+    self->k_p = *s++;
+    self->k_p_int = *s++;
+    self->k_r = *s++;
+    self->k_beta = *s++;
+    self->k_beta_int = *s++;
+    self->k_ari = *s++;
+    self->claw_dt = *s++;
+    self->departure_beta = *s++;
+    self->departure_p = *s++;
+    if (self->n_open_loop < self->control_start_tick && self->n_open_loop < self->n_ticks) {
+        PyErr_Format(PyExc_ValueError, "CompiledTick open-loop table: %zd ticks, the open-loop phases %lld",
+                     self->n_open_loop, self->control_start_tick);
+        return -1;
+    }
+    memcpy(self->x, initial, sizeof(self->x));
+    self->p_error_integral = initial[N_STATES];
+    self->beta_error_integral = initial[N_STATES + 1];
+    self->held[0] = initial[N_STATES + 2];
+    self->held[1] = initial[N_STATES + 3];
+    self->tick = 0;
+    Py_INCREF(plant);
+    self->plant = (CompiledPlant *)plant;
+    return 0;
+}
+
+/* Python's bisect_right: the first index whose edge is beyond t. */
+static Py_ssize_t bisect_right(const double *edges, Py_ssize_t n, double t) {
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        Py_ssize_t mid = (lo + hi) / 2;
+        if (t < edges[mid])
+            hi = mid;
+        else
+            lo = mid + 1;
+    }
+    return lo;
+}
+
+static inline double sensor_output(const SensorConstants *s, double x1, double x2, double true_value) {
+    return s->c1 * x1 + s->c2 * x2 + s->d * true_value;
+}
+
+/* supervision.CommandSupervisor.departure: beta or p beyond its limit, or any of beta, p,
+ * r, phi not finite (every comparison with a NaN is false). */
+static inline int departed(const CompiledTick *self, const double *x) {
+    return !(fabs(x[0]) <= self->departure_beta && fabs(x[1]) <= self->departure_p && fabs(x[2]) < INFINITY &&
+             fabs(x[3]) < INFINITY);
+}
+
+static PyObject *tick(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2 && nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "tick(k, mpc_command_or_None[, classic])");
+        return NULL;
+    }
+    long long k = PyLong_AsLongLong(args[0]);
+    if (k == -1 && PyErr_Occurred())
+        return NULL;
+    if (k != self->tick || k >= self->n_ticks) {
+        PyErr_Format(PyExc_ValueError, "tick %lld: the next tick is %lld, of %zd", k, self->tick, self->n_ticks);
+        return NULL;
+    }
+    double mpc[2];
+    int has_mpc = args[1] != Py_None;
+    if (has_mpc && read_doubles(args[1], mpc, 2, "the MPC command (da, dr)") < 0)
+        return NULL;
+    /* The plant's supervision decides per tick whether the classical law flies (a reversion). */
+    int classic = self->classic;
+    if (nargs == 3) {
+        int reverted = PyObject_IsTrue(args[2]);
+        if (reverted < 0)
+            return NULL;
+        classic = classic || reverted;
+    }
+
+    const CompiledPlant *plant = self->plant;
+    const double *x = self->x;
+    double t_s = (double)k * self->dt;
+    double n_beta = 0.0, n_p = 0.0, n_r = 0.0;
+    if (self->noisy) {
+        const double *noise = (const double *)self->views[TABLE_NOISE].buf + 3 * k;
+        n_beta = noise[0], n_p = noise[1], n_r = noise[2];
+    }
+    /* Plant.measure: the noise-free case adds 0.0 too, which turns a -0.0 output into 0.0. */
+    double y[6] = {
+        sensor_output(&plant->sensor_beta, x[12], x[13], x[0]) + n_beta,
+        sensor_output(&plant->sensor_p, x[8], x[9], x[1]) + n_p,
+        sensor_output(&plant->sensor_r, x[10], x[11], x[2]) + n_r,
+        sensor_output(&plant->sensor_phi, x[14], x[15], x[3]),
+        x[4],
+        x[6],
+    };
+    double p_com = 0.0, beta_com = 0.0;
+    if (!(t_s < self->control_start_s)) {
+        Py_ssize_t segment = bisect_right((const double *)self->views[TABLE_EDGES].buf, self->n_edges, t_s) - 1;
+        p_com = segment >= 0 ? ((const double *)self->views[TABLE_P_COM].buf)[segment] : 0.0;
+        beta_com = self->beta_com;
+    }
+    signed char phase;
+    int applied_mpc = 0;
+    double command[2];
+    if (k < self->control_start_tick) {
+        phase = k < self->training_end_tick ? 0 : 1;
+        const double *open_loop = (const double *)self->views[TABLE_OPEN_LOOP].buf + 2 * k;
+        command[0] = open_loop[0], command[1] = open_loop[1];
+    } else {
+        phase = 2;
+        if (classic) { /* claw.ClassicalControlLaw.step */
+            double e_p = p_com - y[1];
+            double e_beta = beta_com - y[0];
+            command[0] = self->k_p * e_p + self->k_p_int * self->p_error_integral;
+            command[1] = self->k_r * (0.0 - y[2]) + self->k_beta * e_beta +
+                         self->k_beta_int * self->beta_error_integral - self->k_ari * command[0];
+            self->p_error_integral = self->p_error_integral + self->claw_dt * e_p;
+            self->beta_error_integral = self->beta_error_integral + self->claw_dt * e_beta;
+        } else if (has_mpc) {
+            command[0] = mpc[0], command[1] = mpc[1];
+            applied_mpc = 1;
+        } else {
+            command[0] = self->held[0], command[1] = self->held[1];
+        }
+    }
+    ((signed char *)self->views[COL_PHASE].buf)[k] = phase;
+    ((char *)self->views[COL_MPC_APPLIED].buf)[k] = (char)applied_mpc;
+    memcpy((double *)self->views[COL_STATE].buf + N_STATES * k, x, sizeof(double) * N_STATES);
+    memcpy((double *)self->views[COL_MEASUREMENT].buf + 6 * k, y, sizeof(y));
+    memcpy((double *)self->views[COL_COMMAND].buf + 2 * k, command, sizeof(command));
+    double *reference = (double *)self->views[COL_REFERENCE].buf + 2 * k;
+    reference[0] = p_com, reference[1] = beta_com;
+
+    int departure = departed(self, x);
+    double next[N_STATES];
+    heun(plant, x, command[0], command[1], next);
+    memcpy(self->x, next, sizeof(next));
+    self->held[0] = command[0], self->held[1] = command[1];
+    self->tick = k + 1;
+    return PyBool_FromLong(departure);
+}
+
+static PyObject *tick_state(CompiledTick *self, PyObject *Py_UNUSED(ignored)) {
+    double values[N_INITIAL];
+    memcpy(values, self->x, sizeof(self->x));
+    values[N_STATES] = self->p_error_integral;
+    values[N_STATES + 1] = self->beta_error_integral;
+    values[N_STATES + 2] = self->held[0];
+    values[N_STATES + 3] = self->held[1];
+    return tuple_of(values, N_INITIAL);
+}
+
+static PyObject *tick_count(CompiledTick *self, void *Py_UNUSED(closure)) { return PyLong_FromLongLong(self->tick); }
+
+static PyMethodDef tick_methods[] = {
+    {"tick", (PyCFunction)(void (*)(void))tick, METH_FASTCALL,
+     "tick(k, mpc_command[, classic]) -> departed: one plant tick, its row written into the columns (k: the next "
+     "tick); classic True flies the classical law (a reversion); True when x_k had departed."},
+    {"state", (PyCFunction)tick_state, METH_NOARGS,
+     "state() -> the 16 plant states, the claw's two integrals and the held command, before the next tick."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef tick_getset[] = {
+    {"ticks", (getter)tick_count, NULL, "ticks run so far (the next tick's index)", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject CompiledTickType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "plant_node._plant_tick.CompiledTick",
+    .tp_basicsize = sizeof(CompiledTick),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The whole plant tick compiled: measurement, references, command, row writes and the Heun step.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)tick_init,
+    .tp_dealloc = (destructor)tick_dealloc,
+    .tp_methods = tick_methods,
+    .tp_getset = tick_getset,
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_plant_tick", "The plant's Heun step, compiled (see plant.Plant).", -1, NULL, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__plant_tick(void) {
+    if (PyType_Ready(&CompiledPlantType) < 0 || PyType_Ready(&CompiledTickType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    Py_INCREF(&CompiledPlantType);
+    if (PyModule_AddObject(m, "CompiledPlant", (PyObject *)&CompiledPlantType) < 0) {
+        Py_DECREF(&CompiledPlantType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&CompiledTickType);
+    if (PyModule_AddObject(m, "CompiledTick", (PyObject *)&CompiledTickType) < 0) {
+        Py_DECREF(&CompiledTickType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,89 @@
+"""The `tet` and `replay` subcommands of `rt-target` (wired in by rt_target.cli)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from rt_target.core.errors import UsageError
+from rt_target.recording.reader import RecordingError
+
+
+def cmd_tet(args) -> int:
+    from rt_target.recording import tet
+
+    try:
+        _, timing, report = tet.analyse(args.recording)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out) if args.out else Path(args.recording).resolve().parent
+    files = {}
+    try:
+        files["png"] = str(tet.save_png(report, timing, out / "tet.png"))
+        if args.rrd:
+            files["rrd"] = str(tet.save_rrd(report, timing, out / "tet.rrd"))
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    report["files"] = files
+    for note in report["notes"]:
+        print(f"rt-target tet: warning: {note}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(tet.table(report))
+        print("\n  files: " + ", ".join(files.values()))
+    return 0
+
+
+def _speed(text: str) -> float:
+    import argparse
+
+    if text.strip().lower() in ("max", "0"):
+        return 0.0
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a factor > 0 (2 = twice as fast), or 0 / max") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: a factor > 0 (2 = twice as fast), or 0 / max")
+    return value
+
+
+def cmd_replay(args) -> int:
+    from rt_target.recording import replay
+
+    try:
+        return replay.run_replay(args)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    except replay.ReplayUsageError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def add_parsers(subparsers) -> None:
+    p = subparsers.add_parser("tet", help="per-task TET and release-latency figures and histograms of a recording")
+    p.add_argument("recording", metavar="RUN.mcap", help="a run's recording (whole or truncated)")
+    p.add_argument("--out", metavar="DIR", help="where to write tet.png (and tet.rrd); default: beside RUN.mcap")
+    p.add_argument("--rrd", action="store_true", help="also write a Rerun recording, DIR/tet.rrd")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
+    p.set_defaults(func=cmd_tet)
+
+    p = subparsers.add_parser("replay", help="play a recording back into Rerun, or re-run a node against it")
+    p.add_argument("recording", metavar="RUN.mcap", help="a run's recording (whole or truncated)")
+    p.add_argument("--speed", type=_speed, default=None, metavar="X",
+                   help="X times the original pace (default 1: the recorded log times); 0 or max: as fast as possible")
+    p.add_argument("--save", metavar="FILE.rrd", help="write the replay to a Rerun recording file")
+    p.add_argument("--live", nargs="?", const="auto", choices=("auto", "spawn", "serve"),
+                   help="play into a viewer: spawn a native one, or serve a web viewer on loopback "
+                        "(auto: spawn when a display is available; the default when neither --save nor "
+                        "--rerun-node is given)")
+    p.add_argument("--rerun-node", choices=("mpc",), metavar="NODE",
+                   help="re-run NODE (mpc) as a real process against the recorded inputs and compare its "
+                        "outputs with the recorded ones, bit for bit (runs at the original pace)")
+    p.add_argument("--no-realtime", action="store_true",
+                   help="with --rerun-node: do not give the node the recorded run's CPU and SCHED_FIFO priority")
+    p.add_argument("--out", metavar="DIR",
+                   help="with --rerun-node: where the re-run writes its files (default: <RUN dir>/replay-<NODE>)")
+    p.add_argument("--json", action="store_true", help="with --rerun-node: print the comparison as JSON")
+    p.set_defaults(func=cmd_replay)

@@ -1,0 +1,77 @@
+"""`rt-target study`: the thesis's chapter 5 from our own runs, beside its figures.
+
+Wired into `rt_target.cli` by `add_parser(subparsers)`. User mistakes raise
+`rt_target.cli.UsageError` (one line, exit status 2), like every other command.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from rt_target.apps.study.cases import METHOD_KEYS, NOISES
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "study",
+        help="the thesis study (chapter 5): every noise case, both controllers, each DMDc method; a report beside the thesis",
+    )
+    p.add_argument("--out", metavar="DIR", help="where to write study.md, study.json and the figures "
+                   "(default: runs/study-<time>)")  # fmt: skip
+    p.add_argument("--seeds", type=int, default=20, metavar="N", help="noise seeds per noisy case (default 20)")
+    p.add_argument("--first-seed", type=int, default=1, metavar="S", help="the seeds are S .. S+N-1 (default 1)")
+    p.add_argument("--margin-seeds", type=int, default=2, metavar="M",
+                   help="seeds of each noisy case whose margins are searched (default 2; clean: always its one run)")
+    p.add_argument("--no-margins", action="store_true", help="skip the robustness margins (the slow part)")
+    p.add_argument("--noise", nargs="+", choices=NOISES, metavar="CASE", help="noise cases (default: all three)")
+    p.add_argument("--methods", nargs="+", metavar="M",
+                   help=f"identification methods for the MPC (default: all: {', '.join(METHOD_KEYS)})")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML laid over the default (default: the built-in one)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="W",
+                   help=f"worker processes (default: the {os.cpu_count()} cores)")
+    p.set_defaults(func=cmd_study)
+
+
+def plan_from_args(args):
+    from rt_target.cli import UsageError
+    from rt_target.config.scenario import load_scenario
+    from rt_target.apps.study.runner import StudyPlan
+
+    for name, value, low in (("--seeds", args.seeds, 1), ("--first-seed", args.first_seed, 0),
+                             ("--margin-seeds", args.margin_seeds, 0), ("--workers", args.workers, 1)):  # fmt: skip
+        if value < low:
+            raise UsageError(f"{name} {value}: must be an integer >= {low}")
+    methods = tuple(args.methods or METHOD_KEYS)
+    unknown = [m for m in methods if m not in METHOD_KEYS]
+    if unknown:
+        raise UsageError(f"--methods {unknown[0]}: not a method; valid: {', '.join(METHOD_KEYS)}")
+    load_scenario(args.scenario)  # a bad scenario fails here, in one line, before any worker starts
+    seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
+    noises = tuple(n for n in NOISES if n in (args.noise or NOISES))
+    margin_seeds = 0 if args.no_margins else args.margin_seeds
+    kwargs = {"margin_cases": ()} if args.no_margins else {}
+    return StudyPlan(args.scenario, seeds, noises, methods, margin_seeds, workers=args.workers, **kwargs)
+
+
+def cmd_study(args) -> int:
+    from rt_target.cli import UsageError
+    from rt_target.apps.study.report import write_study
+    from rt_target.apps.study.runner import run_plan, study_cases
+
+    out = Path(args.out or f"runs/study-{time.strftime('%Y%m%d-%H%M%S')}")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a directory")
+    plan = plan_from_args(args)
+    units = len(plan.units())
+    print(f"rt-target study: {units} units ({len(plan.seeds)} seeds x {len(plan.noises)} noise cases, "
+          f"{len(plan.methods)} MPC methods and the classic law; margins on {plan.margin_seeds or 'no'} noisy seed(s)) "
+          f"on {plan.workers} workers", file=sys.stderr)  # fmt: skip
+    raw = run_plan(plan)
+    cases = study_cases(raw)
+    files = write_study(out, plan, raw, cases)
+    print(f"study written in {raw['wall_s'] / 60:.1f} min: {files['markdown']}, {files['json']}, "
+          f"{len(files['figures'])} figures")  # fmt: skip
+    return 0

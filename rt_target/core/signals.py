@@ -1,0 +1,48 @@
+"""The signals the tasks exchange, identical in the lockstep simulator and on the wire.
+
+plant -> mpc   `MpcSample`    at every MPC release (tick j*N_mpc)
+mpc   -> plant `MpcCommand`   takes effect at tick (j+1)*N_mpc
+plant -> dmdc  `DmdcFrame`    at every DMDc release (tick i*N_dmdc)
+dmdc  -> mpc   `ModelUpdate`  takes effect at the first MPC release >= its effective tick
+(Semantics: rt_target/rate_transition.py.)
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from rt_target.core.linear_model import LinearModel
+
+MEASUREMENT_CHANNELS = ("beta", "p", "r", "phi", "da", "dr")
+
+
+class MpcSample(NamedTuple):
+    tick: int
+    phase: int  # 0 training, 1 validation, 2 control
+    y: tuple[float, float, float, float]  # measured [beta, p, r, phi], rad, rad/s
+    applied_command: tuple[float, float]  # u in effect at `tick`, rad
+    p_com: float  # rad/s
+    beta_com: float  # rad
+
+
+class MpcCommand(NamedTuple):
+    step: int
+    effective_tick: int
+    command: tuple[float, float]  # [da_cmd, dr_cmd], rad
+    fallback: bool = False  # True when the QP failed and the last command was held
+    solve_status: str = "solved"
+
+
+class DmdcFrame(NamedTuple):
+    tick: int
+    phase: int
+    rows: np.ndarray  # (n, 6) measurements of ticks (tick - n, tick], MEASUREMENT_CHANNELS order
+
+
+class ModelUpdate(NamedTuple):
+    step: int
+    effective_tick: int
+    model: LinearModel  # discrete, dt_s = the DMDc sample period
+    report: dict  # JSON-ready identification figures

@@ -1,0 +1,335 @@
+"""What the commands print: JSON documents and readable tables beside the thesis's figures."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from rt_target.core import thesis
+from rt_target.reports.control_verdict import control_verdict, verdict_line
+from plant_node.metrics import control_metrics
+
+
+def _eigen_pairs(values) -> list[list[float]]:
+    ordered = sorted(np.asarray(values, dtype=complex), key=lambda z: (z.real, z.imag))
+    return [[float(z.real), float(z.imag)] for z in ordered]
+
+
+def model_json(model) -> dict:
+    return {
+        "A": model.A.tolist(),
+        "B": model.B.tolist(),
+        "eigenvalues": _eigen_pairs(model.eigenvalues()),
+        "states": ["beta", "p", "r", "phi"],
+        "inputs": ["da", "dr"],
+        "units": "rad, rad/s; continuous time",
+    }
+
+
+def _matrix_rows(ours: np.ndarray, theirs: np.ndarray) -> list[str]:
+    rows = []
+    for a, b in zip(ours, theirs):
+        rows.append("  " + "  ".join(f"{x:8.4f} ({y:7.3f})" for x, y in zip(a, b)))
+    return rows
+
+
+def model_table(model) -> str:
+    lines = ["Continuous linearisation at trim, ours (thesis eq 4.30)", "A  (states beta, p, r, phi)"]
+    lines += _matrix_rows(model.A, thesis.A_EQ_4_30)
+    lines += ["B  (inputs da, dr)"]
+    lines += _matrix_rows(model.B, thesis.B_EQ_4_30)
+    lines += ["Eigenvalues, ours (Table 4.4)"]
+    from dmdc_node.modes import label_modes
+
+    for mode, value in label_modes(model.eigenvalues()).items():
+        ref = thesis.EIGENVALUES_TABLE_4_4[mode]
+        lines.append(f"  {mode:<10} {value.real:+.4f}{value.imag:+.4f}i   ({ref.real:+.4f}{ref.imag:+.4f}i)")
+    return "\n".join(lines)
+
+
+class Progress:
+    """One status line on a terminal, sparse lines otherwise, for runs that take a while."""
+
+    def __init__(self, label: str, stream=sys.stderr, every_s: float = 0.5):
+        self.label, self.stream, self.every_s = label, stream, every_s
+        self._tty = stream.isatty()
+        self._last = 0.0
+        self._last_decile = -1
+        self._started = time.perf_counter()
+
+    def __call__(self, done: float, total: float) -> None:
+        now = time.perf_counter()
+        fraction = done / total if total else 1.0
+        if self._tty:
+            if now - self._last >= self.every_s:
+                self._last = now
+                self.stream.write(f"\r{self.label}: {done:6.1f} / {total:.1f} s simulated ({100 * fraction:3.0f} %)")
+                self.stream.flush()
+        else:
+            decile = int(fraction * 4)
+            if decile != self._last_decile:
+                self._last_decile = decile
+                self.stream.write(f"{self.label}: {done:.1f} / {total:.1f} s simulated\n")
+                self.stream.flush()
+
+    def done(self) -> None:
+        elapsed = time.perf_counter() - self._started
+        if self._tty:
+            self.stream.write("\r" + " " * 60 + "\r")
+        self.stream.write(f"{self.label}: finished in {elapsed:.2f} s\n")
+        self.stream.flush()
+
+
+def sim_json(result) -> dict:
+    scenario = result.scenario
+    trace = result.trace
+    plant = result.plant_state
+    control = None
+    if plant is not None:
+        control = control_verdict(scenario, result.controller, len(trace), plant.supervision, plant.departure,
+                                  result.mpc_report, result.identification)  # fmt: skip
+    has_control = np.count_nonzero(trace.phase == 2) > 1
+    data = {
+        "scenario": scenario.name,
+        "controller": result.controller,
+        "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
+        "control": control,
+        "metrics": control_metrics(trace) if has_control else None,
+        "thesis": thesis.CONTROL_RESULTS.get((scenario.noise.case, result.controller)),
+        "wall_s": result.wall_s,
+        "sim_s": result.sim_s,
+        "realtime_ratio": result.sim_s / result.wall_s if result.wall_s > 0 else None,
+    }
+    if result.identification is not None:
+        data["identification"] = result.identification
+    if result.mpc_commands:
+        fallbacks = [c for c in result.mpc_commands if c.fallback]
+        data["mpc"] = {
+            "steps": len(result.mpc_commands),
+            "fallbacks": len(fallbacks),
+            "fallback_statuses": sorted({c.solve_status for c in fallbacks}),
+        }
+    return data
+
+
+def _fmt(value, spec=".3f") -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "n/a"
+    return format(value, spec)
+
+
+def sim_table(data: dict) -> str:
+    m, ref = data["metrics"], data.get("thesis") or {}
+    ok = lambda flag: "meets" if flag else "FAILS"  # noqa: E731
+    lines = [
+        f"Lockstep run '{data['scenario']}': controller {data['controller']}, noise {data['noise']['case']} "
+        f"(seed {data['noise']['seed']})",
+        f"  {data['sim_s']:.1f} s simulated in {data['wall_s']:.2f} s wall ({_fmt(data['realtime_ratio'], '.1f')}x real time)",
+    ]
+    if data.get("control"):
+        lines.append("  " + verdict_line(data["control"]))
+    if m is None:
+        return "\n".join(lines)
+    lines += [
+        "",
+        f"  {'control phase':<28}{'ours':>12}{'thesis':>12}   requirement (Table 5.6)",
+        f"  {'tau_r [s]':<28}{_fmt(m['tau_r_s']):>12}{_fmt(ref.get('tau_r_s')):>12}   <= 1      {ok(m['meets']['tau_r'])}",
+        f"  {'|p|max [deg/s]':<28}{_fmt(m['p_max_dps'], '.2f'):>12}{'>= 30':>12}   >= 30     {ok(m['meets']['p_max'])}",
+        f"  {'|beta|max [deg]':<28}{_fmt(m['beta_max_deg'], '.2f'):>12}{'<= ' + _fmt(ref.get('beta_max_deg'), '.1f'):>12}   <= 2      {ok(m['meets']['beta'])}",
+    ]
+    for key, label in (("ce_deg_s", "CE [deg s]"), ("cre_deg", "CRE [deg]")):
+        for surface in ("da", "dr"):
+            theirs = (ref.get(key) or {}).get(surface)
+            lines.append(f"  {label + ' ' + surface:<28}{_fmt(m[key][surface], '.2f'):>12}{_fmt(theirs, '.2f'):>12}")
+    lines.append(f"  tau_r: {m['tau_r_definition']}")
+    ident = data.get("identification")
+    if ident and ident.get("error"):
+        lines.append(f"  identification refused: {ident['error']}")
+    elif ident:
+        lines += ["", "  identification (DMDc)       ours       thesis"]
+        theirs = thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
+        for mode, err in ident["mode_error_pct"].items():
+            lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}{_fmt(theirs.get(mode), '.2f'):>12}")
+    if data.get("mpc"):
+        mp = data["mpc"]
+        lines.append(f"  MPC steps {mp['steps']}, QP fallbacks {mp['fallbacks']}")
+    if data.get("files"):
+        lines += ["", "  files: " + ", ".join(data["files"].values())]
+    return "\n".join(lines)
+
+
+class StatusLine:
+    """A live one-line status on a terminal; elsewhere (a log file, CI) a plain line a minute,
+    so that a long soak shows it is alive."""
+
+    def __init__(self, stream=sys.stderr, log_every_s: float = 60.0):
+        self.stream = stream
+        self._tty = stream.isatty()
+        self._shown = False
+        self.log_every_s = log_every_s
+        self._last_logged = time.monotonic()
+
+    def __call__(self, text: str) -> None:
+        if self._tty:
+            self.stream.write("\r" + text.ljust(60))
+            self.stream.flush()
+            self._shown = True
+        elif time.monotonic() - self._last_logged >= self.log_every_s:
+            self._last_logged = time.monotonic()
+            self.stream.write(f"{time.strftime('%H:%M:%S')} {text.strip()}\n")
+            self.stream.flush()
+
+    def clear(self) -> None:
+        if self._shown:
+            self.stream.write("\r" + " " * 60 + "\r")
+            self.stream.flush()
+            self._shown = False
+
+
+def realtime_lines(realtime: dict) -> list[str]:
+    """One line for what every node could not apply (nothing when all was applied)."""
+    missing = {}
+    for node, rep in realtime.items():
+        for item in (rep or {}).get("not_applied", []):
+            missing.setdefault(item, []).append(node)
+    return [f"not applied: {item} (nodes: {', '.join(nodes)}); running without it" for item, nodes in missing.items()]
+
+
+def _us(stats: dict, key: str) -> str:
+    v = stats.get(key)
+    return "-" if v is None else f"{v:.0f}"
+
+
+def beside_lines(beside: dict | None) -> list[str]:
+    """What cyclictest beside the tasks saw, and whose each task's misses were."""
+    if not beside:
+        return []
+    lines = []
+    for cpu, seen in beside["cpus"].items():
+        if not seen.get("available"):
+            lines.append(f"  cyclictest beside the tasks on CPU {cpu}: not run ({seen.get('reason')})")
+        else:
+            lines.append(f"  cyclictest beside the tasks on CPU {cpu} (SCHED_FIFO {seen['priority']}, every "
+                         f"{seen['interval_us']} us): {seen['samples']} wake-ups, max {seen['max_us']:.0f} us")  # fmt: skip
+    for task, a in beside["tasks"].items():
+        ours = a["ours_at_s"]
+        lines.append(
+            f"  {task} miss episodes: {a['miss_episodes']}; with cyclictest stalled on CPU {a['cpu']} at the same "
+            f"time (the machine's): {a['machine']}; without (ours): {a['ours']}"
+            + (" at " + ", ".join(f"{t:.3f}" for t in ours[:8]) + (" ..." if len(ours) > 8 else "") + " s" if ours else "")
+            + (f"; {a['ours_while_another_cpu_stalled']} of those while another CPU stalled"
+               if a.get("ours_while_another_cpu_stalled") else "")
+            + (f" (a miss would be excused by coincidence {100 * a['chance_of_a_false_excuse']:.1f} % of the time)"
+               if a.get("chance_of_a_false_excuse") is not None and a["miss_episodes"] else "")
+        )
+        lines += [f"    {line}" for line in ours_explained_lines(a.get("ours_explained", []), a.get("stall_us"))]
+    return lines
+
+
+def ours_explained_lines(explained: list[dict], stall_us: int | None, most: int = 10) -> list[str]:
+    """One line per miss left ours: where its first step's time went."""
+    lines = []
+    for e in explained[:most]:
+        witness = e["witness_latest_wakeup_us"]
+        lines.append(
+            f"ours at {e['at_s']:.3f} s (step {e['step']}): woke {e['latency_us']:.0f} us late, worked "
+            f"{e['tet_us']:.0f} us (CPU {e['cpu_us']:.0f} us from its wake-up, usually {e['usual_cpu_us']:.0f}), preempted "
+            f"{e['preempted']}x, over its deadline by {e['overrun_us']:.0f} us; cyclictest's latest wake-up around it: "
+            + (f"{witness} us late" if witness is not None else "none recorded")
+            + (f" (a stall is {stall_us} us or more)" if stall_us else "")
+        )
+    if len(explained) > most:
+        lines.append(f"... {len(explained) - most} more in soak.json")
+    return lines
+
+
+def run_table(summary: dict) -> str:
+    lines = [
+        f"Real-time run {summary['run_id']} '{summary['scenario']}': controller {summary['controller']}, "
+        f"noise {summary['noise']['case']}, {summary['duration_s']:.1f} s"
+        + (f" (interrupted in its {summary.get('stopped_in') or 'run'})" if summary.get("interrupted") else ""),
+        "",
+        f"  {'task':<7}{'core':>5}{'rate':>7}{'steps':>8}{'TET p50':>9}{'p99':>7}{'max':>7}"
+        f"{'latency p50':>13}{'p99':>7}{'max':>7}{'misses':>14}{'late wake-ups':>15}",
+        f"  {'':<7}{'':>5}{'Hz':>7}{'':>8}{'us':>9}{'us':>7}{'us':>7}{'us':>13}{'us':>7}{'us':>7}"
+        f"{'(episodes)':>14}{'(episodes)':>15}",
+    ]
+    for name, t in summary["tasks"].items():
+        core = summary["cores"].get(name)
+        lines.append(
+            f"  {name:<7}{'-' if core is None else core:>5}{t['rate_hz']:>7.0f}{t['steps']:>8}"
+            f"{_us(t['tet_us'], 'p50'):>9}{_us(t['tet_us'], 'p99'):>7}{_us(t['tet_us'], 'max'):>7}"
+            f"{_us(t['latency_us'], 'p50'):>13}{_us(t['latency_us'], 'p99'):>7}{_us(t['latency_us'], 'max'):>7}"
+            f"{str(t['misses']) + ' (' + str(t['miss_episodes']) + ')':>14}"
+            f"{str(t['late_wakeups']) + ' (' + str(t['late_wakeup_episodes']) + ')':>15}"
+        )
+    if (plant_io := summary.get("plant_io")) is not None:
+        sent = plant_io["sent_after_tick_us"]
+        lines.append(
+            f"  plant I/O (CPU {summary['cores'].get('plant_io', '-')}): {plant_io['steps']} steps put the plant's "
+            f"samples and frames {_us(sent, 'p50')} / {_us(sent, 'p99')} / {_us(sent, 'max')} us (p50/p99/max) "
+            f"after their tick's release; TET p99 {_us(plant_io['tet_us'], 'p99')} us"
+        )
+    for when, ct in (summary.get("cyclictest") or {}).items():
+        if when == "during":
+            continue
+        if isinstance(ct, dict) and ct.get("available"):
+            lat = ct["latency_us"]
+            lines.append(
+                f"  {'cyclic':<7}{summary['cyclictest']['cpu']:>5}{1e6 / ct['interval_us']:>7.0f}{ct['samples']:>8}"
+                f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7.0f}{'':>14}"
+                f"{str(ct['later_than_period']) + ' (' + str(ct.get('late_episodes', '?')) + ')':>15}   cyclictest {when} the run"
+            )
+    for node, problem in (summary.get("unreadable_logs") or {}).items():
+        lines.append(f"  {node}: {problem}")
+    lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
+    transfers = summary.get("transfers", {})
+    plant, mpc, dmdc = transfers.get("plant", {}), transfers.get("mpc", {}), transfers.get("dmdc", {})
+    if summary["controller"] == "mpc" and plant:
+        lines.append(
+            f"  commands missing at their tick: {plant.get('missing_commands', 0)}, arrived late: "
+            f"{plant.get('late_commands', 0)}; MPC samples missing: {mpc.get('missing_samples', 0)}, models "
+            f"applied late: {len(mpc.get('late_models', []))}; MPC QP fallbacks: {mpc.get('fallbacks', 0)}"
+        )
+        data = (summary.get("identification") or {}).get("data") or {}
+        if dmdc.get("missing_frames") or data.get("lost_frames") or data.get("refused_frames"):
+            lines.append(
+                f"  DMDc frames missing: {dmdc.get('missing_frames', 0)}; the identification lost "
+                f"{data.get('lost_frames', 0)} and refused {data.get('refused_frames', 0)}, and dropped "
+                f"{data.get('training_pairs_dropped')} of {data.get('training_pairs_expected')} training pairs"
+            )
+    forged = {n: t.get("forged_messages", 0) for n, t in transfers.items() if (t or {}).get("forged_messages")}
+    dropped = {n: t.get("wire_errors", 0) for n, t in transfers.items() if (t or {}).get("wire_errors")}
+    if dropped:
+        lines.append("  messages dropped (malformed or forged): " + ", ".join(
+            f"{n} {count}" + (f" ({forged[n]} forged)" if forged.get(n) else "") for n, count in dropped.items()))
+    if summary.get("control"):
+        lines.append("  " + verdict_line(summary["control"]))
+    m = summary.get("metrics")
+    if m:
+        ok = lambda flag: "meets" if flag else "FAILS"  # noqa: E731
+        lines += [
+            "",
+            f"  control phase: tau_r {_fmt(m['tau_r_s'])} s ({ok(m['meets']['tau_r'])} <= 1), "
+            f"|p|max {m['p_max_dps']:.1f} deg/s ({ok(m['meets']['p_max'])} >= 30), "
+            f"|beta|max {m['beta_max_deg']:.2f} deg ({ok(m['meets']['beta'])} <= 2)",
+            f"  CE da {m['ce_deg_s']['da']:.1f} dr {m['ce_deg_s']['dr']:.1f} deg s, "
+            f"CRE da {m['cre_deg']['da']:.1f} dr {m['cre_deg']['dr']:.1f} deg",
+        ]
+    if summary.get("lockstep_skipped"):
+        lines.append(f"  lockstep match: not compared ({summary['lockstep_skipped']})")
+    if "lockstep_match" in summary:
+        match = summary["lockstep_match"]
+        verdict = "bit for bit" if summary.get("bit_identical") else f"first difference at tick {summary.get('first_differing_tick')}"
+        miss = summary.get("first_transfer_miss_tick")
+        if not summary.get("bit_identical"):
+            verdict += (f", after the first transfer miss at tick {miss}" if miss is not None and miss < summary["first_differing_tick"]
+                        else ", with no transfer miss before it: a fault")  # fmt: skip
+        shown = "n/a" if match is None else f"{match:.3g}"
+        lines.append(f"  lockstep match: max |difference| {shown} over {summary['compared_ticks']} plant ticks ({verdict})")
+    lines += ["", "  misses: steps not finished by their next release; late wake-ups: steps woken more than a",
+              "  period after their release, as cyclictest counts them; episodes: runs of consecutive steps",
+              "", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]
+    return "\n".join(lines)

@@ -1,0 +1,465 @@
+"""The launcher: start the node processes, start them together, watch them, stop them.
+
+1. Validate the scenario, plan endpoints and CPUs, write <run_dir>/run.json.
+2. Spawn `python -m plant_node`, `mpc_node`, `dmdc_node` (the plant alone for the classical
+   law), each in its own session so that a Ctrl-C reaches the launcher only.
+3. When every node has reported ready (connected, warmed up, real-time settings
+   applied), hand all of them one start time t0 on CLOCK_MONOTONIC.
+4. Supervise: a real-time node that exits early, or whose heartbeat stalls for more than
+   `stall_s`, fails the run: the others are stopped and the launcher exits non-zero
+   naming the node. The recorder, not a real-time task, gets RECORDER_STALL_S; a recorder
+   that stalls longer is stopped and the run goes on unrecorded from there (an event
+   says so). A departure reported by the plant ends the run. Ctrl-C, SIGTERM or SIGHUP,
+   at any phase, stops every node cleanly (their results are kept).
+5. Collect each node's results and compare the plant's trajectory with a lockstep
+   simulation of the same scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rt_target.transport import credentials
+from rt_target.core.errors import RunError
+from rt_target.runtime.heartbeat import Heartbeat
+from rt_target.runtime.spawn import child_env
+from rt_target.runtime.node import LAUNCHER_PID_ENV
+from rt_target.runtime.realtime import available_cpus
+from rt_target.runtime.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, RELEASE_PHASE_US,
+                                  NodeSettings, RunConfig, make_private_dir, write_private)
+from rt_target.reports.summary import reserve_summary_space
+from rt_target.config.scenario import Scenario, load_scenario
+from rt_target.transport.sessions import NODES, Endpoints
+
+READY_TIMEOUT_S = 60.0
+WRITING_TIMEOUT_S = 600.0  # saving the logs of a many-hour soak, with no step meanwhile
+# The recorder compresses and writes files at normal priority, niced, beside the MPC; its
+# heartbeat never waits on a write (a writer thread does), but a loaded machine can starve
+# it for a while. It is not a real-time task: seconds of silence are not a hang.
+RECORDER_STALL_S = 10.0
+START_MARGIN_NS = 300_000_000  # time for every node to read its start line before t0
+
+
+def aligned_start_ns(earliest_ns: int) -> int:
+    """The first time at or after `earliest_ns` that is RELEASE_PHASE_US past a whole millisecond."""
+    phase_ns = RELEASE_PHASE_US * 1000
+    return -(-(earliest_ns - phase_ns) // 1_000_000) * 1_000_000 + phase_ns
+
+
+class ProgressWatch:
+    """Tells a hung node from a busy one by its heartbeat: no new step for `stall_s` while
+    looping (RECORDER_STALL_S for the recorder), or no end to saving its logs within
+    WRITING_TIMEOUT_S."""
+
+    def __init__(self, stall_s: float):
+        self.stall_s = stall_s
+        self._last: dict[str, tuple[tuple[int, int], float]] = {}
+
+    def quiet_for(self, node: str, steps: int, phase: int, now: float) -> float | None:
+        """Seconds without progress, once that is longer than the phase allows; else None."""
+        seen, since = self._last.get(node, (None, now))
+        if (steps, phase) != seen:
+            self._last[node] = ((steps, phase), now)
+            return None
+        looping_limit = max(self.stall_s, RECORDER_STALL_S) if node == "recorder" else self.stall_s
+        limit = WRITING_TIMEOUT_S if phase == Heartbeat.WRITING else looping_limit
+        return now - since if now - since > limit else None
+
+
+class RunFailed(Exception):
+    """A node failed; the message names it and its exit status."""
+
+
+class StartInterrupted(Exception):
+    """A stop was asked for before every node was ready; the nodes are stopped."""
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    lines: "queue.Queue[dict]" = field(default_factory=queue.Queue)
+    ready: dict | None = None
+    done: dict | None = None
+    lost: bool = False  # the recorder, given up on mid-run
+
+    def send(self, obj: dict) -> None:
+        self.process.stdin.write(json.dumps(obj) + "\n")
+        self.process.stdin.flush()
+
+
+@dataclass
+class LaunchResult:
+    config: RunConfig
+    scenario: Scenario
+    nodes: dict[str, dict]  # name -> the node's "done" summary
+    exit_codes: dict[str, int]
+    interrupted: bool
+    realtime: dict[str, dict]
+    wall_s: float
+    events: list[dict] = field(default_factory=list)
+    failure: str | None = None  # why the run failed, naming the node; None if it did not
+    departure: dict | None = None  # the plant's departure ({"tick", "why"}) that ended the run
+    phase_stopped: str | None = None  # "start-up" or "run" when a signal stopped it there
+
+
+def _describe_status(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def plan_nodes(scenario: Scenario, realtime: bool) -> tuple[dict[str, NodeSettings], list[str]]:
+    """CPU and priority of each node from the scenario's core map; CPUs this machine
+    does not offer are dropped with a warning (the run goes on unpinned)."""
+    offered = available_cpus()
+    warnings = []
+    nodes = {}
+    for name in ("plant", "mpc", "dmdc"):
+        cpu = getattr(scenario.cores, name)
+        if realtime and cpu not in offered:
+            warnings.append(
+                f"cores.{name} = {cpu}: this machine offers CPUs {sorted(offered)}; {name} runs unpinned"
+            )
+            cpu = None
+        nodes[name] = NodeSettings(
+            cpu if realtime else None,
+            DEFAULT_PRIORITIES[name] if realtime else None,
+            DEFAULT_SPIN_US[name],
+            DEFAULT_OFFSET_US[name],
+        )
+    # The plant's I/O process shares the MPC's CPU: the plant's stays the plant's alone.
+    nodes["plant_io"] = NodeSettings(nodes["mpc"].cpu, DEFAULT_PRIORITIES["plant_io"] if realtime else None,
+                                     DEFAULT_SPIN_US["plant_io"], DEFAULT_OFFSET_US["plant_io"])  # fmt: skip
+    nodes["recorder"] = NodeSettings(None, None)
+    return nodes, warnings
+
+
+class Launcher:
+    def __init__(self, scenario_path: str | None = None, *, controller: str | None = None,
+                 noise: str | None = None, seed: int | None = None, duration_s: float | None = None,
+                 out_dir: str | Path | None = None, realtime: bool = True, transport: str = "unix",
+                 record: bool = True, live: str | None = None, stall_s: float = 1.0, status=None,
+                 faults: dict | None = None):  # fmt: skip
+        self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
+        end_tick = self.scenario.total_ticks
+        if duration_s is not None:
+            shortest = self.scenario.dmdc_period_ticks * self.scenario.plant_dt_s  # one step of the slowest task
+            if not (math.isfinite(duration_s) and duration_s >= shortest):
+                raise ValueError(f"--duration {duration_s:g}: must be a finite number of seconds >= {shortest:g} "
+                                 f"(one step of every task); the scenario lasts {self.scenario.phases.end_s:g} s")  # fmt: skip
+            end_tick = min(end_tick, self.scenario.tick_of(duration_s))
+        self.run_id = secrets.token_hex(4)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.run_dir = Path(out_dir) if out_dir else Path("runs") / f"{stamp}-{self.run_id}"
+        if self.run_dir.exists() and not self.run_dir.is_dir():
+            raise ValueError(f"--out {self.run_dir}: exists and is not a directory")
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunError(f"cannot make the run directory {self.run_dir} ({exc.strerror or exc})") from None
+        self.private_dir = make_private_dir(f"rt-{self.run_id}-")
+        try:
+            self._prepare(scenario_path, end_tick, realtime, transport, record, live, faults or {})
+        except OSError as exc:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+            raise RunError(f"cannot write the run's files in {self.run_dir} or {self.private_dir} "
+                           f"({exc.strerror or exc})") from None  # fmt: skip
+        except BaseException:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+            raise
+        self.stall_s = stall_s
+        self.status = status or (lambda text: None)
+        self.status_line = lambda text: print(f"rt-target run: {text}", file=sys.stderr, flush=True)
+        self.nodes: dict[str, NodeProcess] = {}
+        self.events: list[dict] = []
+        self._stop = threading.Event()
+        self._stop_reason = None
+        self._interrupted = False
+        self.failure: str | None = None
+        self.departure: dict | None = None
+        self.phase_stopped: str | None = None
+
+    def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live,
+                 faults: dict) -> None:  # fmt: skip
+        """Plan the nodes and write run.json and the heartbeat (the files a run needs first)."""
+        node_settings, self.warnings = plan_nodes(self.scenario, realtime)
+        self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "plant_io", "mpc", "dmdc"]
+        if record or live:
+            self.node_names.append("recorder")
+        endpoints = Endpoints.plan(self.private_dir, [n for n in NODES if n in self.node_names], transport)
+        self.config = RunConfig(
+            self.run_id, str(self.run_dir.resolve()), self.private_dir, scenario_path,
+            self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, end_tick,
+            endpoints.listen, node_settings, realtime, record or bool(live), live, faults,
+        )  # fmt: skip
+        self.config.save(self.run_dir / "run.json")
+        reserve_summary_space(self.run_dir)
+        self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
+        credentials.create(self.private_dir, self.node_names)  # the run's passwords and message keys
+
+    # -------------------------------------------------------------- processes
+    def _spawn(self, name: str) -> NodeProcess:
+        log_path = self.run_dir / f"{name}.log"
+        env = child_env(**{LAUNCHER_PID_ENV: str(os.getpid())})  # the node dies with us (rt_target.runtime.node)
+        module = {"recorder": "rt_target.recording", "plant_io": "plant_node.io_process"}.get(name, f"{name}_node")
+        process = subprocess.Popen(
+            [sys.executable, "-m", module, "--config", str(self.run_dir / "run.json")],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
+            text=True, start_new_session=True, env=env,
+        )  # fmt: skip
+        node = NodeProcess(name, process, log_path)
+        threading.Thread(target=self._read_lines, args=(node,), daemon=True).start()
+        return node
+
+    @staticmethod
+    def _read_lines(node: NodeProcess) -> None:
+        for line in node.process.stdout:
+            line = line.strip()
+            if line.startswith("{"):
+                try:
+                    node.lines.put(json.loads(line))
+                except json.JSONDecodeError:
+                    pass
+
+    def _take_messages(self, node: NodeProcess) -> None:
+        while True:
+            try:
+                message = node.lines.get_nowait()
+            except queue.Empty:
+                return
+            if "ready" in message:
+                node.ready = message
+            elif "done" in message:
+                node.done = message
+            elif "departure" in message and self.departure is None:
+                self.departure = message["departure"]
+                self._event({"event": "departure", "node": node.name, **self.departure})
+                self.request_stop("departure", interrupted=False)
+
+    def _log_tail(self, node: NodeProcess, lines: int = 8) -> str:
+        try:
+            tail = node.log_path.read_text().strip().splitlines()[-lines:]
+        except OSError:
+            return ""
+        return ("\n    " + "\n    ".join(tail)) if tail else ""
+
+    def _stop_all(self, grace_s: float = 5.0) -> None:
+        """SIGTERM the real-time nodes (each ends its loop and hands back its results), then
+        let the recorder write what they sent last, then close it with the run's events."""
+        workers = [n for n in self.nodes.values() if n.name != "recorder"]
+        for node in workers:
+            if node.process.poll() is None:
+                try:
+                    node.process.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + grace_s
+        for node in workers:
+            remaining = max(0.0, deadline - time.monotonic())
+            try:
+                node.process.wait(remaining)
+            except subprocess.TimeoutExpired:
+                node.process.kill()  # e.g. a SIGSTOPped node cannot act on SIGTERM
+                node.process.wait()
+                self._event({"event": "killed", "node": node.name, "reason": "did not stop within 5 s of SIGTERM"})
+        self._finish_recorder()
+
+    def _event(self, event: dict) -> None:
+        """A launcher event: in summary.json, and in the recording's /events."""
+        self.events.append(event)
+        recorder = self.nodes.get("recorder")
+        if recorder is not None and recorder.process.poll() is None:
+            kind = event.get("event", "note")
+            detail = {k: v for k, v in event.items() if k != "event"}
+            try:
+                recorder.send({"event": {"node": "launcher", "kind": kind, "tick": -1, **detail}})
+            except (BrokenPipeError, OSError):
+                pass
+
+    def _finish_recorder(self, timeout_s: float = 60.0) -> None:
+        """Tell the recorder to write the rest and close its file, and wait while it makes
+        progress; one that makes none for RECORDER_STALL_S (or takes over `timeout_s`) is
+        killed, and the run's summary says so."""
+        recorder = self.nodes.get("recorder")
+        if recorder is None or recorder.process.poll() is not None:
+            return
+        try:
+            recorder.send({"finish": True})
+        except (BrokenPipeError, OSError):
+            pass
+        watch = ProgressWatch(RECORDER_STALL_S)
+        index = NODES.index("recorder")
+        deadline = time.monotonic() + timeout_s
+        while recorder.process.poll() is None:
+            now = time.monotonic()
+            quiet = watch.quiet_for("recorder", self.heartbeat.steps(index), self.heartbeat.phase(index), now)
+            if quiet is not None or now > deadline:
+                recorder.process.kill()
+                recorder.process.wait()
+                self._recorder_lost(recorder, f"did not finish its file (no progress for {quiet or timeout_s:.0f} s) "
+                                              "and was killed")  # fmt: skip
+                return
+            time.sleep(0.05)
+
+    @property
+    def stop_reason(self) -> str | None:
+        return self._stop_reason
+
+    @property
+    def interrupted(self) -> bool:
+        """A signal stopped the run (not a departure, which ends it by design)."""
+        return self._interrupted
+
+    def request_stop(self, reason: str, interrupted: bool = True) -> None:
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        self._interrupted = self._interrupted or interrupted
+        self._stop.set()
+
+    # -------------------------------------------------------------- run
+    def run(self) -> LaunchResult:
+        started = time.monotonic()
+        for name in self.node_names:
+            self.nodes[name] = self._spawn(name)
+        pids = {"launcher": os.getpid(), **{n: p.process.pid for n, p in self.nodes.items()}}
+        (self.run_dir / "pids.json").write_text(json.dumps(pids) + "\n")
+        try:
+            try:
+                self._wait_ready()
+            except StartInterrupted:
+                self.phase_stopped = "start-up"
+                raise
+            recorder = self.nodes.get("recorder")
+            live_url = recorder.ready.get("live_url") if recorder is not None else None
+            if live_url:
+                self.status_line(f"live view: {live_url}")
+            t0_ns = aligned_start_ns(time.monotonic_ns() + START_MARGIN_NS)
+            for node in self.nodes.values():
+                node.send({"start_ns": t0_ns})
+            self._event({"event": "start", "t0_ns": t0_ns})
+            # For tools that act on the run while it flies: t0 on CLOCK_MONOTONIC, shared by every process.
+            write_private(self.run_dir / "start.json", json.dumps({"t0_ns": t0_ns}) + "\n")
+            self._supervise(t0_ns)
+        except RunFailed as exc:  # the nodes are stopped; keep what they handed back
+            self.failure = str(exc)
+        except StartInterrupted:
+            pass
+        except BaseException:
+            self._stop_all(grace_s=2.0)
+            raise
+        finally:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+        for node in self.nodes.values():
+            self._take_messages(node)
+        return LaunchResult(
+            self.config, self.scenario,
+            {n: (p.done or {}).get("summary", {}) for n, p in self.nodes.items()},
+            {n: p.process.returncode for n, p in self.nodes.items()},
+            self.interrupted,
+            {n: (p.ready or {}).get("realtime", {}) for n, p in self.nodes.items()},
+            time.monotonic() - started, self.events, self.failure, self.departure,
+            self.phase_stopped or ("run" if self.interrupted else None),
+        )  # fmt: skip
+
+    def _fail(self, node: NodeProcess, what: str) -> None:
+        self._event({"event": "node_failed", "node": node.name, "reason": what,
+                     "exit_status": node.process.poll()})  # fmt: skip
+        self._stop_all()
+        raise RunFailed(f"{node.name} {what}; the other nodes were stopped. Its log ({node.log_path}):{self._log_tail(node)}")
+
+    def _recorder_lost(self, node: NodeProcess, what: str) -> None:
+        """The recorder went wrong mid-run: say so, keep flying; run.mcap holds what it wrote."""
+        if node.lost:
+            return
+        node.lost = True
+        self._event({"event": "recorder_lost", "node": "recorder", "reason": what,
+                     "exit_status": node.process.poll()})  # fmt: skip
+        flying = any(n.process.poll() is None for n in self.nodes.values() if n.name != "recorder")
+        goes_on = "the run goes on unrecorded from here" if flying else "the recording's end is lost"
+        print(f"rt-target run: warning: the recorder {what}; {goes_on} (run.mcap keeps what it wrote; its log: "
+              f"{node.log_path.name})", file=sys.stderr)  # fmt: skip
+
+    def _wait_ready(self) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while True:
+            for node in self.nodes.values():
+                self._take_messages(node)
+                code = node.process.poll()
+                if code is not None and node.ready is None:
+                    self._fail(node, f"exited before it was ready ({_describe_status(code)})")
+            if all(node.ready for node in self.nodes.values()):
+                return
+            if self._stop.is_set():
+                self._event({"event": "stop_requested", "reason": self._stop_reason, "phase": "start-up"})
+                self._stop_all(grace_s=2.0)
+                raise StartInterrupted(self._stop_reason)
+            if time.monotonic() > deadline:
+                laggard = next(n for n in self.nodes.values() if not n.ready)
+                self._fail(laggard, f"was not ready after {READY_TIMEOUT_S:.0f} s")
+            time.sleep(0.02)
+
+    def _supervise(self, t0_ns: int) -> None:
+        watch = ProgressWatch(self.stall_s)
+        total_s = self.config.end_tick / self.scenario.rates.plant_hz
+        last_status = 0.0
+        while True:
+            now = time.monotonic()
+            running = 0
+            for node in self.nodes.values():
+                self._take_messages(node)
+                code = node.process.poll()
+                index = NODES.index(node.name)
+                if code is None:
+                    running += 1
+                    steps, phase = self.heartbeat.steps(index), self.heartbeat.phase(index)
+                    quiet_s = watch.quiet_for(node.name, steps, phase, now)
+                    if quiet_s is not None and time.monotonic_ns() > t0_ns and not self._stop.is_set():
+                        node.process.kill()  # stopped or hung: it cannot act on SIGTERM
+                        node.process.wait()
+                        doing = "writing its logs" if phase == Heartbeat.WRITING else f"at step {steps}"
+                        what = f"stopped answering (no progress for {quiet_s:.1f} s, {doing}) and was killed"
+                        if node.name == "recorder":  # not a real-time task: the run flies on, unrecorded
+                            self._recorder_lost(node, what)
+                            continue
+                        self._fail(node, what)
+                elif code != 0 and not self._stop.is_set():
+                    if node.name == "recorder":
+                        self._recorder_lost(node, f"died ({_describe_status(code)})")
+                        continue
+                    self._fail(node, f"died ({_describe_status(code)})")
+                elif code == 0 and node.done is None:
+                    self._take_messages(node)
+            workers_running = sum(
+                1 for n in self.nodes.values() if n.name != "recorder" and n.process.poll() is None
+            )
+            if workers_running == 0:
+                self._finish_recorder()
+                return
+            if self._stop.is_set():
+                self._event({"event": "stop_requested", "reason": self._stop_reason})
+                self._stop_all()
+                return
+            if now - last_status > 0.5:
+                last_status = now
+                plant_steps = self.heartbeat.steps(0)
+                self.status(f"{plant_steps / self.scenario.rates.plant_hz:6.1f} / {total_s:.1f} s real time")
+            time.sleep(0.05)

@@ -1,0 +1,105 @@
+"""Zenoh sessions of a run: local-only by default, and private to the run.
+
+Defaults that keep a run to itself:
+- each node listens on a unix-domain socket in the run's private directory
+  (`unixsock-stream/...`, the directory 0700), or, with `kind="tcp"`, on 127.0.0.1 only;
+  it never listens on all interfaces, which is zenoh's own default;
+- every session authenticates with the run's own user and password
+  (rt_target.transport.credentials): a process without them cannot connect on either transport;
+- multicast scouting and gossip are off, so a session finds nothing and nobody finds it:
+  node i connects only to the endpoints the launcher hands it (those of nodes < i);
+- every key expression sits under `rt/<run_id>/<owner>/`, the owner being the node that
+  publishes on it, whose key tags every message there (rt_target.transport.wire).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass
+
+import zenoh
+
+NODES = ("plant", "mpc", "dmdc", "recorder", "plant_io")  # plant_io: plant_node.io_process
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """The locator each node listens on; node i connects to the locators of nodes < i."""
+
+    listen: dict[str, str]
+
+    def connect_for(self, node: str) -> list[str]:
+        order = [n for n in NODES if n in self.listen]
+        return [self.listen[n] for n in order[: order.index(node)]]
+
+    @classmethod
+    def plan(cls, run_dir: str, nodes=NODES, kind: str = "unix") -> "Endpoints":
+        if kind == "unix":
+            return cls({n: f"unixsock-stream/{run_dir}/{n}.sock" for n in nodes})
+        if kind == "tcp":
+            return cls({n: f"tcp/127.0.0.1:{_free_loopback_port()}" for n in nodes})
+        raise ValueError(f"transport kind {kind!r}: must be 'unix' or 'tcp'")
+
+
+def _free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def session_config(listen: list[str], connect: list[str], auth: dict | None = None) -> zenoh.Config:
+    """`auth`: zenoh's transport.auth section (rt_target.transport.credentials), None for none (tests only)."""
+    config = {
+        "mode": "peer",
+        "listen": {"endpoints": listen},
+        "connect": {
+            "endpoints": connect,
+            "timeout_ms": -1,  # keep retrying: a peer may start listening after we do
+            "exit_on_failure": False,
+            "retry": {"period_init_ms": 20, "period_max_ms": 200, "period_increase_factor": 2},
+        },
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        # Low-latency transport needs QoS off (NOTES.md). Shared memory is off: it would
+        # set itself up (segments, watchdog threads) inside the loop on the first message
+        # of a few kB, a 40 ms step we measured, and our messages are small.
+        "transport": {
+            "unicast": {"lowlatency": True, "qos": {"enabled": False}},
+            "shared_memory": {"enabled": False},
+        },
+    }
+    if auth is not None:
+        config["transport"]["auth"] = auth
+    return zenoh.Config.from_json5(json.dumps(config))
+
+
+def open_session(node: str, endpoints: Endpoints, credentials) -> zenoh.Session:
+    """The session of `node`, authenticated as it with the run's credentials."""
+    auth = credentials.zenoh_auth(node)
+    return zenoh.open(session_config([endpoints.listen[node]], endpoints.connect_for(node), auth))
+
+
+class Topics:
+    """Key expressions of one run: rt/<run_id>/<the node that publishes there>/<what>."""
+
+    def __init__(self, run_id: str):
+        self.prefix = f"rt/{run_id}"
+        self.sample = f"{self.prefix}/plant_io/sample"
+        self.frame = f"{self.prefix}/plant_io/frame"
+        self.command = f"{self.prefix}/mpc/command"
+        self.model = f"{self.prefix}/dmdc/model"
+
+    def owner(self, key_expr) -> str | None:
+        """The node that owns (alone publishes on) a key expression of this run."""
+        parts = str(key_expr)[len(self.prefix) + 1 :].split("/", 1)
+        return parts[0] if str(key_expr).startswith(self.prefix + "/") and len(parts) == 2 else None
+
+    def record(self, node: str) -> str:
+        return f"{self.prefix}/{node}/record"
+
+    def event(self, node: str) -> str:
+        return f"{self.prefix}/{node}/event"
+
+    @property
+    def everything(self) -> str:
+        return f"{self.prefix}/**"
