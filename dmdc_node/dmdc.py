@@ -1,4 +1,4 @@
-"""Dynamic Mode Decomposition with control (thesis sec. 2.1, SPEC sec. 3), PyDMD-style.
+"""Dynamic Mode Decomposition with control (thesis sec. 2.1, docs/model.md section 6), PyDMD-style.
 
 `Dmdc(rank).fit(X, U)` discovers x[k+1] = A x[k] + B u[k] from snapshots by the economy
 SVD of Omega = [X; U]: G = [A B] = X' V S^-1 U*. Data that cannot identify a model raise

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dmdc_node.modes import MODES, label_modes
+from rt_target.core.modes import MODES, label_modes
 from rt_target.core import thesis
 
 

@@ -21,7 +21,7 @@ from dmdc_node.evaluation import (
     mean_error_pct,
     mode_errors_pct,
 )
-from dmdc_node.modes import MODES, label_modes
+from rt_target.core.modes import MODES, label_modes
 from dmdc_node.sampling import INPUT_NAMES, STATE_NAMES
 from rt_target.core import thesis
 from rt_target.core.linear_model import LinearModel

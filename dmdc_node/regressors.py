@@ -6,8 +6,8 @@ excitation |beta| reaches ~3.8 deg, where the cubic sideslip terms of Table 4.2 
 C_l_beta by ~14 % and C_n_beta by ~10 % (describing function, 3/4 C_b3 beta_max^2), so a
 linear fit is a secant, not the tangent, whatever the sampling. Fitting the terms below
 alongside [x; u] and dropping their columns from the published model leaves A and B as
-the trim linearisation. Only the form of SPEC section 1's equations is used, not a single
-coefficient:
+the trim linearisation. Only the form of the equations (docs/model.md, section 1) is used,
+not a single coefficient:
   C = C_b3 beta^3 + C_b2 beta^2 + (linear)            -> beta2, beta3
   beta_dot contains g cos(alpha) sin(phi) / V          -> sin(phi) - phi
   phi_dot = p + r tan(alpha) cos(phi)                  -> r (cos(phi) - 1)
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dmdc_node.options import NUISANCE_TERMS
+from dmdc_node.config import NUISANCE_TERMS
 
 BETA, P, R, PHI = 0, 1, 2, 3
 

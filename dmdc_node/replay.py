@@ -1,5 +1,5 @@
 """Replaying recorded 1 kHz measurement rows through a DMDc task, frame by frame, exactly
-as the lockstep simulator hands them over (a MockNode in dora's sense: no transport)."""
+as the engine hands them over (a MockNode in dora's sense: no transport)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def replay(task, rows: np.ndarray, phases: np.ndarray | None = None):
     state = task.initial_state()
     updates: list[ModelUpdate] = []
     for frame in frames(rows, task.period_ticks, phases):
-        state, update = task.step(state, frame)
+        state, update = task.take_frame(state, frame)
         if update is not None:
             updates.append(update)
     return state, updates

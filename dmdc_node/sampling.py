@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dmdc_node.options import INPUT_SAMPLINGS, NUISANCE_TERMS
+from dmdc_node.config import INPUT_SAMPLINGS, NUISANCE_TERMS
 from dmdc_node.regressors import LABELS, nuisance_values
 
 STATES = slice(0, 4)

@@ -31,7 +31,10 @@ from dmdc_node.instrumental import INSTRUMENT_LAG
 from dmdc_node.sampling import IntervalSampler
 from plant_node.linearize import trim_linearization
 from rt_target.core.linear_model import LinearModel
+from dmdc_node.config import DmdcConfig, parse_dmdc
+from rt_target.core.rate_transition import RateTransition
 from rt_target.core.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
+from rt_target.core.task import Input, entry_of
 
 
 @dataclass(frozen=True)
@@ -57,11 +60,22 @@ class DmdcState:
 
 
 class DmdcTask:
-    def __init__(self, scenario):
-        cfg = scenario.dmdc
-        self.period_ticks = scenario.dmdc_period_ticks
-        self.dt_s = self.period_ticks * scenario.plant_dt_s
-        self.conditioner = make_conditioner(cfg.sensor_alignment, scenario.plant_dt_s)
+    inputs = {"frame": Input("frame", "trigger")}
+    outputs = {"model": "model"}
+    config_table = "dmdc"
+
+    @staticmethod
+    def parse_config(reader, entry, graph) -> DmdcConfig:
+        return parse_dmdc(reader, entry.period_ticks, entry.rate_hz)
+
+    def __init__(self, scenario, entry=None):
+        entry = entry_of(scenario, DmdcTask, entry)
+        self.name = entry.name
+        cfg = scenario.config_of(entry.name)
+        self.period_ticks = entry.period_ticks
+        self.transition = RateTransition(self.period_ticks)
+        self.dt_s = self.period_ticks * scenario.tick_s
+        self.conditioner = make_conditioner(cfg.sensor_alignment, scenario.tick_s)
         self.settle_ticks = self.conditioner.settle_ticks()
         self.sampler = IntervalSampler(cfg.input_sampling, tuple(cfg.nuisance_terms), self.period_ticks)
         self.rank = int(cfg.rank)
@@ -73,7 +87,7 @@ class DmdcTask:
         self.adaptive = bool(cfg.adaptive)
         self.forgetting = float(cfg.forgetting)
         self.update_every_s = float(cfg.update_every_s)
-        self.update_every_ticks = round(cfg.update_every_s * scenario.rates.plant_hz)
+        self.update_every_ticks = round(cfg.update_every_s * scenario.tick_hz)
         rows = self.sampler.width
         if self.rank > rows:
             raise ValueError(
@@ -83,8 +97,8 @@ class DmdcTask:
         # Discovery at the first release at or after the end of training.
         self.discovery_tick = -(-scenario.training_end_tick // self.period_ticks) * self.period_ticks
         self.sampling_end_tick = scenario.control_start_tick
-        self.training_window_s = (0.0, self.discovery_tick * scenario.plant_dt_s)
-        self.validation_window_s = (self.training_window_s[1], self.sampling_end_tick * scenario.plant_dt_s)
+        self.training_window_s = (0.0, self.discovery_tick * scenario.tick_s)
+        self.validation_window_s = (self.training_window_s[1], self.sampling_end_tick * scenario.tick_s)
         self.control_start_tick = scenario.control_start_tick
         self.validation_rows = scenario.control_start_tick // self.period_ticks  # snapshots up to the control phase
         if self.adaptive:
@@ -120,7 +134,20 @@ class DmdcTask:
 
     # ------------------------------------------------------------ stepping
 
-    def step(self, state: DmdcState, frame: DmdcFrame) -> tuple[DmdcState, ModelUpdate | None]:
+    def step(self, state: DmdcState, inputs) -> tuple[DmdcState, dict]:
+        """`inputs`: the "frame" of the release tick (and its "release")."""
+        frame = inputs["frame"]
+        state, update = self.take_frame(state, frame)
+        events = []
+        if update is not None:
+            events.append(("model_published", frame.tick, {"step": update.step, "effective_tick": update.effective_tick,
+                                                           "mode_error_pct": update.report.get("mode_error_pct")}))
+        elif frame.tick == self.discovery_tick and state.error is not None:
+            events.append(("identification_refused", frame.tick, {"error": state.error}))
+        return state, ({"model": update, "events": events} if events else {"model": update})
+
+    def take_frame(self, state: DmdcState, frame: DmdcFrame) -> tuple[DmdcState, ModelUpdate | None]:
+        """One frame, the DMDc's step: its snapshot, and a model when one is published."""
         if state.sampling_done:
             return state, None
         count = len(state.snapshots)
@@ -203,8 +230,8 @@ class DmdcTask:
         state = replace(state, discovery_tick=tick, training_count=count, identification=ident)
         if self.adaptive:
             state = replace(state, recursive=self._recursive_start(np.array(state.snapshots), state.snapshot_steps))
-        step = tick // self.period_ticks
-        update = ModelUpdate(step, tick + self.period_ticks, ident.model, self._report(state, validation=False))
+        release = self.transition.release_at(tick)
+        update = ModelUpdate(release.step, release.effective_tick, ident.model, self._report(state, validation=False))
         return state, update
 
     # ------------------------------------------------------------ adaptive
@@ -276,7 +303,31 @@ class DmdcTask:
             "effective_pairs": recursive.weight,
         }
         state = replace(state, adaptive_history=state.adaptive_history + ((tick, errors),))
-        return state, ModelUpdate(tick // self.period_ticks, tick + self.period_ticks, model, report)
+        release = self.transition.release_at(tick)
+        return state, ModelUpdate(release.step, release.effective_tick, model, report)
+
+    def warm_up(self) -> dict:
+        """A throwaway discovery before the real-time loop starts and memory is locked: the
+        first one imports and allocates (150 ms inside the loop). On rows of the aircraft's
+        linearisation driven by a fixed square-wave excitation, not on any run's data; its
+        model, if it discovers one, is the node's warm-up traffic."""
+        from dmdc_node.replay import frames
+
+        tick_s = self.dt_s / self.period_ticks
+        model = trim_linearization().discretize(tick_s)
+        n = self.discovery_tick + 1
+        hold = max(1, round(0.25 / tick_s))
+        u = np.repeat(np.random.default_rng(0).uniform(-0.02, 0.02, (n // hold + 1, 2)), hold, axis=0)[:n]
+        rows, x = np.empty((n, 6)), np.zeros(4)
+        for k in range(n):
+            rows[k, :4], rows[k, 4:] = x, u[k]
+            x = model.A @ x + model.B @ u[k]
+        state = self.initial_state()
+        for frame in frames(rows, self.period_ticks):
+            state, update = self.take_frame(state, frame)
+            if update is not None:
+                return {"model": update}
+        return {}
 
     # ------------------------------------------------------------ reporting
 
@@ -360,7 +411,7 @@ class DmdcTask:
             "validation": fit_report(self.true_model, later, self.validation_window_s) if validation else None,
         }
         report["discovery_tick"] = state.discovery_tick
-        report["effective_tick"] = state.discovery_tick + self.period_ticks
+        report["effective_tick"] = self.transition.release_at(state.discovery_tick).effective_tick
         report["data"] = self._data_report(state)
         if state.data_problem is not None and validation:
             report["validation_note"] = (f"data were lost ({self._losses(state)}): the fits are over the longest run "

@@ -4,8 +4,10 @@ Per step j (released at plant tick 10j, reading that tick's sample): take a mode
 update if one is due (building the QP then, never in a control step), and from the
 step whose command takes effect at the start of the control phase on, return the
 command of MPC + integral action that takes effect one task period later. Without a
-model it returns None (the plant holds its last command) and records why. No clocks,
-no I/O: the same inputs give the same outputs bit for bit.
+model it returns None (the plant holds its last command) and records why. It plans from
+the command in effect at each sample: when that is not the one it sent (the plant held
+one that missed its tick, or flew its classical law), the plan starts from what the plant
+flew. No clocks, no I/O: the same inputs give the same outputs bit for bit.
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mpc_node.config import MpcConfig, check_against, parse_mpc
+from mpc_node.controller import ControlMemory, ModelController
 from mpc_node.estimator import EstimatorUnavailable, SteadyStateKalman
-from mpc_node.controller import ModelController
 from plant_node.noise import NoiseSpec
 from rt_target.core.linear_model import discrete_model_problem
 from rt_target.core.signals import ModelUpdate, MpcCommand, MpcSample
+from rt_target.core.rate_transition import RateTransition
+from rt_target.core.task import Input, Release, entry_of
 
 
 class ModelRejected(ValueError):
@@ -49,13 +54,35 @@ class MpcState:
 
 
 class MpcTask:
-    def __init__(self, scenario):
+    inputs = {"sample": Input("sample", "trigger"), "model": Input("model", "latest")}
+    outputs = {"command": "command"}
+    config_table = "mpc"
+    thesis_counterpart = "MPC"
+
+    @staticmethod
+    def parse_config(reader, entry, graph) -> MpcConfig:
+        return parse_mpc(reader)
+
+    @staticmethod
+    def check_scenario(scenario, entry) -> list[str]:
+        """Its sample time is its model's source's period; its limits within the plant's stops."""
+        graph = scenario.graph
+        source = entry.inputs.get("model")
+        period_s = graph[source].period_ticks * scenario.tick_s if source else None
+        stops = getattr(graph.task_class(graph.clock.name), "surface_limits_deg", None)
+        return check_against(entry.config or MpcTask.config_table, scenario.source, scenario.config_of(entry.name),
+                             period_s, stops)  # fmt: skip
+
+    def __init__(self, scenario, entry=None):
+        entry = entry_of(scenario, MpcTask, entry)
         self.scenario = scenario
-        self.config = scenario.mpc
-        self.period_ticks = scenario.mpc_period_ticks
-        self.period_s = self.period_ticks * scenario.plant_dt_s
+        self.name = entry.name
+        self.config = scenario.config_of(entry.name)
+        self.period_ticks = entry.period_ticks
+        self.transition = RateTransition(self.period_ticks)
+        self.period_s = self.period_ticks * scenario.tick_s
         self.control_start_tick = scenario.control_start_tick
-        self.state_estimator = scenario.mpc.state_estimator
+        self.state_estimator = self.config.state_estimator
         self.sensor_sigmas = NoiseSpec(scenario.noise.case, scenario.noise.seed, scenario.noise.sigma).sigmas
 
     def initial_state(self) -> MpcState:
@@ -105,14 +132,23 @@ class MpcTask:
             estimate = state.kalman.update(state.estimate, state.estimate_command, sample.y)
         return replace(state, estimate=estimate, estimate_command=sample.applied_command), tuple(estimate)
 
-    def step(
-        self, state: MpcState, sample: MpcSample, model_update: ModelUpdate | None = None
-    ) -> tuple[MpcState, MpcCommand | None]:
+    def step(self, state: MpcState, inputs) -> tuple[MpcState, dict]:
+        """`inputs`: its "sample" of the release tick, the "model" now due (or None), the "release"."""
+        state, command = self.decide(state, inputs["sample"], inputs.get("model"), inputs["release"])
+        out = {"command": command}
+        if command is not None and command.fallback:
+            out["events"] = [("qp_fallback", inputs["release"].tick, {"status": command.solve_status})]
+        return state, out
+
+    def decide(self, state: MpcState, sample: MpcSample, model_update: ModelUpdate | None = None,
+               release: Release | None = None) -> tuple[MpcState, MpcCommand | None]:  # fmt: skip
+        """The MPC's step on its sample and model; `release` None: the one reading the sample's tick."""
         if model_update is not None:
             state = self.take_model(state, model_update)
         state, x = self._estimate(state, sample)
-        effective_tick = sample.tick + self.period_ticks
-        if effective_tick < self.control_start_tick:
+        if release is None:
+            release = self.transition.release_at(sample.tick)
+        if release.effective_tick < self.control_start_tick:
             return state, None
         if state.controller is None:
             note = "inactive: no model has arrived from the DMDc"
@@ -132,13 +168,24 @@ class MpcTask:
             note=(f"fallback at tick {sample.tick}: QP status {outcome.status}" if outcome.fallback else "active"),
         )
         command = MpcCommand(
-            sample.tick // self.period_ticks,
-            effective_tick,
+            release.step,
+            release.effective_tick,
             (float(outcome.command[0]), float(outcome.command[1])),
             outcome.fallback,
             outcome.status,
         )
         return state, command
+
+    def warm_up(self) -> dict:
+        """A throwaway step before the real-time loop starts and memory is locked: the first
+        QP imports and allocates. On the aircraft's true model and a level sample at the
+        start of control; its command is the node's warm-up traffic."""
+        from plant_node.linearize import true_discrete_model
+
+        model = ModelUpdate(0, 0, true_discrete_model(self.config.ts_s), {})
+        sample = MpcSample(self.control_start_tick, 2, (0.0,) * 4, (0.0, 0.0), 0.0, 0.0)
+        _, command = self.decide(self.initial_state(), sample, model)
+        return {"command": command}
 
     @staticmethod
     def report(state: MpcState) -> dict:

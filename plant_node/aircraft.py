@@ -1,4 +1,4 @@
-"""The lateral-directional rigid-body aircraft of thesis chapter 4 (SPEC section 1).
+"""The lateral-directional rigid-body aircraft of thesis chapter 4 (docs/model.md, section 1).
 
 State x = [beta, p, r, phi] in rad and rad/s, inputs u = [delta_a, delta_r] in rad.
 """

@@ -24,6 +24,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rt_target.core.signals import MpcCommand
+from rt_target.core.task import Input, entry_of
+
 
 @dataclass(frozen=True)
 class ClawGains:
@@ -39,6 +42,13 @@ class ClawGains:
 class ClawState:
     p_error_integral: float = 0.0
     beta_error_integral: float = 0.0
+
+
+def parse_claw(cl) -> ClawGains:
+    """The [claw] table (the gains of sec. 4.6) through a TableReader."""
+    gains = ClawGains(*(cl.number(k) for k in ("k_p", "k_p_int", "k_r", "k_beta", "k_beta_int", "k_ari")))
+    cl.done()
+    return gains
 
 
 class ClassicalControlLaw:
@@ -71,3 +81,43 @@ class ClassicalControlLaw:
             state.beta_error_integral + self.dt_s * e_beta,
         )
         return next_state, (da_cmd, dr_cmd)
+
+
+class ClassicalLawTask:
+    """The classical law as a task of its own, in a controller's place (`--controller claw`):
+    at each release it reads the plant's sample and returns the command that acts one of
+    its periods later, so it flies with the transport's delay where the plant's built-in
+    law (controller "classic") has none. Its integrators run at its own period."""
+
+    inputs = {"sample": Input("sample", "trigger")}
+    outputs = {"command": "command"}
+    config_table = "claw"
+    thesis_counterpart = "CLAW"
+
+    @staticmethod
+    def parse_config(reader, entry, graph) -> ClawGains:
+        return parse_claw(reader)
+
+    def __init__(self, scenario, entry=None):
+        entry = entry_of(scenario, ClassicalLawTask, entry)
+        self.name, self.period_ticks = entry.name, entry.period_ticks
+        self.law = ClassicalControlLaw(scenario.config_of(entry.name) or ClawGains(), entry.period_ticks * scenario.tick_s)
+        self.control_start_tick = scenario.control_start_tick
+
+    def initial_state(self) -> tuple[ClawState, int]:
+        return self.law.initial_state(), 0
+
+    def step(self, state, inputs):
+        sample, release = inputs["sample"], inputs["release"]
+        if release.effective_tick < self.control_start_tick:
+            return state, {"command": None}
+        claw, steps = state
+        beta, p, r, _ = sample.y
+        claw, command = self.law.step(claw, p, r, beta, sample.p_com, sample.beta_com)
+        return (claw, steps + 1), {"command": MpcCommand(release.step, release.effective_tick, command)}
+
+    @staticmethod
+    def report(state) -> dict:
+        claw, steps = state
+        return {"commands": steps, "p_error_integral": claw.p_error_integral,
+                "beta_error_integral": claw.beta_error_integral}  # fmt: skip

@@ -3,7 +3,7 @@
 Why: the plant's 1 kHz tick in Python (measurement, references, command choice, the
 tick's record and its row writes around the compiled Heun step) ran 15-30 us of
 interpreted code a tick, and a tick that finds its core's caches cold stretches with the
-code it walks (docs/soak.md, "Where a miss's time went"). `CompiledTick` (_plant_tick.c) does
+code it walks (docs/soak.md, "What a miss of ours looks like"). `CompiledTick` (_plant_tick.c) does
 all of it in C over a few hundred bytes.
 
 It flies what `PlantTask.step` flies, bit for bit (tests/test_compiled_tick.py): what is a
@@ -36,7 +36,7 @@ def compiled_tick_for(task: PlantTask, columns: dict[str, np.ndarray], n_ticks: 
         return None, "the plant steps in Python"
     if task.actuator_offset is not None:
         return None, "an actuator input offset (margins) runs in the Python tick"
-    scenario, dt_s = task.scenario, task.scenario.plant_dt_s
+    scenario, dt_s = task.scenario, task.scenario.tick_s
     open_loop_ticks = min(scenario.control_start_tick, n_ticks)
     open_loop = np.array([task.open_loop.at(k * dt_s) for k in range(open_loop_ticks)], dtype=float).reshape(-1, 2)
     control_start_s, beta_com, edges, p_com = task.references.table()
@@ -44,7 +44,7 @@ def compiled_tick_for(task: PlantTask, columns: dict[str, np.ndarray], n_ticks: 
     views += [task.plant.noise.table(n_ticks), open_loop, np.array(edges, dtype=float), np.array(p_com, dtype=float)]
     gains, claw_dt_s = task.claw.gains, task.claw.dt_s
     settings = (dt_s, control_start_s, beta_com, scenario.training_end_tick, scenario.control_start_tick,
-                float(task.controller == "classic"), gains.k_p, gains.k_p_int, gains.k_r, gains.k_beta,
+                float(task.classic), gains.k_p, gains.k_p_int, gains.k_r, gains.k_beta,
                 gains.k_beta_int, gains.k_ari, claw_dt_s, *task.supervisor.departure_limits)  # fmt: skip
     start = task.initial_state()
     initial = (*start.plant, start.claw.p_error_integral, start.claw.beta_error_integral, *start.command)

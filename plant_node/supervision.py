@@ -24,17 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-REVERSION_MODES = ("classic", "hold")
-
-
-@dataclass(frozen=True)
-class SupervisionConfig:
-    reversion: str = "classic"
-    reversion_after: int = 5  # consecutive missing or rejected MPC commands (50 ms at 100 Hz)
-    reengage_after: int = 10  # consecutive valid MPC commands to hand back (0: never)
-    departure_beta_deg: float = 20.0
-    departure_p_dps: float = 180.0
-    tolerated_missing_pct: float = 1.0  # of the control phase's MPC commands, before control counts as not ok
+from rt_target.core.flight import REVERSION_MODES, SupervisionConfig
 
 
 @dataclass(frozen=True)

@@ -10,17 +10,31 @@ process both call `PlantTask.step`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from plant_node.claw import ClassicalControlLaw, ClawGains, ClawState
+from plant_node.actuators import AILERON, RUDDER
+from plant_node.claw import ClassicalControlLaw, ClawGains, ClawState, parse_claw
 from plant_node.excitation import OpenLoopCommands
 from plant_node.noise import NoiseSpec
 from plant_node.plant import Measurement, Plant, PlantParams, PlantState
 from plant_node.references import References
 from plant_node.supervision import CommandSupervisor, SupervisionState
+from plant_node.metrics import control_metrics
+from plant_node.tick_messages import SCHEMA as TICK_SCHEMA
+from plant_node.tick_messages import SCHEMA_NAME as TICK_SCHEMA_NAME
+from plant_node.tick_messages import LIVE_SERIES, columns_from_ticks, live_values, tick_messages
+from plant_node.trace import Trace, TraceBuilder
+from rt_target.core.signals import MpcSample
+from rt_target.core.task import Input, entry_of
 
 PHASE_CODES = {"training": 0, "validation": 1, "control": 2}
+# One tick's row in the runtime's shared columns (about 0.2 KB): the flight phase, whether a
+# controller's command was flown, the 16 true states, the 6 measurements, the command in
+# effect, the references.
+RECORD_COLUMNS = [("phase", "i1", ()), ("mpc_applied", "?", ()), ("state", "<f8", (16,)), ("measurement", "<f8", (6,)),
+                  ("command", "<f8", (2,)), ("reference", "<f8", (2,))]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -90,29 +104,49 @@ class ActuatorInputOffset:
 def plant_params_for(scenario) -> PlantParams:
     return PlantParams(
         noise=NoiseSpec(scenario.noise.case, scenario.noise.seed, scenario.noise.sigma),
-        dt_s=scenario.plant_dt_s,
+        dt_s=scenario.tick_s,
     )
 
 
 class PlantTask:
-    def __init__(self, scenario, controller: str | None = None, actuator_offset: ActuatorInputOffset | None = None):
-        """`actuator_offset`: a gain/delay at the actuator inputs (margins); None for none."""
+    """The aircraft as the graph's clock task: every tick one step, every step a record row."""
+
+    inputs = {"command": Input("command", "due", optional=True)}
+    outputs = {"sample": "sample", "frame": "frame"}
+    config_table = "claw"  # the classical law's gains: it flies the control phase when no controller does
+    thesis_counterpart = "CLAW"  # the thesis's name for what flies without a controller task
+    # Bounds the scenario's flight is checked against (rt_target.config.scenario).
+    surface_limits_deg = {"da": math.degrees(AILERON.position_limit_rad), "dr": math.degrees(RUDDER.position_limit_rad)}
+    max_roll_rate_dps = 180.0  # the steady roll rate full aileron holds: -C_l,da / C_l,p * 2V/b * 25 deg
+    min_rate_hz = 100
+    min_rate_why = "below 100 Hz Heun's method is unstable on the sensors' fastest pole (-140 rad/s)"
+
+    @staticmethod
+    def parse_config(reader, entry, graph) -> ClawGains:
+        return parse_claw(reader)
+
+    def __init__(self, scenario, entry=None, actuator_offset: ActuatorInputOffset | None = None,
+                 controller: str | None = None):  # fmt: skip
+        """`entry`: its graph entry (default: the graph's clock task); `controller` "classic"
+        flies the control phase with the plant's own classical law whatever the graph says;
+        `actuator_offset`: a gain/delay at the actuator inputs (margins); None for none."""
+        entry = entry_of(scenario, PlantTask, entry)
         self.scenario = scenario
+        self.name, self.period_ticks = entry.name, entry.period_ticks
         self.actuator_offset = actuator_offset
-        self.controller = controller or scenario.controller
-        if self.controller not in ("mpc", "classic"):
-            raise ValueError(f"controller = {self.controller!r}: must be 'mpc' or 'classic'")
+        source = entry.inputs.get("command") or ""
+        self.controller = controller or (source or "classic")
+        self.classic = self.controller == "classic"
         self.plant = Plant(plant_params_for(scenario))
         self.open_loop = OpenLoopCommands(scenario.sweeps + scenario.pulses)
         self.references = References(scenario.rolls, scenario.beta_com_deg, scenario.phases.validation_end_s)
-        c = scenario.claw
-        self.claw = ClassicalControlLaw(
-            ClawGains(c.k_p, c.k_p_int, c.k_r, c.k_beta, c.k_beta_int, c.k_ari), scenario.plant_dt_s
-        )
-        self._dt_s = scenario.plant_dt_s
+        gains = scenario.config_of(entry.name) or ClawGains()
+        self.claw = ClassicalControlLaw(gains, scenario.tick_s)
+        self._dt_s = scenario.tick_s
         self._control_start_tick = scenario.control_start_tick
         self._training_end_tick = scenario.training_end_tick
-        self._mpc_period_ticks = scenario.mpc_period_ticks
+        # The command's source acts at its own effective ticks: multiples of its period.
+        self.command_period_ticks = scenario.period_ticks(source) if source and not self.classic else 1
         self.supervisor = CommandSupervisor(
             scenario.supervision,
             (self.plant.aileron.params.position_limit_rad, self.plant.rudder.params.position_limit_rad),
@@ -122,18 +156,21 @@ class PlantTask:
         return PlantTaskState(0, self.plant.initial_state(), self.claw.initial_state(), (0.0, 0.0))
 
     def supervise(self, supervision: SupervisionState, tick: int, mpc_command) -> tuple[SupervisionState, tuple | None, bool]:
-        """(next supervision, the MPC command to fly at `tick` or None, whether the classical
-        law flies) for an MPC-controlled tick of the control phase. Only effective ticks
-        take a command; between them the last one is held."""
+        """(next supervision, the command to fly at `tick` or None, whether the classical law
+        flies) for a controller-flown tick of the control phase. Only the controller's
+        effective ticks take a command; between them the last one is held."""
         taken = None
-        if tick % self._mpc_period_ticks == 0:
+        if tick % self.command_period_ticks == 0:
             supervision, taken = self.supervisor.take(supervision, tick, mpc_command)
         return supervision, taken, self.supervisor.flies_classic(supervision)
 
-    def step(
-        self, state: PlantTaskState, mpc_command: tuple[float, float] | None = None
-    ) -> tuple[PlantTaskState, PlantTick]:
-        """One plant period. `mpc_command` is the MPC output due at this tick, or None to hold."""
+    def step(self, state: PlantTaskState, inputs=None) -> tuple[PlantTaskState, dict]:
+        """One tick; `inputs["command"]`: the command due at this tick, or None to hold."""
+        state, record = self.fly(state, None if inputs is None else inputs.get("command"))
+        return state, {"record": record}
+
+    def fly(self, state: PlantTaskState, mpc_command: tuple[float, float] | None = None) -> tuple[PlantTaskState, PlantTick]:
+        """One plant period. `mpc_command` is the controller's command due at this tick, or None to hold."""
         k = state.tick
         t_s = k * self._dt_s
         y = self.plant.measure(state.plant, k)
@@ -146,7 +183,7 @@ class PlantTask:
             command = self.open_loop.at(t_s)
         else:
             phase = 2
-            classic = self.controller == "classic"
+            classic = self.classic
             if not classic:
                 supervision, taken, classic = self.supervise(supervision, k, mpc_command)
             if classic:
@@ -166,3 +203,91 @@ class PlantTask:
         next_state = PlantTaskState(k + 1, self.plant.step(state.plant, actuator_input), claw_state, command, history,
                                     supervision, departure)  # fmt: skip
         return next_state, record
+
+    # ---------------------------------------------------------------- the clock task's contract
+    record_columns = RECORD_COLUMNS  # its row in the runtime's shared columns (plant_node/realtime.py)
+    tick_schema = (TICK_SCHEMA_NAME, TICK_SCHEMA)  # its ticks in a recording (plant_node/tick_messages.py)
+
+    live_series = LIVE_SERIES  # its signals in the live view (plant_node/tick_messages.py)
+
+    @staticmethod
+    def tick_messages(rows, dt_s: float) -> list[bytes]:
+        return tick_messages(rows, dt_s)
+
+    @staticmethod
+    def linearization():
+        """The aircraft's continuous linearisation at trim (`rt-target model`)."""
+        from plant_node.linearize import trim_linearization
+
+        return trim_linearization()
+
+    @staticmethod
+    def columns_from_ticks(ticks: list[dict]) -> dict:
+        """Its columns back from recorded tick messages (what `output_from_columns` needs)."""
+        return columns_from_ticks(ticks)
+
+    @staticmethod
+    def live_values(rows: dict) -> dict:
+        return live_values(rows)
+
+    def realtime_ticker(self, columns, n_ticks: int):
+        """The real-time plant's ticks, writing into `columns` (plant_node/realtime.py)."""
+        from plant_node.realtime import PlantTicker
+
+        return PlantTicker(self, columns, n_ticks)
+
+    @staticmethod
+    def output_from_columns(signal: str, columns, tick: int, period_ticks: int):
+        """The message of one of its outputs at a reader's release, from the columns."""
+        from plant_node.realtime import frame_of, sample_of
+
+        return sample_of(columns, tick) if signal == "sample" else frame_of(columns, tick, period_ticks)
+
+    @staticmethod
+    def trace_from_columns(columns, dt_s: float) -> Trace:
+        from plant_node.realtime import trace_of
+
+        return trace_of(columns, dt_s)
+
+    @staticmethod
+    def comparable(trace: Trace):
+        """What a real-time run and its lockstep simulation must agree on, bit for bit: the full state."""
+        return trace.plant_state
+
+    def input_needed_from(self, name: str) -> int:
+        """The first tick a controller's command is due (earlier, none is missed)."""
+        return self.scenario.control_start_tick
+    @staticmethod
+    def sample(record: PlantTick) -> MpcSample:
+        """A reader's sample of the tick: the measured states, the command in effect, the references."""
+        return MpcSample(record.tick, record.phase, record.measurement.states, record.command, record.p_com,
+                         record.beta_com)  # fmt: skip
+
+    @staticmethod
+    def frame_row(record: PlantTick):
+        return record.measurement
+
+    @staticmethod
+    def phase(record: PlantTick) -> int:
+        return record.phase
+
+    @staticmethod
+    def departure(state: PlantTaskState):
+        """(tick, why) of the departure that ends the run, or None."""
+        return state.departure
+
+    @staticmethod
+    def metrics(trace: Trace) -> dict:
+        """The control phase's figures of Table 5.6 (plant_node/metrics.py)."""
+        return control_metrics(trace)
+
+    def trace(self, records) -> Trace:
+        """The run's time series of these records (plant_node/trace.py)."""
+        builder = TraceBuilder(self._dt_s)
+        for record in records:
+            builder.add(record)
+        return builder.build()
+
+    def report(self, state: PlantTaskState) -> dict:
+        return {"supervision": state.supervision.to_dict(),
+                "departure": None if state.departure is None else list(state.departure)}  # fmt: skip

@@ -24,9 +24,12 @@ def _scenario_from_args(args):
 
 
 def cmd_model(args) -> int:
-    from plant_node.linearize import trim_linearization
-
-    model = trim_linearization()
+    scenario = _scenario_from_args(args)
+    clock = scenario.graph.clock.name
+    clock_cls = scenario.graph.task_class(clock)
+    if not hasattr(clock_cls, "linearization"):
+        raise UsageError(f"the clock task {clock} ({scenario.graph[clock].factory}) has no linearisation to show")
+    model = clock_cls.linearization()
     data = report.model_json(model)
     if args.json:
         print(json.dumps(data, indent=2))
@@ -36,7 +39,7 @@ def cmd_model(args) -> int:
 
 
 def cmd_sim(args) -> int:
-    from rt_target.sim.lockstep import simulate
+    from rt_target.sim.engine import simulate
 
     scenario = _scenario_from_args(args)
     out = _output_dir(args.out) if args.out else None  # before the work, not after it
@@ -147,13 +150,13 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
 
     for warning in launcher.warnings:
         print(f"rt-target {launcher.command}: {warning}", file=sys.stderr)
-    plant_cpu = launcher.config.nodes["plant"].cpu
+    clock_cpu = launcher.config.nodes[launcher.config.clock].cpu
     baseline = {}
-    if cyclictest_s and plant_cpu is not None and not signals.received:
+    if cyclictest_s and clock_cpu is not None and not signals.received:
         from rt_target.witness.cyclictest import run_cyclictest
 
-        print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (before)", file=sys.stderr)
-        baseline["before"] = run_cyclictest(plant_cpu, cyclictest_s)
+        print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {clock_cpu} (before)", file=sys.stderr)
+        baseline["before"] = run_cyclictest(clock_cpu, cyclictest_s)
     signals.attach(launcher)
     witnesses = {}
     try:
@@ -177,11 +180,11 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
     for line in report.realtime_lines(result.realtime):
         print(f"rt-target {launcher.command}: {line}", file=sys.stderr)
     if "before" in baseline and not signals.received:
-        print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {plant_cpu} (after)", file=sys.stderr)
-        baseline["after"] = run_cyclictest(plant_cpu, cyclictest_s)
+        print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {clock_cpu} (after)", file=sys.stderr)
+        baseline["after"] = run_cyclictest(clock_cpu, cyclictest_s)
     summary = build_summary(result, compare=compare, should_stop=lambda: signals.received is not None)
     if baseline:
-        summary["cyclictest"] = {"cpu": plant_cpu, **baseline}
+        summary["cyclictest"] = {"cpu": clock_cpu, **baseline}
     problem = write_summary(Path(result.config.run_dir), summary)
     lost = storage_losses(summary)
     if problem or lost:
@@ -270,7 +273,9 @@ def cmd_soak(args) -> int:
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """--scenario, --controller, --noise, --seed: what every command that flies takes."""
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML or a built-in name (default: the built-in one)")
-    p.add_argument("--controller", choices=("mpc", "classic"), help="override the scenario's controller")
+    p.add_argument("--controller", metavar="TASK",
+                   help="the task whose commands fly the control phase (a task of the scenario's graph that writes "
+                        "commands), or classic: the clock task's own law (the plant's classical law) (default: the scenario's)")
     p.add_argument("--noise", choices=NOISE_CASES, help="override the scenario's noise case")
     p.add_argument("--seed", type=int, help="override the noise seed")
 
@@ -283,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("model", help="the continuous linearisation at trim (eq 4.30)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML or a built-in name (default: the built-in one)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_model)
 
@@ -292,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="also write DIR/timeseries.csv and DIR/summary.json")
     p.set_defaults(func=cmd_sim)
 
-    p = sub.add_parser("run", help="the real-time run: plant, MPC and DMDc as pinned processes over zenoh")
+    p = sub.add_parser("run", help="the real-time run: the scenario's tasks (the plant, MPC and DMDc by default) as pinned "
+                                   "processes over zenoh")
     add_scenario_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: the whole scenario)")
     p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<time>-<id>)")
@@ -300,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="zenoh links: unix-domain sockets (default) or TCP on 127.0.0.1")
     p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
     p.add_argument("--cyclictest", type=float, metavar="S", default=0,
-                   help="also run cyclictest for S seconds on the plant's CPU before and after, for comparison")
+                   help="also run cyclictest for S seconds on the clock task's CPU before and after, for comparison")
     p.add_argument("--beside", action="store_true",
                    help="also run cyclictest on each task's CPU for the whole run, one priority above all of ours "
                         "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")
@@ -322,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-realtime", action="store_true", help="do not pin, prioritise or lock memory")
     p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
     p.add_argument("--cyclictest", type=float, metavar="S", default=30.0,
-                   help="cyclictest for S seconds on the plant's CPU before and after (default 30; 0: none)")
+                   help="cyclictest for S seconds on the clock task's CPU before and after (default 30; 0: none)")
     p.add_argument("--beside", action="store_true",
                    help="also run cyclictest on each task's CPU for the whole run, one priority above all of ours "
                         "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")

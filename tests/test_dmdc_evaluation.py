@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from dmdc_node.evaluation import element_error_pct, fit_pct, json_matrix, mean_error_pct, mode_errors_pct
-from dmdc_node.modes import label_modes
+from rt_target.core.modes import label_modes
 from rt_target.core import thesis
 
 

@@ -14,9 +14,9 @@ from rt_target.core.signals import DmdcFrame
 
 @pytest.fixture(scope="module")
 def rows():
-    from dmdc_node.ablation import simulate_rows
+    from plant_node.open_loop import open_loop_rows
 
-    return simulate_rows(load_scenario())
+    return open_loop_rows(load_scenario())
 
 
 def identify(scenario, rows, lose=(), corrupt=()):

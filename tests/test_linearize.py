@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dmdc_node.modes import label_modes
+from rt_target.core.modes import label_modes
 from plant_node.linearize import trim_linearization, true_discrete_model
 from rt_target.core import thesis
 

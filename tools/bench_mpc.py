@@ -6,7 +6,7 @@
 The timing is one repeat of the Table 5.7 cell of `rt-target bench`'s MPC grid
 (rt_target/apps/bench/mpc.py, which says what is timed); `rt-target bench` runs the whole grid
 of horizons with repeats. Figures are wall-clock per call on this machine; a noisy VM
-inflates p99 (see NOTES.md).
+inflates p99 (`rt-target bench` gives each figure's spread over its repeats).
 
 --schemes flies the default scenario (clean, true model, lockstep) once per way of fitting
 the 0.1 s model to the 100 Hz task, the evidence behind docs/mpc.md's choice.
@@ -25,12 +25,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mpc_node.controller import ControlMemory, ModelController, StepOutcome  # noqa: E402
-from mpc_node.fixed_model import simulate_with_fixed_model  # noqa: E402
+from mpc_node.fixed_model import FixedModelSource  # noqa: E402
 from mpc_node.limiter import limit_command  # noqa: E402
 from mpc_node.task import MpcTask  # noqa: E402
 from rt_target.apps.bench import mpc as bench_mpc  # noqa: E402
 from plant_node.metrics import control_metrics  # noqa: E402
 from rt_target.config.scenario import load_scenario  # noqa: E402
+from rt_target.sim.engine import simulate  # noqa: E402
 
 WARMUP_STEPS = 200
 
@@ -38,7 +39,8 @@ WARMUP_STEPS = 200
 def bench(n_steps: int) -> dict:
     """The Table 5.7 cell of `rt-target bench`'s MPC grid (rt_target/apps/bench/mpc.py), one repeat."""
     scenario = load_scenario()
-    P, M = scenario.mpc.prediction_horizon, scenario.mpc.control_horizon
+    config = scenario.config_of("mpc")
+    P, M = config.prediction_horizon, config.control_horizon
     r = bench_mpc.fly(P, M, n_steps, WARMUP_STEPS, scenario)
     return {
         "problem": f"P={P} M={M}, {r['variables']} variables, {r['inequalities']} inequalities (Table 5.7)",
@@ -127,12 +129,13 @@ SCHEMES = {
 
 def compare_schemes() -> list[dict]:
     scenario = load_scenario()
-    step_max = np.radians(scenario.mpc.rate_limits_dps) * scenario.mpc_period_ticks * scenario.plant_dt_s
+    step_max = np.radians(scenario.config_of("mpc").rate_limits_dps) * scenario.period_ticks("mpc") * scenario.tick_s
     rows = []
     for name, controller_cls in SCHEMES.items():
         task = MpcTask(scenario)
         task.build_controller = lambda model, cls=controller_cls, t=task: cls(model, t.config, t.period_s)
-        result = simulate_with_fixed_model(scenario, None, task)
+        true_model = FixedModelSource(scenario, scenario.graph["dmdc"])
+        result = simulate(scenario, "mpc", tasks={"dmdc": true_model, "mpc": task})
         m = control_metrics(result.trace)
         command = result.trace.command[scenario.control_start_tick - 1 :]
         worst = float(np.max(np.abs(np.diff(command, axis=0)) / step_max))

@@ -29,7 +29,6 @@ import numpy as np
 from rt_target.apps.bench.timing import call_stats_us
 from rt_target.witness.cyclictest import CyclictestBeside, attribute_misses
 from rt_target.runtime.realtime import available_cpus
-from rt_target.runtime.run_config import DEFAULT_PRIORITIES
 from rt_target.config.scenario import load_scenario
 
 SOURCE = Path(__file__).with_name("c_task.c")
@@ -75,9 +74,10 @@ def measure(cpu: int, priority: int, pages: int, seconds: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cpu", type=int, default=scenario.cores.plant, help="CPU (default: the plant's)")
-    parser.add_argument("--priority", type=int, default=DEFAULT_PRIORITIES["plant"],
-                        help="SCHED_FIFO priority (default: the plant's); cyclictest runs one above it")  # fmt: skip
+    clock = scenario.graph.clock
+    parser.add_argument("--cpu", type=int, default=clock.core, help=f"CPU (default: the {clock.name}'s)")
+    parser.add_argument("--priority", type=int, default=clock.priority,
+                        help=f"SCHED_FIFO priority (default: the {clock.name}'s); cyclictest runs one above it")  # fmt: skip
     parser.add_argument("--pages", type=int, default=1024, help="pages touched a tick (default 1024, a plant tick's)")
     parser.add_argument("--seconds", type=int, default=60, help="how long, whole seconds (default 60)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")

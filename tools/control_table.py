@@ -13,7 +13,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rt_target.core import thesis  # noqa: E402
-from rt_target.sim.lockstep import simulate  # noqa: E402
+from rt_target.sim.engine import simulate  # noqa: E402
 from plant_node.metrics import control_metrics  # noqa: E402
 from rt_target.config.scenario import load_scenario  # noqa: E402
 
@@ -26,7 +26,7 @@ def one_case(args):
     result = simulate(scenario)
     m = control_metrics(result.trace)
     ident = result.identification or {}
-    fallbacks = sum(c.fallback for c in result.mpc_commands)
+    fallbacks = sum(c.fallback for c in result.commands)
     return scenario_name, noise, controller, m, ident.get("mode_error_pct"), fallbacks
 
 

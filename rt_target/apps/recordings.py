@@ -78,9 +78,10 @@ def add_parsers(subparsers) -> None:
                    help="play into a viewer: spawn a native one, or serve a web viewer on loopback "
                         "(auto: spawn when a display is available; the default when neither --save nor "
                         "--rerun-node is given)")
-    p.add_argument("--rerun-node", choices=("mpc",), metavar="NODE",
-                   help="re-run NODE (mpc) as a real process against the recorded inputs and compare its "
-                        "outputs with the recorded ones, bit for bit (runs at the original pace)")
+    p.add_argument("--rerun-node", metavar="NODE",
+                   help="re-run NODE, a task of the recording other than the clock task (a controller, an "
+                        "identifier), as a real process against the recorded inputs and compare its outputs with the "
+                        "recorded ones, bit for bit (runs at the original pace)")
     p.add_argument("--no-realtime", action="store_true",
                    help="with --rerun-node: do not give the node the recorded run's CPU and SCHED_FIFO priority")
     p.add_argument("--out", metavar="DIR",

@@ -122,7 +122,7 @@ def soak_markdown(report: dict) -> str:
         )
     ct = report.get("cyclictest") or {}
     if "before" in ct:
-        lines += ["", "cyclictest at 1 kHz on the plant's CPU, for comparison (the floor this machine gives a C program):", "",
+        lines += ["", "cyclictest at 1 kHz on the clock task's CPU, for comparison (the floor this machine gives a C program):", "",
                   "| when | samples | latency p50 / p99 / max [us] | wake-ups later than 1 ms (episodes) |", "|---|---|---|---|"]  # fmt: skip
         for when in ("before", "after"):
             c = ct.get(when) or {}
@@ -134,13 +134,14 @@ def soak_markdown(report: dict) -> str:
     if during:
         lines += ["", "cyclictest beside the tasks for the whole soak, on each of their CPUs, one priority above all of ours there:", "",
                   *(line.strip() for line in beside_lines(during))]  # fmt: skip
-    plant = report["tasks"].get("plant")
-    if plant and plant["miss_times_s"]:
-        per_minute = np.bincount((np.asarray(plant["miss_times_s"]) // 60).astype(int))
-        lines += ["", "Plant misses per minute of the run: " + ", ".join(map(str, per_minute.tolist())),
-                  "", "Times of the plant's misses (s since the start; all of them in soak.json): "
-                  + ", ".join(f"{t:.3f}" for t in plant["miss_times_s"][:200])
-                  + (" ..." if len(plant["miss_times_s"]) > 200 else "")]  # fmt: skip
+    # The clock task (the first, the fastest) has the most steps to miss: its misses in time.
+    clock, first = next(iter(report["tasks"].items()), (None, None))
+    if first and first["miss_times_s"]:
+        per_minute = np.bincount((np.asarray(first["miss_times_s"]) // 60).astype(int))
+        lines += ["", f"{clock} misses per minute of the run: " + ", ".join(map(str, per_minute.tolist())),
+                  "", f"Times of the {clock}'s misses (s since the start; all of them in soak.json): "
+                  + ", ".join(f"{t:.3f}" for t in first["miss_times_s"][:200])
+                  + (" ..." if len(first["miss_times_s"]) > 200 else "")]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

@@ -1,18 +1,24 @@
-"""Deterministic rate transitions between the 1 kHz plant and a slower task.
+"""Deterministic rate transitions between the clock task (the plant, every tick) and the
+slower tasks, and between slower tasks: the only place that computes which tick a task
+reads and when its outputs take effect. The lockstep engine and the real-time runtime
+both use it.
 
-The semantics, which the lockstep simulator and the real-time runtime share:
+- Step j of a task with period N ticks is released at tick j*N (`RateTransition`).
+- It reads the clock task's sample of tick j*N: the measurement taken from the state
+  before the clock task advances it (fast-to-slow: sample and hold at the release), or
+  the frame of the rows of ticks (j*N - N, j*N] (`MeasurementFrame`).
+- Its outputs take effect at tick (j+1)*N, one of its periods later (slow-to-fast: a unit
+  delay, as Simulink's deterministic rate-transition block makes it). The clock task
+  takes a command at exactly its effective tick and holds it until the next one; one that
+  has not arrived by then is a miss, the previous one held and the late one never
+  applied out of turn.
+- A slower reader of another slow task's output (the MPC of the DMDc's model) takes the
+  newest one effective at or before its release (`LatestInput`). One that arrives after a
+  release with its trigger already went by is still taken, at the next such release, and
+  counted late.
 
-- Task step j of a task with period N plant ticks is released at plant tick j*N.
-- It reads the plant sample of tick j*N: the measurement y_{jN}, taken from the state
-  x_{jN} before the plant advances it (fast-to-slow: sample and hold at the release).
-- Its output takes effect at plant tick (j+1)*N, one task period later (slow-to-fast:
-  a unit delay, as Simulink's deterministic rate-transition block makes it). Between
-  effective ticks the plant holds the last output.
-- An output that has not arrived by its effective tick is a miss: the plant holds the
-  previous one and never applies the late one out of turn.
-
-Example with N = 10: the MPC step released at tick 49990 reads y_49990, and its
-command drives the plant over ticks 50000..50009.
+Example with N = 10: the MPC step released at tick 49990 reads y_49990, and its command
+drives the plant over ticks 50000..50009.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from rt_target.core.task import Release
 
 
 @dataclass(frozen=True)
@@ -43,13 +51,24 @@ class RateTransition:
     def effective_tick(self, step: int) -> int:
         return (step + 1) * self.period_ticks
 
+    def release(self, step: int) -> Release:
+        return Release(step, self.read_tick(step), self.effective_tick(step))
+
+    def release_at(self, tick: int) -> Release:
+        """The release of the step that reads `tick` (a release tick)."""
+        return self.release(self.step_of(tick))
+
+    def steps_in(self, n_ticks: int) -> int:
+        """How many steps are released within ticks [0, n_ticks)."""
+        return -(-n_ticks // self.period_ticks)
+
 
 class MeasurementFrame:
-    """The fast-to-slow frame: the rows of the last N plant ticks, handed over at each release.
+    """The fast-to-slow frame: the rows of the last N ticks, handed over at each release.
 
-    A slow task that needs more than the instantaneous sample (the DMDc's averaged
-    inputs, for one) receives the rows of ticks (jN - N, jN] with its release jN; the
-    frame of step 0 holds tick 0 alone.
+    A slow task that needs more than the instantaneous sample (the DMDc's averaged inputs,
+    for one) receives the rows of ticks (jN - N, jN] with its release jN; the frame of
+    step 0 holds tick 0 alone.
     """
 
     def __init__(self, period_ticks: int, width: int):
@@ -68,3 +87,65 @@ class MeasurementFrame:
         frame = self._rows[: self._count].copy()
         self._count = 0
         return frame
+
+    @staticmethod
+    def window(tick: int, period_ticks: int) -> tuple[int, int]:
+        """[first, last + 1) of the ticks the frame of release `tick` holds."""
+        return max(0, tick - period_ticks + 1), tick + 1
+
+
+class LatestInput:
+    """Which step of a reader takes a slower task's output (a model), and whether it came late.
+
+    An output is due at its effective tick: the reader's step released there takes it. If
+    that step has no trigger it does not step, so the output waits for the next step that
+    does. If the output arrives after a step with its trigger already went by at or past
+    its effective tick (the writer or the transport was held up), the next such step
+    takes it all the same, since a newer model is still worth having, and it is counted
+    late: from its effective tick on, the reader is no longer the lockstep simulation's.
+    """
+
+    def __init__(self):
+        self._pending: list = []  # arrived, not yet due (in arrival order)
+        self._waiting = None  # the newest one due, not yet taken
+        self._last_stepped_tick = -1  # read tick of the last step that ran
+
+    def offer(self, message) -> None:
+        """An output that arrived (it carries its `effective_tick`)."""
+        self._pending.append(message)
+
+    def due_by(self, tick: int) -> None:
+        """Make every pending output effective at or before `tick` due; the newest wins."""
+        due = [m for m in self._pending if m.effective_tick <= tick]
+        if due:
+            self._pending = [m for m in self._pending if m.effective_tick > tick]
+            self._waiting = max(due, key=lambda m: m.effective_tick)
+
+    def take(self, read_tick: int):
+        """(output or None, late) for a step that has its trigger and steps the reader."""
+        self.due_by(read_tick)
+        message, self._waiting = self._waiting, None
+        late = message is not None and self._last_stepped_tick >= message.effective_tick
+        self._last_stepped_tick = read_tick
+        return message, late
+
+    @property
+    def pending(self) -> tuple:
+        return tuple(self._pending) + ((self._waiting,) if self._waiting is not None else ())
+
+
+class DueInput:
+    """The clock task's input from a slower task: the value due at exactly each tick."""
+
+    def __init__(self):
+        self._due: dict[int, object] = {}
+
+    def offer(self, effective_tick: int, value) -> None:
+        self._due[effective_tick] = value
+
+    def take(self, tick: int):
+        return self._due.pop(tick, None)
+
+    @property
+    def pending(self) -> tuple:
+        return tuple(self._due.items())

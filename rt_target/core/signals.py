@@ -1,10 +1,10 @@
-"""The signals the tasks exchange, identical in the lockstep simulator and on the wire.
+"""The signals the tasks exchange, identical in the lockstep engine and on the wire.
 
-plant -> mpc   `MpcSample`    at every MPC release (tick j*N_mpc)
-mpc   -> plant `MpcCommand`   takes effect at tick (j+1)*N_mpc
-plant -> dmdc  `DmdcFrame`    at every DMDc release (tick i*N_dmdc)
-dmdc  -> mpc   `ModelUpdate`  takes effect at the first MPC release >= its effective tick
-(Semantics: rt_target/rate_transition.py.)
+"sample"   `MpcSample`    the clock task's row at a reader's release (tick j*N)
+"command"  `MpcCommand`   a controller's command, acting at tick (j+1)*N
+"frame"    `DmdcFrame`    the clock task's rows of (j*N - N, j*N], at a reader's release
+"model"    `ModelUpdate`  an identifier's model, taken at the first reader release >= its effective tick
+(Semantics: rt_target/core/rate_transition.py; the byte layouts: rt_target/transport/wire.py.)
 """
 
 from __future__ import annotations
@@ -46,3 +46,8 @@ class ModelUpdate(NamedTuple):
     effective_tick: int
     model: LinearModel  # discrete, dt_s = the DMDc sample period
     report: dict  # JSON-ready identification figures
+
+
+def due_value(message):
+    """What the clock task takes of a message due at its tick: a command's deflections."""
+    return message.command

@@ -25,18 +25,20 @@ MODE_ERROR_PCT = {
     "high": {"dutch_roll": 2.57, "roll": 477.62, "spiral": 634.45},
 }
 
-# Control-phase results (Tables 5.8-5.13). beta_max is printed as a bound ("<= 2", "<= 5").
+# Control-phase results (Tables 5.8-5.13), by noise case and the thesis's controller ("MPC",
+# or "CLAW", its classical law); a task names its counterpart (`thesis_counterpart`).
+# beta_max is printed as a bound ("<= 2", "<= 5").
 CONTROL_RESULTS = {
-    ("clean", "mpc"): {"tau_r_s": 0.451, "beta_max_deg": 2.0, "ce_deg_s": {"dr": 82.9, "da": 60.58}, "cre_deg": {"dr": 221.18, "da": 183.50}},
-    ("clean", "classic"): {"tau_r_s": 0.59, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 74.39, "da": 73.08}, "cre_deg": {"dr": 113.79, "da": 109.67}},
-    ("medium", "mpc"): {"tau_r_s": 0.457, "beta_max_deg": 2.5, "ce_deg_s": {"dr": 79.51, "da": 65.40}, "cre_deg": {"dr": 298.48, "da": 360.56}},
-    ("medium", "classic"): {"tau_r_s": 0.592, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 74.45, "da": 73.15}, "cre_deg": {"dr": 217.21, "da": 304.74}},
-    ("high", "mpc"): {"tau_r_s": 0.463, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 78.89, "da": 78.06}, "cre_deg": {"dr": 233.81, "da": 471.2}},
-    ("high", "classic"): {"tau_r_s": 0.594, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 74.72, "da": 73.62}, "cre_deg": {"dr": 362.03, "da": 485.65}},
+    ("clean", "MPC"): {"tau_r_s": 0.451, "beta_max_deg": 2.0, "ce_deg_s": {"dr": 82.9, "da": 60.58}, "cre_deg": {"dr": 221.18, "da": 183.50}},
+    ("clean", "CLAW"): {"tau_r_s": 0.59, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 74.39, "da": 73.08}, "cre_deg": {"dr": 113.79, "da": 109.67}},
+    ("medium", "MPC"): {"tau_r_s": 0.457, "beta_max_deg": 2.5, "ce_deg_s": {"dr": 79.51, "da": 65.40}, "cre_deg": {"dr": 298.48, "da": 360.56}},
+    ("medium", "CLAW"): {"tau_r_s": 0.592, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 74.45, "da": 73.15}, "cre_deg": {"dr": 217.21, "da": 304.74}},
+    ("high", "MPC"): {"tau_r_s": 0.463, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 78.89, "da": 78.06}, "cre_deg": {"dr": 233.81, "da": 471.2}},
+    ("high", "CLAW"): {"tau_r_s": 0.594, "beta_max_deg": 5.0, "ce_deg_s": {"dr": 74.72, "da": 73.62}, "cre_deg": {"dr": 362.03, "da": 485.65}},
 }  # fmt: skip
 
 # Table 5.9 robustness (clean): gain margin dB and delay margin s at each actuator input.
 MARGINS = {
-    "mpc": {"gm_db": {"da": 8.13, "dr": 8.76}, "dm_s": {"da": 0.2, "dr": 0.15}},
-    "classic": {"gm_db": {"da": 8.13, "dr": 9.54}, "dm_s": {"da": 0.16, "dr": 0.35}},
+    "MPC": {"gm_db": {"da": 8.13, "dr": 8.76}, "dm_s": {"da": 0.2, "dr": 0.15}},
+    "CLAW": {"gm_db": {"da": 8.13, "dr": 9.54}, "dm_s": {"da": 0.16, "dr": 0.35}},
 }

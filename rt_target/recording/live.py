@@ -2,19 +2,21 @@
 
 `RerunLayout` turns the nodes' per-step columns into Rerun entities and sends them in
 batches (`send_columns`, every `FLUSH_S`), so its cost stays a few hundred microseconds
-per batch instead of ~34 us per logged value (NOTES.md). `LiveView` starts the viewer
-(a native one, or a web viewer served on loopback) and owns its process.
+per batch instead of ~34 us per logged value (docs/recording.md). `LiveView`
+starts the viewer (a native one, or a web viewer served on loopback) and owns its process.
 
-Entities (timeline `sim_time`: plant tick x 1 ms, so live, replayed and lockstep runs line up):
-  outputs/p, outputs/beta       the true and measured output and its reference (deg/s, deg)
-  actuators/da, actuators/dr    the command in effect and the surface deflection (deg)
-  timing/<task>/tet             TET per step (us) and the task's period; the plant's as the
-                                largest TET of each 10 ms (so no spike is hidden)
+Entities (timeline `sim_time`: tick x the clock task's period, so live, replayed and
+lockstep runs line up):
+  the clock task's signals      what its class's `live_series` names (the plant: outputs/p,
+                                outputs/beta with their references, actuators/da and /dr)
+  timing/<task>/tet             TET per step (us) and the task's period, for every task of the
+                                graph; the clock task's as the largest TET of each 10 ticks
+                                (so no spike is hidden)
   timing/<task>/misses          a point at each deadline miss (at its TET) or skipped step
   phase                         training / validation / control, as state changes
   events                        misses, fallbacks, models, gaps, launcher events, as a text log
-The plant's 1 kHz signals are decimated to every 10th tick (the MPC's read ticks, 100 Hz):
-the actuators' fastest mode (~12 Hz) and the outputs are well resolved at 100 Hz.
+The clock task's signals are decimated to every 10th tick (100 Hz for the 1 kHz plant: the
+actuators' fastest mode, ~12 Hz, and the outputs are well resolved).
 """
 
 from __future__ import annotations
@@ -30,19 +32,23 @@ from pathlib import Path
 
 import numpy as np
 
-from rt_target.recording.schemas import PHASE_NAMES
+from rt_target.core.flight import PHASE_NAMES
 
 FLUSH_S = 0.1  # send what has been gathered at most this often
-PLANT_DECIMATION = 10  # plant ticks per logged sample
+CLOCK_DECIMATION = 10  # clock ticks per logged sample
 MODES = ("auto", "spawn", "serve")
 START_TIMEOUT_S = 15.0
 STOP_TIMEOUT_S = 3.0
 DEG = 180.0 / np.pi
 
-_WARN_KINDS = {"missing_command", "late_command", "missing_sample", "missing_frame", "qp_fallback", "gap",
-               "node_failed", "killed", "dropped_message", "identification_refused", "stop_requested",
-               "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
-_BLUE, _ORANGE, _GREEN, _RED, _GREY = [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [150, 150, 150]
+_WARN_KINDS = {"qp_fallback", "gap", "node_failed", "killed", "dropped_message", "identification_refused",
+               "stop_requested", "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
+_WARN_PREFIXES = ("missing_", "late_")  # an input that did not come, or came late
+_BLUE, _RED = [31, 119, 180], [214, 39, 40]
+
+
+def _warns(kind: str) -> bool:
+    return kind in _WARN_KINDS or kind.startswith(_WARN_PREFIXES) or kind.endswith("_late")
 
 
 class LiveViewError(RuntimeError):
@@ -51,21 +57,27 @@ class LiveViewError(RuntimeError):
 
 # ====================================================================== layout
 class RerunLayout:
-    """Buffers per-step signals and sends them to a Rerun recording stream in batches."""
+    """Buffers per-step signals and sends them to a Rerun recording stream in batches.
 
-    def __init__(self, rec, dt_s: float, periods_ns: dict[str, int], tasks=("plant", "mpc", "dmdc")):
+    `clock`: the clock task's name; `clock_cls`: its class (its `live_series` and
+    `live_values`); `periods_ns`: task -> period, in the order the views show them."""
+
+    def __init__(self, rec, dt_s: float, periods_ns: dict[str, int], clock: str, clock_cls):
         import rerun as rr
 
         self.rr = rr
         self.rec = rec
         self.dt_s = dt_s
         self.periods_ns = periods_ns
-        self.tasks = [t for t in tasks if t in periods_ns]
+        self.clock = clock
+        self.series = getattr(clock_cls, "live_series", {})
+        self.values_of = getattr(clock_cls, "live_values", None)
+        self.tasks = list(periods_ns)
         self._buffers: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._texts: list[tuple[float, str, str]] = []
         self._phases: list[tuple[float, str]] = []
         self._last_phase = None
-        self._plant_tet_window: tuple[int, float] | None = None  # (window start tick, max TET so far)
+        self._clock_tet_window: tuple[int, float] | None = None  # (window start tick, max TET so far)
         self.last_sim_s = 0.0
         self._last_flush = time.monotonic()
         self.flush_count = 0
@@ -76,35 +88,29 @@ class RerunLayout:
     # ---------------------------------------------------------- static parts
     def _static(self) -> None:
         rr, rec = self.rr, self.rec
-        series = {
-            "outputs/p": (["p (deg/s)", "p measured", "p_com"], [_BLUE, _GREY, _RED]),
-            "outputs/beta": (["beta (deg)", "beta measured", "beta_com"], [_BLUE, _GREY, _RED]),
-            "actuators/da": (["da command (deg)", "da deflection"], [_RED, _BLUE]),
-            "actuators/dr": (["dr command (deg)", "dr deflection"], [_RED, _BLUE]),
-        }
-        for entity, (names, colors) in series.items():
+        for entity, (_title, names, colors) in self.series.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
         for task in self.tasks:
-            label = "TET, max per 10 ms (us)" if task == "plant" else "TET (us)"
+            label = f"TET, max per {CLOCK_DECIMATION} ticks (us)" if task == self.clock else "TET (us)"
             rec.log(f"timing/{task}/tet", rr.SeriesLines(names=[label, "period"], colors=[_BLUE, _RED]), static=True)
             marker = rr.SeriesPoints(names=["deadline miss"], colors=[_RED], markers=["cross"], marker_sizes=[4.0])
             rec.log(f"timing/{task}/misses", marker, static=True)
 
     @staticmethod
-    def blueprint(tasks=("plant", "mpc", "dmdc")):
+    def blueprint(tasks, clock_cls):
         import rerun.blueprint as rrb
 
+        series = [rrb.TimeSeriesView(origin=entity, name=title)
+                  for entity, (title, _n, _c) in getattr(clock_cls, "live_series", {}).items()]  # fmt: skip
+        rows = [rrb.Horizontal(*series[i:i + 2]) for i in range(0, len(series), 2)]
         tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET {t} (us), period in red") for t in tasks]
         return rrb.Blueprint(
             rrb.Vertical(
-                rrb.Horizontal(rrb.TimeSeriesView(origin="outputs/p", name="roll rate p vs p_com (deg/s)"),
-                               rrb.TimeSeriesView(origin="outputs/beta", name="sideslip beta vs beta_com (deg)")),
-                rrb.Horizontal(rrb.TimeSeriesView(origin="actuators/da", name="aileron: command vs deflection (deg)"),
-                               rrb.TimeSeriesView(origin="actuators/dr", name="rudder: command vs deflection (deg)")),
+                *rows,
                 rrb.Horizontal(*tet_views),
                 rrb.Horizontal(rrb.StateTimelineView(origin="phase", name="phase"),
                                rrb.TextLogView(origin="events", name="events"), column_shares=[1, 2]),
-                row_shares=[3, 3, 3, 2],
+                row_shares=[3] * (len(rows) + 1) + [2],
             ),
             collapse_panels=True,
         )  # fmt: skip
@@ -114,25 +120,23 @@ class RerunLayout:
         if t_s.size:
             self._buffers.setdefault(entity, []).append((t_s, values))
 
-    def plant(self, ticks, phase, state, measurement, command, reference) -> None:
-        """Per-tick plant columns (radians): state[:, :8] = beta, p, r, phi, da, da_rate, dr,
-        dr_rate; measurement = beta, p, r, phi, da, dr; command = da, dr in effect;
-        reference = p_com, beta_com."""
-        ticks = np.asarray(ticks)
+    def clock_rows(self, rows: dict) -> None:
+        """Consecutive ticks of the clock task's columns (its class's record columns, with a
+        `step` column): its phase changes, and its signals every CLOCK_DECIMATION ticks."""
+        ticks = np.asarray(rows["step"])
         if ticks.size == 0:
             return
-        phase = np.asarray(phase)
-        changes = np.flatnonzero(np.diff(phase, prepend=-1 if self._last_phase is None else self._last_phase))
-        for i in changes:
-            self._phases.append((float(ticks[i]) * self.dt_s, PHASE_NAMES[int(phase[i])]))
-        self._last_phase = int(phase[-1])
-        keep = ticks % PLANT_DECIMATION == 0
-        t_s = ticks[keep] * self.dt_s
-        s, m, c, r = state[keep], measurement[keep], command[keep], reference[keep]
-        self._add("outputs/p", t_s, np.column_stack([s[:, 1], m[:, 1], r[:, 0]]) * DEG)
-        self._add("outputs/beta", t_s, np.column_stack([s[:, 0], m[:, 0], r[:, 1]]) * DEG)
-        self._add("actuators/da", t_s, np.column_stack([c[:, 0], s[:, 4]]) * DEG)
-        self._add("actuators/dr", t_s, np.column_stack([c[:, 1], s[:, 6]]) * DEG)
+        if "phase" in rows:
+            phase = np.asarray(rows["phase"])
+            changes = np.flatnonzero(np.diff(phase, prepend=-1 if self._last_phase is None else self._last_phase))
+            for i in changes:
+                self._phases.append((float(ticks[i]) * self.dt_s, PHASE_NAMES[int(phase[i])]))
+            self._last_phase = int(phase[-1])
+        keep = ticks % CLOCK_DECIMATION == 0
+        if self.values_of is not None and keep.any():
+            t_s = ticks[keep] * self.dt_s
+            for entity, values in self.values_of({k: np.asarray(v)[keep] for k, v in rows.items()}).items():
+                self._add(entity, t_s, values)
         self.last_sim_s = max(self.last_sim_s, float(ticks[-1]) * self.dt_s)
 
     def timing(self, task: str, steps, release_ns, start_ns, end_ns, ran=None) -> None:
@@ -152,44 +156,44 @@ class RerunLayout:
         if missed.any() or (~ran).any():
             bad = missed | ~ran
             self._add(f"timing/{task}/misses", steps[bad] * step_s, np.where(ran[bad], tet_us[bad], period_us)[:, None])
-        if task == "plant":
-            t_s, tet = self._plant_windows(steps[ran], tet_us[ran])
+        if task == self.clock:
+            t_s, tet = self._clock_windows(steps[ran], tet_us[ran])
         else:
             t_s, tet = steps[ran] * step_s, tet_us[ran]
         self._add(f"timing/{task}/tet", t_s, np.column_stack([tet, np.full(tet.size, period_us)]))
 
-    def _plant_windows(self, ticks: np.ndarray, tet_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The largest TET of each window of PLANT_DECIMATION ticks, logged at its first tick
+    def _clock_windows(self, ticks: np.ndarray, tet_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The largest TET of each window of CLOCK_DECIMATION ticks, logged at its first tick
         once the window is complete (a window a batch ends inside waits for the next batch)."""
         out_t, out_v = [], []
         if ticks.size == 0:
             return np.zeros(0), np.zeros(0)
-        windows = ticks // PLANT_DECIMATION
+        windows = ticks // CLOCK_DECIMATION
         bounds = np.flatnonzero(np.diff(windows)) + 1
         starts = np.concatenate([[0], bounds])
         ends = np.concatenate([bounds, [ticks.size]])
         for a, b in zip(starts.tolist(), ends.tolist()):
             w, peak = int(windows[a]), float(tet_us[a:b].max())
-            if self._plant_tet_window is not None:
-                pw, pmax = self._plant_tet_window
+            if self._clock_tet_window is not None:
+                pw, pmax = self._clock_tet_window
                 if pw == w:
                     peak = max(peak, pmax)
                 else:
-                    out_t.append(pw * PLANT_DECIMATION * self.dt_s)
+                    out_t.append(pw * CLOCK_DECIMATION * self.dt_s)
                     out_v.append(pmax)
-            self._plant_tet_window = (w, peak)
-        if ticks[-1] % PLANT_DECIMATION == PLANT_DECIMATION - 1:  # the last window is complete
-            w, peak = self._plant_tet_window
-            out_t.append(w * PLANT_DECIMATION * self.dt_s)
+            self._clock_tet_window = (w, peak)
+        if ticks[-1] % CLOCK_DECIMATION == CLOCK_DECIMATION - 1:  # the last window is complete
+            w, peak = self._clock_tet_window
+            out_t.append(w * CLOCK_DECIMATION * self.dt_s)
             out_v.append(peak)
-            self._plant_tet_window = None
+            self._clock_tet_window = None
         return np.array(out_t), np.array(out_v)
 
     def event(self, event: dict, t_s: float | None = None) -> None:
         """An event; placed at its tick, else at `t_s`, else at the latest simulated time seen."""
         kind = str(event.get("kind", event.get("event", "note")))
         if kind == "phase":
-            return  # shown in the phase view, from the plant's own phase column
+            return  # shown in the phase view, from the clock task's own phase column
         node = event.get("node", "launcher")
         tick = int(event.get("tick", -1))
         if tick >= 0:
@@ -198,7 +202,7 @@ class RerunLayout:
             t_s = self.last_sim_s
         detail = ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("node", "kind", "tick", "t_s", "event"))
         text = f"{node}: {kind}" + (f" ({detail})" if detail else "") + (f" at tick {tick}" if tick >= 0 else "")
-        self._texts.append((t_s, text, "WARN" if kind in _WARN_KINDS else "INFO"))
+        self._texts.append((t_s, text, "WARN" if _warns(kind) else "INFO"))
 
     # ---------------------------------------------------------- output
     def due(self) -> bool:
@@ -234,18 +238,22 @@ class RerunLayout:
         self.flush_cpu_s += time.thread_time() - cpu0
 
     def finish(self) -> None:
-        """Send the last partial plant TET window and everything still buffered."""
-        if self._plant_tet_window is not None:
-            w, peak = self._plant_tet_window
-            self._add("timing/plant/tet", np.array([w * PLANT_DECIMATION * self.dt_s]),
-                      np.array([[peak, self.periods_ns["plant"] / 1e3]]))  # fmt: skip
-            self._plant_tet_window = None
+        """Send the last partial TET window of the clock task and everything still buffered."""
+        if self._clock_tet_window is not None:
+            w, peak = self._clock_tet_window
+            self._add(f"timing/{self.clock}/tet", np.array([w * CLOCK_DECIMATION * self.dt_s]),
+                      np.array([[peak, self.periods_ns[self.clock] / 1e3]]))  # fmt: skip
+            self._clock_tet_window = None
         self.flush(force=True)
 
 
-def scenario_periods(scenario) -> dict[str, int]:
-    plant_ns = round(scenario.plant_dt_s * 1e9)
-    return {"plant": plant_ns, "mpc": plant_ns * scenario.mpc_period_ticks, "dmdc": plant_ns * scenario.dmdc_period_ticks}
+def scenario_periods(scenario, tasks=None) -> dict[str, int]:
+    """task -> period (ns) of `tasks` (default: the graph's active tasks), the clock task first."""
+    graph = scenario.graph
+    tick_ns = 1_000_000_000 // scenario.tick_hz
+    names = list(tasks) if tasks is not None else list(graph.active_names)
+    names.sort(key=lambda n: n != graph.clock.name)
+    return {name: tick_ns * graph[name].period_ticks for name in names}
 
 
 # ====================================================================== viewer process
@@ -428,7 +436,7 @@ class LiveView:
     web viewer's address in serve mode (the launcher prints it), None for a native viewer.
     In spawn mode the viewer window stays open after the run, for the user to close."""
 
-    def __init__(self, mode: str, scenario, run_dir: Path, *, recording_id: str | None = None,
+    def __init__(self, mode: str, scenario, run_dir: Path, *, tasks=None, recording_id: str | None = None,
                  application_id: str = "rt_target"):  # fmt: skip
         import rerun as rr
 
@@ -446,12 +454,14 @@ class LiveView:
             print(f"[live] the native viewer did not start ({exc}); serving a web viewer instead", file=sys.stderr)
             self.viewer, self.url = start_viewer("serve", log_path)
         self.mode = "serve" if self.url else "spawn"
-        self.periods_ns = scenario_periods(scenario)
-        tasks = ("plant",) if getattr(scenario, "controller", "mpc") == "classic" else ("plant", "mpc", "dmdc")
+        graph = scenario.graph
+        self.clock = graph.clock.name
+        clock_cls = graph.task_class(self.clock)
+        self.periods_ns = scenario_periods(scenario, tasks)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id or run_dir.name)
         self.rec.connect_grpc(f"rerun+http://127.0.0.1:{self.viewer.grpc_port}/proxy",
-                              default_blueprint=RerunLayout.blueprint(tasks))  # fmt: skip
-        self.layout = RerunLayout(self.rec, scenario.plant_dt_s, self.periods_ns, tasks)
+                              default_blueprint=RerunLayout.blueprint(list(self.periods_ns), clock_cls))  # fmt: skip
+        self.layout = RerunLayout(self.rec, scenario.tick_s, self.periods_ns, self.clock, clock_cls)
         self.closed = False
         self._cpu_start = time.process_time()
 
@@ -460,15 +470,11 @@ class LiveView:
         return self.viewer.pid
 
     def on_rows(self, node: str, columns: dict) -> None:
-        """A record batch's columns (rt_target.runtime.records.COLUMNS[node] plus `step`)."""
-        layout = self.layout
-        if node == "plant":
-            layout.plant(columns["step"], columns["phase"], columns["state"], columns["measurement"],
-                         columns["command"], columns["reference"])  # fmt: skip
-            layout.timing("plant", columns["step"], columns["release_ns"], columns["start_ns"], columns["end_ns"])
-        elif node in ("mpc", "dmdc"):
-            layout.timing(node, columns["step"], columns["release_ns"], columns["start_ns"], columns["end_ns"],
-                          columns["ran"])  # fmt: skip
+        """A node's columns (rt_target.runtime.records: the clock task's, or a task's batch), with `step`."""
+        if node == self.clock:
+            self.layout.clock_rows(columns)
+        self.layout.timing(node, columns["step"], columns["release_ns"], columns["start_ns"], columns["end_ns"],
+                           columns.get("ran"))  # fmt: skip
 
     def on_event(self, event: dict) -> None:
         self.layout.event(event)

@@ -2,7 +2,9 @@
 
 `load` reads a run.mcap whole or truncated (rt_target.recording.reader) and turns every
 way a file can fail to parse into one `RecordingError` with the reason. The rest rebuilds
-per-task timing logs, the plant's per-tick columns and the scenario from the messages.
+per-task timing logs, the clock task's per-tick columns and the scenario from the messages.
+Which tasks a recording has, and which is the clock task, it says itself (its run
+configuration, else its topics).
 """
 
 from __future__ import annotations
@@ -20,10 +22,6 @@ from mcap.records import Attachment, Metadata
 from mcap.stream_reader import StreamReader
 
 from rt_target.recording.reader import RecordedMessage, Recording, RecordingError, Bounded, data_end, read_recording
-from rt_target.recording.schemas import PHASE_NAMES
-
-TASKS = ("plant", "mpc", "dmdc")
-TIMING_TOPICS = {task: f"/{task}/timing" for task in TASKS}
 
 
 @dataclass
@@ -56,6 +54,34 @@ class Loaded:
         except json.JSONDecodeError:
             return {}
 
+    @property
+    def tasks(self) -> list[str]:
+        """The run's tasks, the clock task first: from its run configuration, else its timing topics."""
+        nodes = self.run_config().get("nodes", {})
+        names = [n for n, settings in nodes.items() if settings.get("role") in ("clock", "task")]
+        if not names:
+            names = [t[1:-len("/timing")] for t in self.topics if t.endswith("/timing")]
+        clock = self.clock
+        return sorted(names, key=lambda n: n != clock)
+
+    @property
+    def clock(self) -> str | None:
+        """The clock task: the node of role "clock", else the owner of the /<name>/tick topic."""
+        nodes = self.run_config().get("nodes", {})
+        for name, settings in nodes.items():
+            if settings.get("role") == "clock":
+                return name
+        return next((t[1:-len("/tick")] for t in self.topics if t.endswith("/tick") and t.count("/") == 2), None)
+
+    @property
+    def clock_topic(self) -> str | None:
+        return None if self.clock is None else f"/{self.clock}/tick"
+
+    @property
+    def tick_ns(self) -> int | None:
+        value = int(self.run.get("tick_ns", 0) or 0)
+        return value or None
+
     def events(self) -> list[dict]:
         return [m.data for m in self.topics.get("/events", ())]
 
@@ -64,11 +90,11 @@ class Loaded:
         return [e for e in self.events() if e.get("kind") == "gap"]
 
     def last_log_time_s(self) -> float | None:
-        """Seconds of the run the file holds: up to the end of its last plant tick, or the
-        span of its log times for a file without plant ticks."""
-        ticks = self.topics.get("/plant/tick")
-        if ticks:
-            return (ticks[-1].data["tick"] + 1) * float(self.run.get("plant_period_ns", 1e6)) / 1e9
+        """Seconds of the run the file holds: up to the end of its last clock tick, or the
+        span of its log times for a file without ticks."""
+        ticks = self.topics.get(self.clock_topic) if self.clock_topic else None
+        if ticks and self.tick_ns:
+            return (ticks[-1].data["tick"] + 1) * self.tick_ns / 1e9
         times = [m.log_time_ns for msgs in self.topics.values() for m in (msgs[0], msgs[-1])]
         return (max(times) - min(times)) / 1e9 if times else None
 
@@ -145,10 +171,11 @@ class TaskTiming:
         return timing_stats(self.release_ns, self.wake_ns, self.start_ns, self.end_ns, self.ran, self.period_ns)
 
 
-def task_timing(task: str, messages: list[RecordedMessage], plant_period_ns: int | None = None) -> TaskTiming:
+def task_timing(task: str, messages: list[RecordedMessage], tick_ns: int | None = None,
+                is_clock: bool = False) -> TaskTiming:  # fmt: skip
     """Rebuild a task's timing log from its /<task>/timing messages.
 
-    A step with no message did not run: the MPC's overrun policy "skip" drops steps whose
+    A step with no message did not run: the overrun policy "skip" drops steps whose
     release has passed, and `timing_stats` counts those as misses, so the `ran` mask is
     rebuilt from the step numbers. The period is read off the releases themselves, which
     are exact (t0 + offset + step x period, integer nanoseconds)."""
@@ -165,12 +192,12 @@ def task_timing(task: str, messages: list[RecordedMessage], plant_period_ns: int
     ran = np.zeros(n, dtype=bool)
     ran[steps] = True
     ticks = {int(by_step[s]["tick"]) // int(s) for s in steps.tolist() if s > 0}
-    ticks_per_step = ticks.pop() if len(ticks) == 1 else (1 if task == "plant" else 0)
+    ticks_per_step = ticks.pop() if len(ticks) == 1 else (1 if is_clock else 0)
     period_ns = _period_from_releases(task, steps, columns["release_ns"][steps])
     if period_ns is None:
-        if not (plant_period_ns and ticks_per_step):
+        if not (tick_ns and ticks_per_step):
             raise RecordingError(f"/{task}/timing: one step only, and its period is not in the file")
-        period_ns = plant_period_ns * ticks_per_step
+        period_ns = tick_ns * ticks_per_step
     return TaskTiming(task, period_ns, columns["release_ns"], columns["wake_ns"], columns["start_ns"],
                       columns["end_ns"], ran, ticks_per_step)  # fmt: skip
 
@@ -189,13 +216,14 @@ def all_task_timing(loaded: Loaded, problems: list | None = None) -> dict[str, T
     """Each task's timing log the file has; a task whose log cannot be rebuilt (a file cut
     short after its first step, say) is left out, and why goes to `problems` when given
     (else the RecordingError is raised)."""
-    plant_period = int(loaded.run.get("plant_period_ns", 0)) or None
     out = {}
-    for task, topic in TIMING_TOPICS.items():
+    clock = loaded.clock
+    for task in loaded.tasks:
+        topic = f"/{task}/timing"
         if not loaded.topics.get(topic):
             continue
         try:
-            out[task] = task_timing(task, loaded.topics[topic], plant_period)
+            out[task] = task_timing(task, loaded.topics[topic], loaded.tick_ns, task == clock)
         except RecordingError as exc:
             if problems is None:
                 raise
@@ -203,25 +231,14 @@ def all_task_timing(loaded: Loaded, problems: list | None = None) -> dict[str, T
     return out
 
 
-# ---------------------------------------------------------------- plant ticks
-def plant_columns(messages: list[RecordedMessage]) -> dict[str, np.ndarray]:
-    """The plant's per-tick signals from /plant/tick, sorted by tick (radians)."""
-    rows = sorted((m.data for m in messages), key=lambda d: d["tick"])
-    n = len(rows)
-    out = {
-        "tick": np.fromiter((d["tick"] for d in rows), np.int64, n),
-        "phase": np.fromiter((PHASE_NAMES.index(d["phase"]) for d in rows), np.int8, n),
-        "measurement": np.array([[d["measurement"][k] for k in ("beta", "p", "r", "phi", "da", "dr")] for d in rows],
-                                dtype=float).reshape(n, 6),  # fmt: skip
-        "state": np.array([[d["state"][k] for k in ("beta", "p", "r", "phi")] for d in rows], dtype=float).reshape(n, 4),
-        "deflection": np.array([[d["deflection"][k] for k in ("da", "da_rate", "dr", "dr_rate")] for d in rows],
-                               dtype=float).reshape(n, 4),  # fmt: skip
-        "command": np.array([[d["command"]["da"], d["command"]["dr"]] for d in rows], dtype=float).reshape(n, 2),
-        "from_mpc": np.fromiter((d["command"]["from_mpc"] for d in rows), bool, n),
-        "reference": np.array([[d["reference"]["p_com"], d["reference"]["beta_com"]] for d in rows],
-                              dtype=float).reshape(n, 2),  # fmt: skip
-    }
-    return out
+# ---------------------------------------------------------------- the clock task's ticks
+def clock_columns(loaded: Loaded, clock_cls) -> dict[str, np.ndarray]:
+    """The clock task's columns rebuilt from its recorded ticks (its class's
+    `columns_from_ticks`, with a `step` column), sorted by tick."""
+    messages = loaded.topics.get(loaded.clock_topic or "", [])
+    if not messages:
+        raise RecordingError(f"{loaded.path}: no {loaded.clock_topic or 'clock task tick'} messages")
+    return clock_cls.columns_from_ticks([m.data for m in messages])
 
 
 # ---------------------------------------------------------------- scenario

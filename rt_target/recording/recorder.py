@@ -1,16 +1,17 @@
-"""The recorder process: every record, event and model of a run into one run.mcap.
+"""The recorder process: every record, event and output of a run into one run.mcap.
 
 Why a process of its own rather than each node writing a file: compression and file I/O
-then never run in a real-time loop. It reads the plant's ticks from the plant's record
-columns, a file mapping the plant writes each tick anyway (shared_columns.py: publishing
-them cost the plant's tick hundreds of microseconds), and subscribes over zenoh to the
-MPC's and the DMDc's record batches (a few microseconds of copying in loops of 10 and
-100 ms), to events and to models. It runs at normal priority, niced, off the plant's CPU,
-and the transport drops rather than blocks if it ever falls behind (each batch carries
-its first step, so a lost one shows as a gap event).
+then never run in a real-time loop. It reads the clock task's ticks from its shared
+columns, a file mapping the clock task writes each tick anyway (shared_columns.py:
+publishing them cost the plant's tick hundreds of microseconds), and subscribes over
+zenoh to the other tasks' record batches (a few microseconds of copying in loops of 10
+and 100 ms), to every node's events and to every task's outputs (commands, models).
+It runs at normal priority, niced, off the clock task's CPU, and the transport drops
+rather than blocks if it ever falls behind (each batch carries its first step, so a lost
+one shows as a gap event).
 
 The file is chunked (64 KiB, zstd): a recorder killed with SIGKILL leaves every complete
-chunk readable, about 0.1 s of data at most lost (NOTES.md). Ended normally or by
+chunk readable, about 0.1 s of data at most lost (tests/test_recording.py kills one). Ended normally or by
 SIGTERM, it writes the summary and index, so readers can seek.
 
 A writer thread does the file's writes, so the recorder's loop (and its heartbeat) never
@@ -34,36 +35,40 @@ from mcap.writer import CompressionType, Writer
 
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.node import NodeRuntime
+from rt_target.runtime.run_config import RECORDER
 from rt_target.runtime.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
-from rt_target.runtime.records import decode_batch
+from rt_target.core.flight import PHASE_NAMES
+from rt_target.runtime.records import TASK_COLUMNS, clock_columns, decode_batch
 from rt_target.runtime.shared_columns import SharedColumns
-from rt_target.transport.wire import KIND_EVENT, KIND_MODEL, KIND_RECORD, WireError, decode
+from rt_target.transport.wire import KIND_EVENT, KIND_RECORD, SIGNAL_KINDS, WireError, decode
 
 CHUNK_BYTES = 64 * 1024
 WRITE_QUEUE_BATCHES = 4096  # each a loop's worth of messages: tens of seconds of a run
 IDLE_SLEEP_S = 0.002
 DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this long
-PLANT_ROWS_AT_ONCE = 50
+CLOCK_ROWS_AT_ONCE = 50
 
 
 class McapRecording:
     """The MCAP writer with our channels registered, and per-topic counts."""
 
-    def __init__(self, path: Path, metadata: dict[str, str], attachments: dict[str, str]):
+    def __init__(self, path: Path, metadata: dict[str, str], attachments: dict[str, str],
+                 channels: dict[str, str], extra_schemas: dict[str, dict]):  # fmt: skip
+        """`channels`: topic -> schema name; `extra_schemas`: the schemas beyond schemas.SCHEMAS
+        (the clock task's ticks)."""
         self.path = path
         self._file = open(path, "wb")
         self.writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self.writer.start(profile="", library="rt-target")
         schema_ids = {
             name: self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
-            for name, schema in schemas.SCHEMAS.items()
+            for name, schema in {**schemas.SCHEMAS, **extra_schemas}.items()
         }
         self.channels = {
-            topic: self.writer.register_channel(topic, "json", schema_ids[schema])
-            for topic, schema in schemas.CHANNELS.items()
+            topic: self.writer.register_channel(topic, "json", schema_ids[schema]) for topic, schema in channels.items()
         }
-        self.counts = dict.fromkeys(schemas.CHANNELS, 0)
+        self.counts = dict.fromkeys(channels, 0)
         self.writer.add_metadata("run", metadata)
         now = time.time_ns()
         for name, text in attachments.items():
@@ -123,29 +128,38 @@ class WriterThread(threading.Thread):
 
 
 class Recorder:
+    """Turns what the nodes send into the recording's messages, for the graph that runs."""
+
     def __init__(self, rt: NodeRuntime):
         self.rt = rt
+        config = rt.config
         scenario = rt.scenario
-        self.dt_s = scenario.plant_dt_s
-        self.plant_period_ns = round(self.dt_s * 1e9)
-        self.periods = {"plant": (self.plant_period_ns, 1),
-                        "mpc": (self.plant_period_ns * scenario.mpc_period_ticks, scenario.mpc_period_ticks),
-                        "dmdc": (self.plant_period_ns * scenario.dmdc_period_ticks, scenario.dmdc_period_ticks)}  # fmt: skip
+        graph = scenario.graph
+        self.clock = config.clock
+        self.clock_cls = graph.task_class(self.clock)
+        self.dt_s = scenario.tick_s
+        self.tick_ns = 1_000_000_000 // scenario.tick_hz
+        tasks = config.task_nodes
+        self.periods = {name: (self.tick_ns * config.nodes[name].period_ticks, config.nodes[name].period_ticks)
+                        for name in tasks}  # fmt: skip
+        self.offsets_ns = {name: config.nodes[name].offset_us * 1000 for name in tasks}
+        # What each task but the clock writes (the clock task's samples and frames are its ticks).
+        self.outputs = {name: dict(graph.task_class(name).outputs) for name in tasks if name != self.clock}
         self.epoch_offset_ns = time.time_ns() - time.monotonic_ns()
         self.t0_ns = None
         self.next_step = {}
         self.last_phase = None
         self.gaps = []
-        config = rt.config
-        self.keys: dict[str, bytes] = {}
         self.dropped = 0
+        schema_name, schema = self.clock_cls.tick_schema
         self.file = McapRecording(
             Path(config.run_dir) / "run.mcap",
             {"run_id": config.run_id, "scenario": scenario.name, "controller": scenario.controller,
              "noise_case": scenario.noise.case, "seed": str(scenario.noise.seed),
-             "plant_period_ns": str(self.plant_period_ns), "end_tick": str(config.end_tick),
+             "tick_ns": str(self.tick_ns), "end_tick": str(config.end_tick),
              "run_config": json.dumps(_config_dict(config))},
             scenario_attachments(config.scenario_path),
+            schemas.channels(self.clock, schema_name, tasks, self.outputs), {schema_name: schema},
         )  # fmt: skip
         self.writer = WriterThread(self.file)
         self.writer.start()
@@ -154,13 +168,26 @@ class Recorder:
         if config.live:
             from rt_target.recording.live import LiveView
 
-            self.live = LiveView(config.live, scenario, Path(config.run_dir))
+            self.live = LiveView(config.live, scenario, Path(config.run_dir), tasks=tasks)
 
     def epoch(self, monotonic_ns: int) -> int:
         return monotonic_ns + self.epoch_offset_ns
 
     def tick_time(self, tick: int) -> int:
-        return self.epoch(self.t0_ns + tick * self.plant_period_ns)
+        return self.epoch(self.t0_ns + tick * self.tick_ns)
+
+    def release_time(self, task: str, step: int) -> int:
+        """A task's step's release, as its loop plans it."""
+        return self.epoch(self.t0_ns + self.offsets_ns[task] + step * self.periods[task][0])
+
+    def subscriptions(self) -> list[str]:
+        """The key expressions it records: every node's records and events, and every output
+        of a task but the clock's."""
+        prefix = self.rt.topics.prefix
+        keys = [f"{prefix}/*/record", f"{prefix}/*/event"]
+        for task, outs in self.outputs.items():
+            keys += [self.rt.topics.output(task, signal) for signal in outs.values() if signal in schemas.OUTPUT_SCHEMAS]
+        return keys
 
     # ---------------------------------------------------------------- messages
     def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
@@ -173,30 +200,42 @@ class Recorder:
             self._batch = []
 
     def on_sample(self, sample) -> None:
-        """A record batch, an event or a model; anything that does not decode, authenticate
+        """A record batch, an event or an output; anything that does not decode, authenticate
         or parse is dropped and counted, with an event saying why."""
         key = str(sample.key_expr)
         try:
-            kind = _kind_of(key)
             owner = self.rt.topics.owner(key)
+            leaf = key.rsplit("/", 1)[-1]
+            kind = _KINDS.get(leaf)
+            if owner is None or kind is None:
+                raise WireError(f"no recording of {key}")
             header, message = decode(sample.payload.to_bytes(), kind, self.rt.owner_key(key))
             if kind == KIND_RECORD:
-                node, rows = decode_batch(message)
-                if node != owner:
-                    raise WireError(f"a {node} record batch on {owner}'s key")
-                self.on_rows(node, rows)
+                if owner not in self.periods or owner == self.clock:
+                    raise WireError(f"a record batch from {owner}, which is no task of this run that sends them")
+                self.on_rows(owner, decode_batch(message, TASK_COLUMNS))
             elif kind == KIND_EVENT:
                 self.event(message)
-            elif message.effective_tick >= 0:
-                self.write("/dmdc/model", self.tick_time(header.tick), schemas.model_message(message))
+            elif message.effective_tick >= 0:  # tick -1: warm-up traffic
+                self.on_output(owner, leaf, header, message)
         except Exception as exc:  # noqa: BLE001 - no payload may stop the recorder
             self.dropped += 1
             self.rt.count_dropped(key, exc if isinstance(exc, WireError) else WireError(f"{type(exc).__name__}: {exc}"))
             if self.dropped <= 100:
                 self.event({"node": "recorder", "kind": "dropped_message", "tick": -1, "detail": f"{key}: {exc}"})
 
+    def on_output(self, task: str, signal: str, header, message) -> None:
+        if task not in self.outputs:
+            raise WireError(f"an output of {task}, which is no task of this run")
+        if signal == "command":
+            period_ns, period_ticks = self.periods[task]
+            self.write(f"/{task}/command", self.release_time(task, message.step),
+                       schemas.command_message(message, period_ticks), self.epoch(header.sender_time_ns))  # fmt: skip
+        elif signal == "model":
+            self.write(f"/{task}/model", self.tick_time(header.tick), schemas.model_message(message))
+
     def on_rows(self, node: str, rows: dict) -> None:
-        """Consecutive steps of one node's records, from a batch or from its shared columns."""
+        """Consecutive steps of one node's records, from a batch or from the clock task's columns."""
         first = int(rows["step"][0])
         expected = self.next_step.get(node, 0)
         if first != expected:
@@ -205,26 +244,23 @@ class Recorder:
             self.event(gap)
         self.next_step[node] = first + len(rows["step"])
         period_ns, ticks_per_step = self.periods[node]
-        if node == "plant":
-            for tick, message, end in zip(rows["step"].tolist(), schemas.plant_tick_messages(rows, self.dt_s),
+        if node == self.clock:
+            topic = f"/{node}/tick"
+            for tick, message, end in zip(rows["step"].tolist(), self.clock_cls.tick_messages(rows, self.dt_s),
                                           rows["end_ns"].tolist()):  # fmt: skip
-                self.write("/plant/tick", self.tick_time(tick), message, self.epoch(end))
-            self._phase_events(rows)
-        if node == "mpc":
-            for i, message in schemas.command_messages(rows, ticks_per_step):
-                self.write("/mpc/command", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
+                self.write(topic, self.tick_time(tick), message, self.epoch(end))
+            if "phase" in rows:
+                self._phase_events(node, rows)
         for i, message in schemas.timing_messages(node, rows, period_ns, ticks_per_step):
             self.write(f"/{node}/timing", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
         if self.live is not None:
             self.live.on_rows(node, rows)
 
-    def _phase_events(self, rows) -> None:
-        phases = rows["phase"].tolist()
-        ticks = rows["step"].tolist()
-        for tick, phase in zip(ticks, phases):
+    def _phase_events(self, node: str, rows) -> None:
+        for tick, phase in zip(rows["step"].tolist(), rows["phase"].tolist()):
             if phase != self.last_phase:
                 self.last_phase = phase
-                self.event({"node": "plant", "kind": "phase", "tick": tick, "phase": schemas.PHASE_NAMES[phase]})
+                self.event({"node": node, "kind": "phase", "tick": tick, "phase": PHASE_NAMES[phase]})
 
     def event(self, event: dict) -> None:
         tick = int(event.get("tick", -1))
@@ -249,9 +285,7 @@ class Recorder:
         return out
 
 
-def _kind_of(key: str) -> int:
-    leaf = key.rsplit("/", 1)[-1]
-    return {"record": KIND_RECORD, "event": KIND_EVENT, "model": KIND_MODEL}[leaf]
+_KINDS = {"record": KIND_RECORD, "event": KIND_EVENT, **SIGNAL_KINDS}
 
 
 def scenario_attachments(path) -> dict[str, str]:
@@ -273,20 +307,18 @@ def _config_dict(config) -> dict:
 
 
 def run(config_path: str) -> int:
-    rt = NodeRuntime("recorder", config_path)
-    plant_cpu = rt.config.nodes["plant"].cpu
-    if plant_cpu is not None:
+    rt = NodeRuntime(RECORDER, config_path)
+    clock_cpu = rt.config.nodes[rt.config.clock].cpu
+    if clock_cpu is not None:
         try:
-            pin_thread(other_cpus({plant_cpu}))
+            pin_thread(other_cpus({clock_cpu}))
         except OSError:
             pass
     os.nice(10)  # below the transport's own threads, which share the CPU
     recorder = Recorder(rt)
     session = rt.open_transport()
-    prefix = rt.topics.prefix
-    subscribers = [session.declare_subscriber(f"{prefix}/*/record"), session.declare_subscriber(f"{prefix}/*/event"),
-                   session.declare_subscriber(rt.topics.model)]  # fmt: skip
-    rt.realtime_report = {"applied": ["nice 10, off the plant's CPU"], "not_applied": []}
+    subscribers = [session.declare_subscriber(key) for key in recorder.subscriptions()]
+    rt.realtime_report = {"applied": ["nice 10, off the clock task's CPU"], "not_applied": []}
 
     from_launcher: "queue.Queue[dict]" = queue.Queue()
     rt.heartbeat.set_phase(rt.index, 1)
@@ -299,15 +331,17 @@ def run(config_path: str) -> int:
     rt.heartbeat.set_phase(rt.index, 2)
     threading.Thread(target=_read_launcher, args=(from_launcher,), daemon=True).start()
 
-    plant_columns = SharedColumns("plant", rt.config.end_tick, rt.config.columns_path("plant"), create=False)
+    clock = rt.config.clock
+    clock_rows = SharedColumns(clock_columns(recorder.clock_cls), rt.config.end_tick, rt.config.columns_path(clock),
+                               create=False)  # fmt: skip
     finishing_since = None
     last_arrival = time.monotonic()
     beats = 0
     while True:
         got = 0
         # In batches as before (a message per tick either way); all that is left once finishing.
-        if (rows := plant_columns.take(1 if finishing_since else PLANT_ROWS_AT_ONCE)) is not None:
-            recorder.on_rows("plant", rows)
+        if (rows := clock_rows.take(1 if finishing_since else CLOCK_ROWS_AT_ONCE)) is not None:
+            recorder.on_rows(clock, rows)
             got += len(rows["step"])
         for subscriber in subscribers:
             while (sample := subscriber.try_recv()) is not None:

@@ -2,10 +2,11 @@
 
 Playback sends the recorded signals through the live view's layout (`RerunLayout`), in
 log-time order, at the original pace, X times faster, or as fast as possible.
-`--rerun-node mpc` starts the real `python -m mpc_node` process, plays the plant's and
-the DMDc's part from the recording over zenoh (each MPC read tick's MpcSample rebuilt
-from /plant/tick, each /dmdc/model at the tick the recorded MPC applied it), collects the
-node's commands and compares them with /mpc/command bit for bit.
+`--rerun-node NAME` starts the real node process of that task of the recording
+(`python -m rt_target.runtime --node NAME`), plays what it read from the recording over
+zenoh (its samples or frames rebuilt from the clock task's recorded ticks, each model at
+the tick the recorded task applied it), collects its outputs and compares them with the
+recorded ones bit for bit (a controller's commands, an identifier's models).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_target.recording.live import FLUSH_S, RerunLayout, start_viewer
-from rt_target.recording.messages import TASKS, Loaded, all_task_timing, load, plant_columns, recorded_scenario
+from rt_target.recording.messages import Loaded, all_task_timing, clock_columns, load, recorded_scenario
 from rt_target.recording.reader import RecordingError
 
 READY_TIMEOUT_S = 60.0
@@ -64,31 +65,36 @@ class _Stream:
 
 
 class Player:
-    """Feeds a recording's plant ticks, task timing and events to a RerunLayout."""
+    """Feeds a recording's clock ticks, task timing and events to a RerunLayout."""
 
     def __init__(self, loaded: Loaded):
         self.loaded = loaded
         self.timing = all_task_timing(loaded)
-        plant_period = self.timing["plant"].period_ns if "plant" in self.timing else int(
-            loaded.run.get("plant_period_ns", 1_000_000))  # fmt: skip
-        self.dt_s = plant_period / 1e9
-        self.periods_ns = {task: t.period_ns for task, t in self.timing.items()}
-        self.periods_ns.setdefault("plant", plant_period)
+        self.clock = loaded.clock
+        self.clock_cls = None
+        tick_ns = self.timing[self.clock].period_ns if self.clock in self.timing else loaded.tick_ns or 1_000_000
+        self.dt_s = tick_ns / 1e9
+        self.periods_ns = {task: self.timing[task].period_ns for task in loaded.tasks if task in self.timing}
+        if self.clock is not None:
+            self.periods_ns = {self.clock: tick_ns, **self.periods_ns}
         self.layout: RerunLayout | None = None
         self.streams: list[_Stream] = []
         self.rows = 0
-        ticks = loaded.topics.get("/plant/tick", [])
+        ticks = loaded.topics.get(loaded.clock_topic or "", [])
         if ticks:
-            cols = plant_columns(ticks)
+            try:
+                self.clock_cls = recorded_scenario(loaded)[0].graph.task_class(self.clock)
+            except RecordingError as exc:
+                print(f"rt-target replay: warning: {exc}; the clock task's signals are not shown", file=sys.stderr)
+        if self.clock_cls is not None and hasattr(self.clock_cls, "columns_from_ticks"):
+            cols = clock_columns(loaded, self.clock_cls)
             log_ns = np.array(sorted(m.log_time_ns for m in ticks), dtype=np.int64)
-            state = np.hstack([cols["state"], cols["deflection"]])
 
-            def send_plant(a, b, c=cols, s=state):
-                self.layout.plant(c["tick"][a:b], c["phase"][a:b], s[a:b], c["measurement"][a:b], c["command"][a:b],
-                                  c["reference"][a:b])  # fmt: skip
+            def send_clock(a, b, c=cols):
+                self.layout.clock_rows({k: v[a:b] for k, v in c.items()})
 
-            self.streams.append(_Stream(log_ns, send_plant))
-        for task in TASKS:
+            self.streams.append(_Stream(log_ns, send_clock))
+        for task in self.periods_ns:
             messages = loaded.topics.get(f"/{task}/timing")
             if not messages:
                 continue
@@ -113,11 +119,11 @@ class Player:
 
             self.streams.append(_Stream(np.array([m.log_time_ns for m in events], dtype=np.int64), send_events))
         if not self.streams:
-            raise RecordingError(f"{loaded.path}: nothing to play (no plant ticks, timing or events)")
+            raise RecordingError(f"{loaded.path}: nothing to play (no ticks, timing or events)")
         starts = [s.log_ns[0] for s in self.streams if s.log_ns.size]
         ends = [s.log_ns[-1] for s in self.streams if s.log_ns.size]
-        # the plant's first tick is the run's t0; the launcher's start event comes a little before
-        self.first_ns = int(self.streams[0].log_ns[0]) if ticks else int(min(starts))
+        # the clock task's first tick is the run's t0; the launcher's start event comes a little before
+        self.first_ns = int(min(m.log_time_ns for m in ticks)) if ticks else int(min(starts))
         self.last_ns = int(max(ends))
 
     def attach(self, layout: RerunLayout) -> None:
@@ -149,9 +155,8 @@ def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | 
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(save)))
     rec = rr.RecordingStream("rt_target", recording_id=f"replay-{loaded.run.get('run_id', 'file')}")
-    tasks = [t for t in TASKS if t in player.periods_ns]
-    rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(tasks))
-    layout = RerunLayout(rec, player.dt_s, player.periods_ns, tasks)
+    rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(list(player.periods_ns), player.clock_cls))
+    layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls)
     player.attach(layout)
     return rec, layout, viewer, url
 
@@ -180,22 +185,25 @@ def play(player: Player, speed: float, on_step=None) -> float:
 # ====================================================================== re-running the MPC
 @dataclass
 class Comparison:
-    recorded: dict[int, tuple[float, float, bool]]
-    rerun: dict[int, tuple[float, float, bool]]
+    """A task's recorded and re-run outputs of one signal, by step (values: `_values`)."""
+
+    recorded: dict[int, tuple]
+    rerun: dict[int, tuple]
     facts: dict = field(default_factory=dict)
+    signal: str = "command"
 
     def result(self) -> dict:
         common = sorted(set(self.recorded) & set(self.rerun))
         differing = [s for s in common if not _bit_equal(self.recorded[s], self.rerun[s])]
-        diffs = [max(abs(self.recorded[s][0] - self.rerun[s][0]), abs(self.recorded[s][1] - self.rerun[s][1]))
-                 for s in differing]  # fmt: skip
+        diffs = [max(abs(float(a) - float(b)) for a, b in zip(self.recorded[s], self.rerun[s])) for s in differing]
         only_recorded = sorted(set(self.recorded) - set(self.rerun))
         only_rerun = sorted(set(self.rerun) - set(self.recorded))
         equal = bool(common) and not differing and not only_recorded and not only_rerun
         return {
             "equal": equal,
-            "recorded_commands": len(self.recorded),
-            "rerun_commands": len(self.rerun),
+            "signal": self.signal,
+            f"recorded_{self.signal}s": len(self.recorded),
+            f"rerun_{self.signal}s": len(self.rerun),
             "compared": len(common),
             "bit_identical": len(common) - len(differing),
             "different": len(differing),
@@ -210,76 +218,120 @@ class Comparison:
 
 
 def _bit_equal(a: tuple, b: tuple) -> bool:
-    return np.float64(a[0]).tobytes() == np.float64(b[0]).tobytes() and \
-        np.float64(a[1]).tobytes() == np.float64(b[1]).tobytes() and bool(a[2]) == bool(b[2])  # fmt: skip
+    return len(a) == len(b) and all(np.float64(x).tobytes() == np.float64(y).tobytes() for x, y in zip(a, b))
 
 
-class MpcRerun:
-    """The real MPC process, fed the recorded samples and models over zenoh, in real time."""
+def _values(signal: str, message) -> tuple:
+    """What is compared of an output: a command's (da, dr, fallback), a model's A and B."""
+    if signal == "command":
+        return (float(message.command[0]), float(message.command[1]), bool(message.fallback))
+    return tuple(np.concatenate([np.ravel(message.model.A), np.ravel(message.model.B)]).tolist())
 
-    def __init__(self, loaded: Loaded, out_dir: Path, realtime: bool | None = None):
-        from rt_target.core.signals import MpcSample
 
+def _recorded_values(signal: str, data: dict) -> tuple:
+    if signal == "command":
+        return (float(data["da"]), float(data["dr"]), bool(data["fallback"]))
+    return tuple(np.concatenate([np.ravel(np.array(data["A_d"], float)), np.ravel(np.array(data["B_d"], float))]).tolist())
+
+
+def _recorded_update(data: dict, effective: int):
+    from rt_target.core.linear_model import LinearModel
+    from rt_target.core.signals import ModelUpdate
+
+    model = LinearModel(np.array(data["A_d"], dtype=float), np.array(data["B_d"], dtype=float), float(data["dt_s"]))
+    return ModelUpdate(int(data["step"]), effective, model, data.get("report", {}))
+
+
+class TaskRerun:
+    """The real node process of one task, fed its recorded inputs over zenoh in real time,
+    its outputs compared with the recorded ones bit for bit.
+
+    Its trigger input (the clock task's samples or frames) is rebuilt from the recorded
+    ticks (the clock task's `columns_from_ticks` and `output_from_columns`, which made them
+    in the run); each of its "latest" inputs (a model) is played from the recorded outputs
+    of its source, at the tick the recorded task applied it (its `<input>_applied` events),
+    else at its effective tick. This process speaks for the clock task's I/O and for those
+    sources."""
+
+    def __init__(self, loaded: Loaded, out_dir: Path, node: str, realtime: bool | None = None):
         self.loaded = loaded
         self.out_dir = Path(out_dir)
-        run = loaded.run_config()
-        controller = run.get("controller") or loaded.run.get("controller")
-        if controller != "mpc":
-            raise ReplayUsageError(f"{loaded.path}: a run of controller {controller!r}; only an MPC run has an MPC "
-                                   "to re-run")  # fmt: skip
-        if not loaded.topics.get("/plant/tick"):
-            raise ReplayUsageError(f"{loaded.path}: no /plant/tick messages, so no MPC inputs to replay")
+        self.node = node
+        clock = loaded.clock
+        tasks = [t for t in loaded.tasks if t != clock]
+        if node not in tasks:
+            why = (f"{node} is the clock task: its ticks are the recording" if node == clock
+                   else f"the recording's tasks are {', '.join(tasks) or 'none but the clock task'}")  # fmt: skip
+            raise ReplayUsageError(f"--rerun-node {node}: {why}")
+        if not loaded.topics.get(loaded.clock_topic or ""):
+            raise ReplayUsageError(f"{loaded.path}: no {loaded.clock_topic} messages, so no inputs of {node} to replay")
+        self.clock = clock
         self.scenario = recorded_scenario(loaded)[0]
-        self.period_ticks = self.scenario.mpc_period_ticks
+        graph = self.scenario.graph
+        entry, cls = graph[node], graph.task_class(node)
+        self.period_ticks = entry.period_ticks
+        self.trigger = next(n for n, spec in cls.inputs.items() if spec.how == "trigger")
+        self.trigger_signal = cls.inputs[self.trigger].signal
+        self.latest = {name: (entry.inputs[name], spec.signal) for name, spec in cls.inputs.items()
+                       if spec.how == "latest" and entry.inputs.get(name)}  # fmt: skip
+        self.outputs = dict(cls.outputs)
         # as the recorded run did, unless told otherwise
+        run = loaded.run_config()
         self.realtime = bool(run.get("realtime", False)) if realtime is None else realtime
-        cols = plant_columns(loaded.topics["/plant/tick"])
-        self.samples = {}
-        for i in np.flatnonzero(cols["tick"] % self.period_ticks == 0).tolist():
-            m, c, r = cols["measurement"][i], cols["command"][i], cols["reference"][i]
-            tick = int(cols["tick"][i])
-            self.samples[tick] = MpcSample(tick, int(cols["phase"][i]), (float(m[0]), float(m[1]), float(m[2]), float(m[3])),
-                                           (float(c[0]), float(c[1])), float(r[0]), float(r[1]))  # fmt: skip
-        last_tick = int(cols["tick"][-1])
+        clock_cls = graph.task_class(clock)
+        rows = clock_columns(loaded, clock_cls)
+        last_tick = int(rows["step"][-1])
         recorded_end = int(loaded.run.get("end_tick", last_tick + 1) or last_tick + 1)
         self.end_tick = min(recorded_end, last_tick + 1)
         self.n_steps = -(-self.end_tick // self.period_ticks)
-        self.models = self._models()
-        self.recorded = {
-            int(m.data["step"]): (float(m.data["da"]), float(m.data["dr"]), bool(m.data["fallback"]))
-            for m in loaded.topics.get("/mpc/command", [])
-        }
-        timing = all_task_timing(loaded).get("mpc")
+        # Columns indexed by tick, NaN where the recording lacks a tick: a message made of one is not sent.
+        columns, present = {}, np.zeros(last_tick + 1, dtype=bool)
+        present[rows["step"]] = True
+        for name, values in rows.items():
+            if name != "step":
+                column = np.zeros((last_tick + 1, *values.shape[1:]), dtype=values.dtype)
+                column[rows["step"]] = values
+                columns[name] = column
+        self.inputs = {}
+        for j in range(self.n_steps):
+            tick = j * self.period_ticks
+            first = max(0, tick - self.period_ticks + 1) if self.trigger_signal == "frame" else tick
+            if present[first:tick + 1].all():
+                self.inputs[tick] = clock_cls.output_from_columns(self.trigger_signal, columns, tick, self.period_ticks)
+        self.handed = self._latest_inputs()
+        self.recorded = {signal: {int(m.data["step"]): _recorded_values(signal, m.data)
+                                  for m in loaded.topics.get(f"/{node}/{signal}", [])}
+                         for signal in self.outputs.values()}  # fmt: skip
+        timing = all_task_timing(loaded).get(node)
         self.recorded_skipped = [] if timing is None else np.flatnonzero(~timing.ran).tolist()
-        self.recorded_missing_samples = [e.get("tick") for e in loaded.events()
-                                         if e.get("node") == "mpc" and e.get("kind") == "missing_sample"]  # fmt: skip
-        # Samples the recorded MPC never received are withheld from the re-run too, so that
+        self.recorded_missing = [e.get("tick") for e in loaded.events()
+                                 if e.get("node") == node and e.get("kind") == f"missing_{self.trigger_signal}"]  # fmt: skip
+        # Inputs the recorded task never received are withheld from the re-run too, so that
         # it sees the inputs the recorded one saw (its state then evolves the same way).
-        # A step the recorded MPC skipped (overrun policy "skip") did not touch its state,
-        # and neither does a step without a sample: withholding its sample makes the re-run
-        # skip it the same way.
-        self.withheld = set(self.recorded_missing_samples) | {s * self.period_ticks for s in self.recorded_skipped}
+        # A step the recorded task skipped (overrun policy "skip") did not touch its state,
+        # and neither does a step without its trigger: withholding it makes the re-run skip
+        # it the same way.
+        self.withheld = set(self.recorded_missing) | {s * self.period_ticks for s in self.recorded_skipped}
 
-    def _models(self) -> list:
-        """(tick to hand over at, ModelUpdate): each recorded model at the read tick of the
-        MPC step that applied it in the recording (its `model_applied` event), else at its
-        effective tick."""
-        from rt_target.core.linear_model import LinearModel
-        from rt_target.core.signals import ModelUpdate
-
-        applied = {int(e["dmdc_step"]): int(e["tick"]) for e in self.loaded.events()
-                   if e.get("kind") == "model_applied" and "dmdc_step" in e}  # fmt: skip
+    def _latest_inputs(self) -> list:
+        """(tick to hand over at, source, signal, message) for every recorded value of the
+        task's "latest" inputs, sorted by tick."""
         out = []
-        for m in self.loaded.topics.get("/dmdc/model", []):
-            d = m.data
-            model = LinearModel(np.array(d["A_d"], dtype=float), np.array(d["B_d"], dtype=float), float(d["dt_s"]))
-            effective = applied.get(int(d["step"]), int(d["effective_tick"]))
-            out.append((effective, ModelUpdate(int(d["step"]), effective, model, d.get("report", {}))))
+        events = self.loaded.events()
+        for name, (source, signal) in self.latest.items():
+            if signal != "model":
+                raise ReplayUsageError(f"--rerun-node {self.node}: its input {name} ({signal}s) cannot be replayed "
+                                       "from a recording; only models can")  # fmt: skip
+            applied = {int(e["source_step"]): int(e["tick"]) for e in events
+                       if e.get("node") == self.node and e.get("kind") == f"{name}_applied" and "source_step" in e}  # fmt: skip
+            for m in self.loaded.topics.get(f"/{source}/{signal}", []):
+                effective = applied.get(int(m.data["step"]), int(m.data["effective_tick"]))
+                out.append((effective, source, signal, _recorded_update(m.data, effective)))
         return sorted(out, key=lambda x: x[0])
 
     def _config(self):
+        from rt_target.runtime.run_config import RunConfig, clock_io_name, make_private_dir
         from rt_target.transport import credentials
-        from rt_target.runtime.run_config import RunConfig, make_private_dir
         from rt_target.transport.sessions import Endpoints
 
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -287,92 +339,100 @@ class MpcRerun:
         layers = [str(p.resolve()) for p in paths]
         scenario_path = None if not layers else layers[0] if len(layers) == 1 else layers
         self.private_dir = make_private_dir("rt-replay-")
-        credentials.create(self.private_dir, ("plant_io", "mpc"))
-        endpoints = Endpoints.plan(self.private_dir, ["mpc", "plant_io"], "unix")
+        self.player = clock_io_name(self.clock)
+        credentials.create(self.private_dir, (self.player, self.node))
+        endpoints = Endpoints.plan(self.private_dir, [self.node, self.player], "unix")
         nodes = self._node_settings(self.loaded.run_config())
         config = RunConfig(
             f"replay-{secrets.token_hex(3)}", str(self.out_dir.resolve()), self.private_dir, scenario_path,
-            "mpc", self.scenario.noise.case, self.scenario.noise.seed, self.end_tick, endpoints.listen, nodes,
-            self.realtime, False, None,
+            self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, self.end_tick,
+            endpoints.listen, nodes, self.realtime, False, None,
         )  # fmt: skip
         config.save(self.out_dir / "run.json")
         return config
 
     def _node_settings(self, run: dict) -> dict:
-        """The recorded run's CPU and SCHED_FIFO priority for the node (CPUs this machine
-        lacks are dropped), or none of them without real-time settings."""
+        """The recorded run's settings of its nodes, with CPUs this machine lacks dropped,
+        or none of them without real-time settings; the graph's where the recording has none."""
         from rt_target.runtime.realtime import available_cpus
-        from rt_target.runtime.run_config import DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, NodeSettings
+        from rt_target.runtime.run_config import NodeSettings
 
         recorded = run.get("nodes", {})
         offered = available_cpus()
+        graph = self.scenario.graph
 
-        def settings(name):
-            r = recorded.get(name, {})
-            cpu = r.get("cpu") if self.realtime and r.get("cpu") in offered else None
-            priority = r.get("fifo_priority", DEFAULT_PRIORITIES[name]) if self.realtime else None
-            return NodeSettings(cpu, priority, r.get("spin_us", DEFAULT_SPIN_US[name]),
-                                r.get("offset_us", DEFAULT_OFFSET_US[name]))  # fmt: skip
+        def settings(name, role, period_ticks):
+            r = dict(recorded.get(name, {}))
+            entry = graph[name] if name in graph else None
+            cpu = r.get("cpu", entry.core if entry else None)
+            priority = r.get("fifo_priority", entry.priority if entry else None)
+            return NodeSettings(cpu if self.realtime and cpu in offered else None, priority if self.realtime else None,
+                                r.get("spin_us", entry.spin_us if entry else 0),
+                                r.get("offset_us", entry.offset_us if entry else 0), role, period_ticks)  # fmt: skip
 
-        return {"plant": settings("plant"), "mpc": settings("mpc"), "plant_io": settings("plant_io")}
+        return {self.clock: settings(self.clock, "clock", 1), self.node: settings(self.node, "task", self.period_ticks),
+                self.player: settings(self.player, "clock_io", 1)}  # fmt: skip
 
     def run(self, on_step=None, status=None) -> Comparison:
-        from rt_target.transport.credentials import Credentials
         from rt_target.runtime.heartbeat import Heartbeat
+        from rt_target.transport.credentials import Credentials
         from rt_target.transport.sessions import Topics, open_session
-        from rt_target.transport.wire import KIND_COMMAND, WireError, decode, encode_model, encode_sample
+        from rt_target.transport.wire import SIGNAL_KINDS, WireError, decode, encode
 
         config = self._config()
-        Heartbeat(config.heartbeat_path, create=True)
+        Heartbeat(config.heartbeat_path, len(config.nodes), create=True)
         topics = Topics(config.run_id)
         keys = Credentials.load(config.private_dir)
-        # This process plays the plant's I/O process (the samples) and the DMDc (the models).
-        sample_key, model_key, command_key = keys.key("plant_io"), keys.key("dmdc"), keys.key("mpc")
-        session = open_session("plant_io", config.endpoint_plan, keys)
+        session = open_session(self.player, config.endpoint_plan, keys)
         process = None
-        rerun_commands: dict[int, tuple[float, float, bool]] = {}
+        rerun: dict[str, dict[int, tuple]] = {signal: {} for signal in self.outputs.values()}
         wire_errors = 0
+        subscribers = {}
 
         def drain():
             nonlocal wire_errors
-            while (sample := commands.try_recv()) is not None:
-                try:
-                    command = decode(sample.payload.to_bytes(), KIND_COMMAND, command_key)[1]
-                except WireError:
-                    wire_errors += 1
-                    continue
-                if command.effective_tick >= 0:  # negative: the node's warm-up traffic
-                    rerun_commands[command.step] = (command.command[0], command.command[1], command.fallback)
+            for signal, subscriber in subscribers.items():
+                while (sample := subscriber.try_recv()) is not None:
+                    try:
+                        message = decode(sample.payload.to_bytes(), SIGNAL_KINDS[signal], keys.key(self.node))[1]
+                    except WireError:
+                        wire_errors += 1
+                        continue
+                    if message.effective_tick >= 0:  # negative: the node's warm-up traffic
+                        rerun[signal][message.step] = _values(signal, message)
 
         try:
-            pub_sample = session.declare_publisher(topics.sample, express=True)
-            pub_model = session.declare_publisher(topics.model, express=True)
-            commands = session.declare_subscriber(topics.command)
+            trigger_pub = session.declare_publisher(topics.output(self.clock, self.trigger_signal), express=True)
+            latest_pubs = {(source, signal): session.declare_publisher(topics.output(source, signal), express=True)
+                           for source, signal in self.latest.values()}  # fmt: skip
+            subscribers = {signal: session.declare_subscriber(topics.output(self.node, signal))
+                           for signal in self.outputs.values()}  # fmt: skip
             process, lines = self._spawn(config)
             ready = self._wait_for(process, lines, "ready", READY_TIMEOUT_S)
             deadline = time.monotonic() + 10
-            while not (pub_sample.matching_status.matching and pub_model.matching_status.matching):
+            while not all(p.matching_status.matching for p in (trigger_pub, *latest_pubs.values())):
                 if time.monotonic() > deadline:
-                    raise ReplayUsageError("the MPC node never subscribed to the samples and models")
+                    raise ReplayUsageError(f"the {self.node} node never subscribed to its inputs")
                 time.sleep(0.005)
-            period_ns = self.period_ticks * round(self.scenario.plant_dt_s * 1e9)
+            period_ns = self.period_ticks * (1_000_000_000 // self.scenario.tick_hz)
             t0 = time.monotonic_ns() + START_MARGIN_NS
             process.stdin.write(json.dumps({"start_ns": t0}) + "\n")
             process.stdin.flush()
-            models = list(self.models)
+            handed = list(self.handed)
             last_status = 0.0
             for j in range(self.n_steps):
                 read_tick = j * self.period_ticks
                 # Inputs go out SAMPLE_LEAD_STEPS periods ahead: the node's mailbox keeps a
                 # message for the step it belongs to, and an early one can never miss it.
-                while models and models[0][0] <= read_tick + self.period_ticks:
-                    pub_model.put(encode_model(models.pop(0)[1], model_key))
+                while handed and handed[0][0] <= read_tick + self.period_ticks:
+                    _, source, signal, message = handed.pop(0)
+                    latest_pubs[(source, signal)].put(encode(signal, message, keys.key(source)))
                 release = t0 + (j - SAMPLE_LEAD_STEPS) * period_ns
                 while (now := time.monotonic_ns()) < release:
                     time.sleep(min(0.002, (release - now) / 1e9))
-                sample = None if read_tick in self.withheld else self.samples.get(read_tick)
-                if sample is not None:
-                    pub_sample.put(encode_sample(sample, sample_key))
+                message = None if read_tick in self.withheld else self.inputs.get(read_tick)
+                if message is not None:
+                    trigger_pub.put(encode(self.trigger_signal, message, keys.key(self.clock)))
                 drain()
                 if on_step is not None:
                     on_step()
@@ -380,15 +440,15 @@ class MpcRerun:
                     break
                 if status is not None and time.monotonic() - last_status > 0.5:
                     last_status = time.monotonic()
-                    status(f"{read_tick * self.scenario.plant_dt_s:6.1f} / {self.end_tick * self.scenario.plant_dt_s:.1f} s")
+                    status(f"{read_tick * self.scenario.tick_s:6.1f} / {self.end_tick * self.scenario.tick_s:.1f} s")
             done = self._wait_for(process, lines, "done", 30.0, drain)
             process.wait(10)
-            # the node's last command can still be on its way when its "done" line arrives
-            quiet_since, count = time.monotonic(), len(rerun_commands)
+            # the node's last output can still be on its way when its "done" line arrives
+            quiet_since, count = time.monotonic(), sum(map(len, rerun.values()))
             while time.monotonic() - quiet_since < DRAIN_QUIET_S:
                 drain()
-                if len(rerun_commands) != count:
-                    quiet_since, count = time.monotonic(), len(rerun_commands)
+                if sum(map(len, rerun.values())) != count:
+                    quiet_since, count = time.monotonic(), sum(map(len, rerun.values()))
                 time.sleep(0.01)
         finally:
             if process is not None and process.poll() is None:
@@ -396,41 +456,58 @@ class MpcRerun:
             session.close()
             shutil.rmtree(getattr(self, "private_dir", ""), ignore_errors=True)
         if process.returncode != 0:
-            raise ReplayUsageError(f"the MPC node exited with status {process.returncode}; its log: "
-                                   f"{self.out_dir / 'mpc.log'}{_tail(self.out_dir / 'mpc.log')}")  # fmt: skip
+            raise ReplayUsageError(f"the {self.node} node exited with status {process.returncode}; its log: "
+                                   f"{self.log_path}{_tail(self.log_path)}")  # fmt: skip
         facts = self._facts(done.get("summary", {}), ready, wire_errors)
-        return Comparison(self.recorded, rerun_commands, facts)
+        signal = self.compared_signal
+        return Comparison(self.recorded[signal], rerun[signal], facts, signal)
+
+    @property
+    def compared_signal(self) -> str:
+        """The output compared: its commands for a controller, else its first output."""
+        signals = list(self.outputs.values())
+        return "command" if "command" in signals else signals[0]
+
+    @property
+    def log_path(self) -> Path:
+        return self.out_dir / f"{self.node}.log"
 
     def _facts(self, summary: dict, ready: dict, wire_errors: int) -> dict:
         from rt_target.reports.summary import load_node_arrays, task_timing
 
-        arrays = load_node_arrays(self.out_dir, "mpc")
+        signal = self.trigger_signal
+        arrays = load_node_arrays(self.out_dir, self.node)
         timing = task_timing(arrays) if arrays is not None else None
-        return {
-            "samples_sent": len(self.samples) - len(self.withheld & set(self.samples)),
-            "samples_withheld": sorted(self.withheld)[:50],
-            "models_sent": [{"dmdc_step": u.step, "at_tick": t} for t, u in self.models],
+        facts = {
+            "node": self.node,
+            "trigger": signal,
+            f"{signal}s_sent": len(self.inputs) - len(self.withheld & set(self.inputs)),
+            f"{signal}s_withheld": sorted(self.withheld)[:50],
             "recorded_skipped_steps": self.recorded_skipped[:50],
-            "recorded_missing_samples": self.recorded_missing_samples[:50],
+            f"recorded_missing_{signal}s": self.recorded_missing[:50],
             "rerun_skipped_steps": [] if arrays is None else np.flatnonzero(~arrays["timing_ran"]).tolist()[:50],
-            "rerun_missing_samples": summary.get("missing_samples"),
-            "rerun_missing_sample_ticks": [] if arrays is None else arrays["missing_sample_ticks"].tolist()[:50],
-            "rerun_models_applied": summary.get("models_applied"),
+            f"rerun_missing_{signal}s": summary.get(f"missing_{signal}s"),
+            f"rerun_missing_{signal}_ticks": [] if arrays is None else arrays[f"missing_{signal}_ticks"].tolist()[:50],
             "rerun_tet_us": None if timing is None else timing["tet_us"],
             "rerun_misses": None if timing is None else timing["misses"],
             "wire_errors": wire_errors,
             "rerun_realtime": ready.get("realtime"),
             "out_dir": str(self.out_dir),
         }
+        for name, (source, input_signal) in self.latest.items():
+            facts[f"{input_signal}s_sent"] = [{f"{source}_step": m.step, "at_tick": t}
+                                              for t, s, _sig, m in self.handed if s == source]  # fmt: skip
+            facts[f"rerun_{name}s_applied"] = summary.get(f"{name}s_applied")
+        return facts
 
     def _spawn(self, config):
         from rt_target.runtime.spawn import child_env
 
-        env = child_env()
-        log = open(self.out_dir / "mpc.log", "w")
+        log = open(self.log_path, "w")
         process = subprocess.Popen(
-            [sys.executable, "-m", "mpc_node", "--config", str(self.out_dir / "run.json")],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True, env=env,
+            [sys.executable, "-m", "rt_target.runtime", "--config", str(self.out_dir / "run.json"), "--node", self.node],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True,
+            env=child_env(),
         )  # fmt: skip
         log.close()
         lines: "queue.Queue[dict]" = queue.Queue()
@@ -465,11 +542,11 @@ class MpcRerun:
                     message = lines.get_nowait()
                     if key in message:
                         return message
-                raise ReplayUsageError(f"the MPC node exited (status {process.returncode}) before it was {key}; "
-                                       f"its log: {self.out_dir / 'mpc.log'}{_tail(self.out_dir / 'mpc.log')}")  # fmt: skip
+                raise ReplayUsageError(f"the {self.node} node exited (status {process.returncode}) before it was "
+                                       f"{key}; its log: {self.log_path}{_tail(self.log_path)}")  # fmt: skip
             if time.monotonic() > deadline:
-                raise ReplayUsageError(f"the MPC node was not {key} after {timeout_s:.0f} s; its log: "
-                                       f"{self.out_dir / 'mpc.log'}")  # fmt: skip
+                raise ReplayUsageError(f"the {self.node} node was not {key} after {timeout_s:.0f} s; its log: "
+                                       f"{self.log_path}")  # fmt: skip
 
 
 def _end(process: subprocess.Popen) -> None:
@@ -494,45 +571,54 @@ def _tail(path: Path, lines: int = 6) -> str:
 
 def comparison_table(result: dict, loaded: Loaded) -> str:
     run = loaded.run
-    lines = [f"Re-run of the MPC against {loaded.path}" + (f" (run {run['run_id']} '{run.get('scenario')}')"
-                                                          if run.get("run_id") else "")]  # fmt: skip
-    models = ", ".join(f"DMDc step {m['dmdc_step']} at tick {m['at_tick']}" for m in result["models_sent"]) or "none"
-    lines.append(f"  inputs played: {result['samples_sent']} MPC samples rebuilt from /plant/tick; models: {models}")
-    if result["samples_withheld"]:
-        lines.append(f"  withheld, as the recorded MPC never received them: the samples of ticks {result['samples_withheld']}")
+    node, signal = result["node"], result["signal"]
+    trigger = result["trigger"]
+    lines = [f"Re-run of {node} against {loaded.path}" + (f" (run {run['run_id']} '{run.get('scenario')}')"
+                                                         if run.get("run_id") else "")]  # fmt: skip
+    played = [f"{result[f'{trigger}s_sent']} {trigger}s rebuilt from {loaded.clock_topic}"]
+    for key, sent in result.items():
+        if key.endswith("s_sent") and isinstance(sent, list):
+            what = key[: -len("s_sent")]
+            played.append(f"{what}s: " + (", ".join(f"{k.replace('_step', '')} step {m[k]} at tick {m['at_tick']}"
+                                                     for m in sent for k in m if k.endswith('_step')) or "none"))  # fmt: skip
+    lines.append("  inputs played: " + "; ".join(played))
+    if result[f"{trigger}s_withheld"]:
+        lines.append(f"  withheld, as the recorded {node} never received them: the {trigger}s of ticks "
+                     f"{result[f'{trigger}s_withheld']}")  # fmt: skip
     span = f" (steps {result['first_step']}..{result['last_step']})" if result["first_step"] is not None else ""
+    recorded_topic = f"recorded /{node}/{signal}"
     lines.append("")
-    lines.append("                       commands")
-    lines.append(f"  recorded /mpc/command   {result['recorded_commands']:>6}")
-    lines.append(f"  re-run MPC              {result['rerun_commands']:>6}")
-    lines.append(f"  compared                {result['compared']:>6}{span}")
-    lines.append(f"    bit-identical         {result['bit_identical']:>6}")
-    lines.append(f"    different             {result['different']:>6}" + (
+    lines.append(f"  {'':<24} {signal}s")
+    lines.append(f"  {recorded_topic:<24}{result[f'recorded_{signal}s']:>6}")
+    lines.append(f"  {'re-run ' + node:<24}{result[f'rerun_{signal}s']:>6}")
+    lines.append(f"  {'compared':<24}{result['compared']:>6}{span}")
+    lines.append(f"  {'  bit-identical':<24}{result['bit_identical']:>6}")
+    lines.append(f"  {'  different':<24}{result['different']:>6}" + (
         f"  (first at step {result['first_different_step']}, max |difference| "
-        f"{result['max_abs_difference_rad']:.3g} rad)" if result["different"] else ""))  # fmt: skip
-    lines.append(f"  only recorded           {len(result['only_recorded_steps']):>6}")
-    lines.append(f"  only re-run             {len(result['only_rerun_steps']):>6}")
+        f"{result['max_abs_difference_rad']:.3g})" if result["different"] else ""))  # fmt: skip
+    lines.append(f"  {'only recorded':<24}{len(result['only_recorded_steps']):>6}")
+    lines.append(f"  {'only re-run':<24}{len(result['only_rerun_steps']):>6}")
     lines.append("")
     if result["recorded_skipped_steps"]:
-        lines.append(f"  the recorded MPC skipped steps {result['recorded_skipped_steps']} (overrun policy 'skip'); "
-                     "their samples were withheld, so the re-run leaves its state alone there too")  # fmt: skip
-    extra = sorted(set(result["rerun_missing_sample_ticks"]) - set(result["samples_withheld"]))
+        lines.append(f"  the recorded {node} skipped steps {result['recorded_skipped_steps']} (overrun policy 'skip'); "
+                     f"their {trigger}s were withheld, so the re-run leaves its state alone there too")  # fmt: skip
+    extra = sorted(set(result[f"rerun_missing_{trigger}_ticks"]) - set(result[f"{trigger}s_withheld"]))
     if extra or result["rerun_skipped_steps"]:
-        lines.append(f"  the re-run itself lacked the samples of ticks {extra[:20]} and skipped steps "
+        lines.append(f"  the re-run itself lacked the {trigger}s of ticks {extra[:20]} and skipped steps "
                      f"{result['rerun_skipped_steps'][:20]} (a loaded machine): a difference from there on is the "
                      "re-run's, not the recording's")  # fmt: skip
     tet = result.get("rerun_tet_us") or {}
     if tet:
-        lines.append(f"  re-run MPC: TET p50 {tet['p50']:.0f} us, p99 {tet['p99']:.0f} us, max {tet['max']:.0f} us, "
-                     f"{result['rerun_misses']} misses, {result['rerun_missing_samples']} missing samples")  # fmt: skip
+        lines.append(f"  re-run {node}: TET p50 {tet['p50']:.0f} us, p99 {tet['p99']:.0f} us, max {tet['max']:.0f} us, "
+                     f"{result['rerun_misses']} misses, {result[f'rerun_missing_{trigger}s']} missing {trigger}s")  # fmt: skip
     if result["equal"]:
-        verdict = "EQUAL: the re-run MPC's commands equal the recorded ones bit for bit"
-    elif not result["recorded_commands"] and not result["rerun_commands"]:
-        verdict = "NOTHING COMPARED: neither the recording nor the re-run has an MPC command (control never started)"
+        verdict = f"EQUAL: the re-run {node}'s {signal}s equal the recorded ones bit for bit"
+    elif not result[f"recorded_{signal}s"] and not result[f"rerun_{signal}s"]:
+        verdict = f"NOTHING COMPARED: neither the recording nor the re-run has a {signal} of {node}"
     else:
-        verdict = "DIFFERENT: the re-run MPC's commands do not all equal the recorded ones"
+        verdict = f"DIFFERENT: the re-run {node}'s {signal}s do not all equal the recorded ones"
     lines.append(f"  result: {verdict}")
-    lines.append(f"  files: {result['out_dir']} (comparison.json, run.json, mpc.log, mpc.npz)")
+    lines.append(f"  files: {result['out_dir']} (comparison.json, run.json, {node}.log, {node}.npz)")
     return "\n".join(lines)
 
 
@@ -554,7 +640,7 @@ def run_replay(args) -> int:
         print(f"rt-target replay: warning: {loaded.path} is truncated (its writer did not finish it): "
               "playing the complete chunks that survived", file=sys.stderr)  # fmt: skip
     recording_dir = Path(args.recording).resolve().parent
-    rerun_out = Path(args.out) if args.out else recording_dir / f"replay-{args.rerun_node or 'mpc'}"
+    rerun_out = Path(args.out) if args.out else recording_dir / f"replay-{args.rerun_node or 'view'}"
     _check_writable(args.save, rerun_out if args.rerun_node else None)
     player = rec = viewer = None
     status = _status_line()
@@ -566,7 +652,7 @@ def run_replay(args) -> int:
             if url:
                 print(f"rt-target replay: live view: {url}", file=sys.stderr, flush=True)
         if args.rerun_node:
-            rerun = MpcRerun(loaded, rerun_out, realtime=False if args.no_realtime else None)
+            rerun = TaskRerun(loaded, rerun_out, args.rerun_node, realtime=False if args.no_realtime else None)
             on_step = None
             if player is not None:
                 started = time.monotonic()

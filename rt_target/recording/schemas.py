@@ -3,15 +3,16 @@
 Every channel is JSON with a jsonschema, which Foxglove decodes and any reader can
 check with nothing but the `mcap` and `json` libraries. Angles are in radians, times in
 nanoseconds (CLOCK_MONOTONIC of the run, shared by every node) or seconds of
-simulated time (`t_s` = tick x plant period).
+simulated time (`t_s` = tick x the clock task's period). The clock task's ticks have
+the schema its class declares (`tick_schema`, `tick_messages`).
 
 Message times: `log_time` is the step's release on the wall clock (the run's
 CLOCK_MONOTONIC t0 mapped to the epoch), so a replay keeps the original timing;
-`publish_time` is when the step's work ended.
+`publish_time` is when the step's work ended (for an output: when it was sent).
 
 JSON is built with %-templates (floats by repr, which round-trips exactly): about
 4 us a message, against 25 us for json.dumps, and the recorder writes two messages per
-plant tick.
+clock tick.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ import json
 
 import numpy as np
 
-PHASE_NAMES = ("training", "validation", "control")
 
 
 def _object(properties: dict, required=None) -> dict:
@@ -37,14 +37,6 @@ def _numbers(*names) -> dict:
 
 
 SCHEMAS = {
-    "rt_target.PlantTick": _object({
-        "tick": _INT, "t_s": _NUM, "phase": {"type": "string", "enum": list(PHASE_NAMES)},
-        "state": _numbers("beta", "p", "r", "phi"),
-        "deflection": _numbers("da", "da_rate", "dr", "dr_rate"),
-        "measurement": _numbers("beta", "p", "r", "phi", "da", "dr"),
-        "command": _object({"da": _NUM, "dr": _NUM, "from_mpc": _BOOL}),
-        "reference": _numbers("p_com", "beta_com"),
-    }),
     "rt_target.TaskTiming": _object({
         "task": {"type": "string"}, "step": _INT, "tick": _INT,
         "release_ns": _INT, "wake_ns": _INT, "start_ns": _INT, "end_ns": _INT,
@@ -65,68 +57,27 @@ SCHEMAS = {
     ),
 }  # fmt: skip
 
-CHANNELS = {
-    "/plant/tick": "rt_target.PlantTick",
-    "/plant/timing": "rt_target.TaskTiming",
-    "/mpc/timing": "rt_target.TaskTiming",
-    "/dmdc/timing": "rt_target.TaskTiming",
-    "/mpc/command": "rt_target.MpcCommand",
-    "/dmdc/model": "rt_target.Model",
-    "/events": "rt_target.Event",
-}
+def channels(clock: str, clock_schema: str, tasks: list[str], outputs: dict[str, dict[str, str]]) -> dict[str, str]:
+    """topic -> schema name of a run's recording: the clock task's ticks, every task's timing
+    and outputs (`outputs`: task -> output name -> signal), the events."""
+    out = {f"/{clock}/tick": clock_schema}
+    out.update({f"/{task}/timing": "rt_target.TaskTiming" for task in tasks})
+    for task, outs in outputs.items():
+        for signal in outs.values():
+            if signal in OUTPUT_SCHEMAS:
+                out[f"/{task}/{signal}"] = OUTPUT_SCHEMAS[signal]
+    out["/events"] = "rt_target.Event"
+    return out
 
-_PLANT = (
-    '{"tick":%d,"t_s":%.3f,"phase":"%s",'
-    '"state":{"beta":%r,"p":%r,"r":%r,"phi":%r},'
-    '"deflection":{"da":%r,"da_rate":%r,"dr":%r,"dr_rate":%r},'
-    '"measurement":{"beta":%r,"p":%r,"r":%r,"phi":%r,"da":%r,"dr":%r},'
-    '"command":{"da":%r,"dr":%r,"from_mpc":%s},'
-    '"reference":{"p_com":%r,"beta_com":%r}}'
-)
+
+OUTPUT_SCHEMAS = {"command": "rt_target.MpcCommand", "model": "rt_target.Model"}
+
 _TIMING = (
     '{"task":"%s","step":%d,"tick":%d,"release_ns":%d,"wake_ns":%d,"start_ns":%d,"end_ns":%d,'
     '"latency_us":%.3f,"tet_us":%.3f,"input_wait_us":%.3f,"missed":%s}'
 )
 _COMMAND = '{"step":%d,"read_tick":%d,"effective_tick":%d,"da":%r,"dr":%r,"fallback":%s}'
 _TF = ("false", "true")
-
-
-def _finite(*arrays) -> bool:
-    return all(np.all(np.isfinite(a)) for a in arrays)
-
-
-def plant_tick_messages(rows: dict, dt_s: float) -> list[bytes]:
-    """One /plant/tick message per tick of a plant record batch (columns, rt_target.runtime.records)."""
-    if not _finite(rows["state"], rows["measurement"], rows["command"], rows["reference"]):
-        return [_plant_tick_slow({k: v[i] for k, v in rows.items()}, dt_s) for i in range(len(rows["step"]))]
-    out = []
-    for tick, phase, applied, s, m, c, ref in zip(
-        rows["step"].tolist(), rows["phase"].tolist(), rows["mpc_applied"].tolist(), rows["state"].tolist(),
-        rows["measurement"].tolist(), rows["command"].tolist(), rows["reference"].tolist(),
-    ):  # fmt: skip
-        out.append((_PLANT % (
-            tick, tick * dt_s, PHASE_NAMES[phase], s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7],
-            *m, c[0], c[1], _TF[applied], ref[0], ref[1],
-        )).encode())  # fmt: skip
-    return out
-
-
-def _plant_tick_slow(row, dt_s: float) -> bytes:
-    """The same message through json.dumps, with non-finite numbers as null (valid JSON)."""
-
-    def num(x):
-        x = float(x)
-        return x if np.isfinite(x) else None
-
-    s, m, c, ref = row["state"], row["measurement"], row["command"], row["reference"]
-    return json.dumps({
-        "tick": int(row["step"]), "t_s": int(row["step"]) * dt_s, "phase": PHASE_NAMES[int(row["phase"])],
-        "state": dict(zip(("beta", "p", "r", "phi"), map(num, s[:4]))),
-        "deflection": dict(zip(("da", "da_rate", "dr", "dr_rate"), map(num, s[4:8]))),
-        "measurement": dict(zip(("beta", "p", "r", "phi", "da", "dr"), map(num, m))),
-        "command": {"da": num(c[0]), "dr": num(c[1]), "from_mpc": bool(row["mpc_applied"])},
-        "reference": {"p_com": num(ref[0]), "beta_com": num(ref[1])},
-    }).encode()  # fmt: skip
 
 
 def timing_messages(task: str, rows: dict, period_ns: int, tick_of_step: int) -> list[tuple[int, bytes]]:
@@ -147,16 +98,10 @@ def timing_messages(task: str, rows: dict, period_ns: int, tick_of_step: int) ->
     return out
 
 
-def command_messages(rows: dict, period_ticks: int) -> list[tuple[int, bytes]]:
-    out = []
-    for i, step, has, cmd, fallback in zip(
-        range(len(rows["step"])), rows["step"].tolist(), rows["has_command"].tolist(),
-        rows["command"].tolist(), rows["fallback"].tolist(),
-    ):  # fmt: skip
-        if has:
-            read_tick = step * period_ticks
-            out.append((i, (_COMMAND % (step, read_tick, read_tick + period_ticks, cmd[0], cmd[1], _TF[fallback])).encode()))
-    return out
+def command_message(command, period_ticks: int) -> bytes:
+    """A controller's command, with the tick it read (one period before it acts)."""
+    return (_COMMAND % (command.step, command.effective_tick - period_ticks, command.effective_tick,
+                        command.command[0], command.command[1], _TF[bool(command.fallback)])).encode()  # fmt: skip
 
 
 def model_message(update) -> bytes:

@@ -1,7 +1,7 @@
 """`rt-target tet RUN.mcap`: per-task TET and release-latency figures and histograms.
 
-The figures come from the recording's /plant/timing, /mpc/timing and /dmdc/timing
-messages, rebuilt into the arrays each node kept and passed through the same
+The figures come from the recording's /<task>/timing messages, one topic per task of the
+graph that ran, rebuilt into the arrays each node kept and passed through the same
 `rt_target.runtime.loop.timing_stats` that summary.json uses, so the two agree exactly.
 """
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rt_target.recording.messages import TASKS, Loaded, TaskTiming, all_task_timing, load
+from rt_target.recording.messages import Loaded, TaskTiming, all_task_timing, load
 from rt_target.recording.reader import RecordingError
 
 STAT_KEYS = ("min", "p50", "p99", "p999", "max")
@@ -25,7 +25,7 @@ def analyse(path: str | Path) -> tuple[Loaded, dict[str, TaskTiming], dict]:
     timing = all_task_timing(loaded, problems)
     if not timing:
         why = f" ({'; '.join(problems)})" if problems else ""
-        raise RecordingError(f"{loaded.path}: no usable /plant/timing, /mpc/timing or /dmdc/timing messages{why}")
+        raise RecordingError(f"{loaded.path}: no usable /<task>/timing messages{why}")
     tasks = {}
     for task, log in timing.items():
         stats = log.stats()
@@ -43,7 +43,7 @@ def analyse(path: str | Path) -> tuple[Loaded, dict[str, TaskTiming], dict]:
         "controller": run.get("controller"),
         "recorded_s": loaded.last_log_time_s(),
         "end_tick": int(run["end_tick"]) if run.get("end_tick", "").isdigit() else None,
-        "tasks": tasks,
+        "tasks": {t: tasks[t] for t in loaded.tasks if t in tasks} | tasks,
         "gaps": loaded.gaps(),
         "notes": problems + notes(loaded, timing),
     }
@@ -54,8 +54,8 @@ def notes(loaded: Loaded, timing: dict[str, TaskTiming]) -> list[str]:
     """What a reader of the figures must know about the file they came from."""
     out = []
     if loaded.truncated:
-        ticks = loaded.topics.get("/plant/tick")
-        upto = f" up to plant tick {ticks[-1].data['tick']}" if ticks else ""
+        ticks = loaded.topics.get(loaded.clock_topic or "")
+        upto = f" up to {loaded.clock} tick {ticks[-1].data['tick']}" if ticks else ""
         out.append(f"{loaded.path} is truncated (its writer did not finish it): the figures are of the complete "
                    f"chunks that survived{upto}, and may stop short of summary.json's")  # fmt: skip
     for gap in loaded.gaps():
@@ -78,10 +78,7 @@ def table(report: dict) -> str:
     lines.append("  task    rate   steps skipped  misses  figure        min      p50      p99    p99.9      max"
                  "   TET/period max     p99")  # fmt: skip
     lines.append("            Hz                                         us       us       us       us       us")
-    for task in TASKS:
-        s = report["tasks"].get(task)
-        if s is None:
-            continue
+    for task, s in report["tasks"].items():
         tet, lat = s["tet_us"], s["latency_us"]
         lines.append(f"  {task:<6}{s['rate_hz']:>6g}{s['steps']:>8}{s['skipped']:>8}{s['misses']:>8}  TET     "
                      + "".join(_fmt(tet[k], 9) for k in STAT_KEYS)
@@ -108,7 +105,7 @@ def save_png(report: dict, timing: dict[str, TaskTiming], path: Path) -> Path:
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    tasks = [t for t in TASKS if t in timing]
+    tasks = list(report["tasks"])
     fig, axes = plt.subplots(len(tasks), 2, figsize=(13, 3.3 * len(tasks)), squeeze=False)
     for row, task in enumerate(tasks):
         log, stats = timing[task], report["tasks"][task]
@@ -161,7 +158,7 @@ def save_rrd(report: dict, timing: dict[str, TaskTiming], path: Path) -> Path:
     import rerun.blueprint as rrb
 
     rec = rr.RecordingStream("rt_target_tet", recording_id=f"tet-{report.get('run_id') or 'file'}")
-    tasks = [t for t in TASKS if t in timing]
+    tasks = list(report["tasks"])
     views = []
     for task in tasks:
         k_period = np.log2(timing[task].period_ns / 1e3)

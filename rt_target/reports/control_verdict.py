@@ -1,8 +1,9 @@
 """Whether a run's control phase was flown as the scenario asked: `control.ok` and why not.
 
 The same verdict for a lockstep simulation and a real-time run, from the same facts: the
-plant's supervision (plant_node/supervision.py: missing and rejected MPC commands,
-reversions, hand-backs, a departure) and the MPC's report (control steps without a model).
+clock task's report (the plant's supervision, plant_node/supervision.py: missing and
+rejected commands, reversions, hand-backs, a departure) and the controller's report
+(control steps without a model).
 Not ok when the flight departed, when the MPC had no model for part of the control phase,
 when the plant reverted, or when more than `tolerated_missing_pct` of the control phase's
 MPC commands were missing or rejected. `ok` is None when the run ended before its control
@@ -14,17 +15,20 @@ from __future__ import annotations
 CONTROL_NOT_OK = 3  # the exit status of `rt-target run`, `sim` and `soak` (README)
 
 
-def control_verdict(scenario, controller: str, ticks_run: int, supervision, departure, mpc_report: dict | None,
+def control_verdict(scenario, controller: str, ticks_run: int, clock_report: dict, controller_report: dict | None,
                     identification: dict | None = None) -> dict:  # fmt: skip
     """The `control` object of summary.json and of `rt-target sim --json`.
 
-    `supervision`: the plant's SupervisionState (or an equivalent dict); `departure`:
-    (tick, why) or None; `mpc_report`: MpcTask.report of the run's MPC, None without one."""
-    dt_s = scenario.plant_dt_s
-    sup = supervision if isinstance(supervision, dict) else supervision.to_dict()
+    `clock_report`: the clock task's report (its "supervision" and "departure"); the
+    controller's report says how many of its steps had no model."""
+    supervision = clock_report.get("supervision") or {"missing": 0, "rejected": 0, "reversions": [], "reengagements": []}
+    departure = clock_report.get("departure")
+    departure = None if departure is None else tuple(departure)
+    dt_s = scenario.tick_s
+    sup = supervision
     control_start = scenario.control_start_tick
-    period = scenario.mpc_period_ticks
-    commands_due = max(0, -(-(ticks_run - control_start) // period)) if controller == "mpc" else 0
+    period = scenario.period_ticks(controller) if controller != "classic" else 1
+    commands_due = max(0, -(-(ticks_run - control_start) // period)) if controller != "classic" else 0
     why = []
     if departure is not None:
         tick, reason = departure
@@ -32,11 +36,11 @@ def control_verdict(scenario, controller: str, ticks_run: int, supervision, depa
     if ticks_run <= control_start:
         return {"ok": None if departure is None else False, "why": why or ["the run ended before the control phase"],
                 "departure": _departure(departure, dt_s)}  # fmt: skip
-    if controller == "mpc":
-        without = (mpc_report or {}).get("steps_without_model", 0)
+    if controller != "classic":
+        without = (controller_report or {}).get("steps_without_model", 0)
         if without:
             refused = (identification or {}).get("error")
-            why.append(f"no model from the DMDc for {without} MPC steps of the control phase"
+            why.append(f"no model for {without} steps of {controller} in the control phase"
                        + (f" ({refused})" if refused else ""))  # fmt: skip
         for tick, reason in sup["reversions"]:
             mode = "the classical law" if scenario.supervision.reversion == "classic" else "the last good command"
@@ -44,12 +48,12 @@ def control_verdict(scenario, controller: str, ticks_run: int, supervision, depa
         bad = sup["missing"] + sup["rejected"]
         tolerated = scenario.supervision.tolerated_missing_pct / 100.0 * commands_due
         if bad and bad > tolerated:
-            why.append(f"{sup['missing']} MPC commands missing and {sup['rejected']} rejected of {commands_due} "
+            why.append(f"{sup['missing']} commands of {controller} missing and {sup['rejected']} rejected of {commands_due} "
                        f"(more than the tolerated {scenario.supervision.tolerated_missing_pct:g} %)")  # fmt: skip
     return {
         "ok": not why,
         "why": why,
-        "flown_by": {"mpc": "MPC", "classic": "classical law"}.get(controller, controller),
+        "flown_by": "the plant's classical law" if controller == "classic" else controller,
         "commands_due": commands_due,
         "missing_commands": sup["missing"],
         "rejected_commands": sup["rejected"],
@@ -74,6 +78,6 @@ def verdict_line(control: dict) -> str:
         extra = ""
         if control.get("missing_commands") or control.get("rejected_commands"):
             extra = (f" ({control['missing_commands']} commands missing, {control['rejected_commands']} rejected, "
-                     "each held one MPC period)")  # fmt: skip
-        return f"control phase: OK, flown by the {control.get('flown_by', 'controller')} throughout" + extra
+                     "each held one period of its controller)")  # fmt: skip
+        return f"control phase: OK, flown by {control.get('flown_by', 'its controller')} throughout" + extra
     return "control phase: NOT OK: " + "; ".join(control["why"])

@@ -1,5 +1,10 @@
 """summary.json of a real-time run: per-task timing, transfers, metrics, and the
-comparison with the lockstep simulation of the same scenario."""
+comparison with the lockstep simulation of the same scenario.
+
+Its keys follow the graph that ran: `tasks` and `transfers` have one entry per node,
+the clock task's I/O process its own timing entry; the clock task's class says what its
+arrays are (`trace_from_columns`), what must be bit for bit the lockstep simulation's
+(`comparable`) and the figures of its control phase (`metrics`)."""
 
 from __future__ import annotations
 
@@ -12,10 +17,9 @@ import numpy as np
 
 from rt_target.reports.control_verdict import control_verdict
 from rt_target.core.json_files import dumps, write_atomic
-from rt_target.sim.lockstep import simulate
 from rt_target.runtime.loop import timing_stats
-from plant_node.metrics import control_metrics
-from plant_node.trace import Trace
+from rt_target.runtime.run_config import RECORDER, SUMMARY_RESERVE, clock_io_name
+from rt_target.sim.engine import simulate
 
 
 class ComparisonInterrupted(Exception):
@@ -43,9 +47,10 @@ def task_timing(arrays: dict) -> dict:
     return timing_stats(t["release_ns"], t["wake_ns"], t["start_ns"], t["end_ns"], t["ran"], int(t["period_ns"]))
 
 
-def plant_io_timing(arrays: dict, offset_us: int) -> dict:
-    """The plant I/O process's steps, and how long after its plant tick's release each one's
-    messages were out (the MPC reads the sample 1 ms after, the DMDc the frame 2 ms after)."""
+def clock_io_timing(arrays: dict, offset_us: int) -> dict:
+    """The clock task's I/O process's steps, and how long after the release of their tick
+    each one's messages were out (the readers' offsets say when they are needed: the MPC
+    reads its sample 1 ms after, the DMDc its frame 2 ms after)."""
     ran = arrays["timing_ran"].astype(bool)
     sent_us = (arrays["timing_end_ns"][ran] - arrays["timing_release_ns"][ran]) / 1e3 + offset_us
     sent = {"p50": None, "p99": None, "max": None}
@@ -55,23 +60,20 @@ def plant_io_timing(arrays: dict, offset_us: int) -> dict:
     return {**task_timing(arrays), "sent_after_tick_us": sent}
 
 
-def plant_trace(arrays: dict, dt_s: float) -> Trace:
-    n = arrays["state"].shape[0]
-    return Trace(dt_s, np.arange(n, dtype=np.int64), arrays["phase"], arrays["state"], arrays["measurement"],
-                 arrays["command"], arrays["reference"][:, 0], arrays["reference"][:, 1])  # fmt: skip
-
-
-def lockstep_comparison(scenario, trace: Trace, should_stop=None) -> dict:
-    """How the real-time plant state compares with the lockstep simulation's over every
-    tick the real-time plant ran: bit for bit (the float64 bit patterns, so a NaN equals
-    only the very same NaN), and the largest absolute difference among finite values."""
+def lockstep_comparison(scenario, clock_cls, trace, should_stop=None) -> dict:
+    """How the real-time clock task compares with the lockstep simulation's over every
+    tick it ran (what its class's `comparable` says: the plant's full state): bit for bit
+    (the float64 bit patterns, so a NaN equals only the very same NaN), and the largest
+    absolute difference among finite values."""
 
     def progress(done_s, total_s):
         if should_stop is not None and should_stop():
             raise ComparisonInterrupted
 
     reference = simulate(scenario, end_tick=len(trace), progress=progress if should_stop else None).trace
-    ours, theirs = np.ascontiguousarray(trace.plant_state), np.ascontiguousarray(reference.plant_state)
+    ours = np.ascontiguousarray(clock_cls.comparable(trace), dtype=np.float64)
+    theirs = np.ascontiguousarray(clock_cls.comparable(reference), dtype=np.float64)
+    ours, theirs = ours.reshape(len(ours), -1), theirs.reshape(len(theirs), -1)
     n = min(len(ours), len(theirs))  # a departure ends both at the same tick, unless they differ
     differs = (ours[:n].view(np.uint64) != theirs[:n].view(np.uint64)).any(axis=1) if n else np.zeros(0, bool)
     differing = np.flatnonzero(differs)
@@ -92,32 +94,47 @@ def lockstep_comparison(scenario, trace: Trace, should_stop=None) -> dict:
     return result
 
 
-def first_transfer_miss_tick(transfers: dict) -> int | None:
-    """The first plant tick at which the real-time run's inputs left the lockstep
-    simulation's: a command missing at its tick, a model taken by a later MPC step than the
-    one it was due at, or the first model after a lost DMDc frame (discovered from other
-    data than the simulation's) taking effect: the MPC's commands differ from then on."""
-    command_miss = (transfers.get("plant") or {}).get("first_command_miss_tick")
-    ticks = [effective for _, effective in (transfers.get("mpc") or {}).get("late_models", [])]
-    if command_miss is not None:
-        ticks.append(command_miss)
-    dmdc = transfers.get("dmdc") or {}
-    if dmdc.get("first_missing_frame_tick") is not None:
-        lost = dmdc["first_missing_frame_tick"]
-        ticks += [effective for _, effective in dmdc.get("models_published", []) if effective > lost][:1]
+def first_transfer_miss_tick(config, scenario, transfers: dict) -> int | None:
+    """The first clock tick at which the real-time run's inputs left the lockstep
+    simulation's: an input of the clock task missing or late at its tick (a command), a
+    "latest" input taken by a later step than the one it was due at (a model), or the first
+    output, after a task's trigger was lost (a DMDc frame), of a task that steps on it
+    (discovered from other data than the simulation's) taking effect: the run differs from
+    then on."""
+    graph = scenario.graph
+    clock = config.clock
+    ticks = []
+    clock_done = transfers.get(clock) or {}
+    if clock_done.get("first_input_miss_tick") is not None:
+        ticks.append(clock_done["first_input_miss_tick"])
+    for node in config.nodes_of("task"):
+        done = transfers.get(node) or {}
+        cls = graph.task_class(node)
+        for name, spec in cls.inputs.items():
+            if spec.how == "latest":
+                ticks += [effective for _, effective in done.get(f"late_{name}s", [])]
+            if spec.how == "trigger" and done.get(f"first_missing_{spec.signal}_tick") is not None:
+                lost = done[f"first_missing_{spec.signal}_tick"]
+                for out in cls.outputs:
+                    ticks += [effective for _, effective in done.get(f"{out}s_published", []) if effective > lost][:1]
     return min(ticks, default=None)
 
 
 def build_summary(result, compare: bool = True, should_stop=None) -> dict:
-    run_dir = Path(result.config.run_dir)
+    config = result.config
+    run_dir = Path(config.run_dir)
     scenario = result.scenario
+    graph = scenario.graph
+    clock = config.clock
+    clock_cls = graph.task_class(clock)
+    controller = scenario.controller
     summary = {
-        "run_id": result.config.run_id,
+        "run_id": config.run_id,
         "run_dir": str(run_dir),
         "scenario": scenario.name,
-        "controller": scenario.controller,
+        "controller": controller,
         "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
-        "duration_s": result.config.end_tick / scenario.rates.plant_hz,
+        "duration_s": config.end_tick / scenario.tick_hz,
         "interrupted": result.interrupted,
         "stopped_in": getattr(result, "phase_stopped", None),
         "failure": result.failure,
@@ -125,13 +142,13 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
         "tasks": {},
         "transfers": result.nodes,
         "realtime": result.realtime,
-        "cores": {n: s.cpu for n, s in result.config.nodes.items() if n in result.nodes},
-        "recording": (result.nodes.get("recorder") or None),
+        "cores": {n: s.cpu for n, s in config.nodes.items() if n in result.nodes},
+        "recording": (result.nodes.get(RECORDER) or None),
         "events": result.events,
     }
-    plant = None
-    for node in result.nodes:
-        if node == "recorder":
+    clock_arrays = None
+    for node in sorted(result.nodes, key=lambda n: n != clock):  # the clock task first
+        if node == RECORDER or node not in config.nodes:
             continue
         try:
             arrays = load_node_arrays(run_dir, node)
@@ -140,47 +157,46 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
             continue
         if arrays is None:
             continue
-        if node == "plant_io":  # not a task: the plant's messages, judged by how soon they go out
-            summary["plant_io"] = plant_io_timing(arrays, result.config.nodes["plant_io"].offset_us)
+        if config.nodes[node].role == "clock_io":  # not a task: the clock task's messages, judged by how soon they go out
+            summary[node] = clock_io_timing(arrays, config.nodes[node].offset_us)
             continue
         summary["tasks"][node] = task_timing(arrays)
-        if node == "plant":
-            plant = arrays
-    ident = (result.nodes.get("dmdc") or {}).get("identification")
+        if node == clock:
+            clock_arrays = arrays
+    ident = identification(config, graph, result.nodes)
     if ident is not None:
         summary["identification"] = ident
-    if plant is not None:
-        trace = plant_trace(plant, scenario.plant_dt_s)
-        plant_done = result.nodes.get("plant") or {}
-        if "supervision" in plant_done:
-            departure = plant_done.get("departure")
-            summary["control"] = control_verdict(
-                scenario, scenario.controller, len(trace), plant_done["supervision"],
-                None if departure is None else tuple(departure), (result.nodes.get("mpc") or {}).get("report"), ident,
-            )  # fmt: skip
-        if np.any(trace.phase == 2) and np.count_nonzero(trace.phase == 2) > 1:
-            summary["metrics"] = control_metrics(trace)
+    if clock_arrays is not None:
+        trace = clock_cls.trace_from_columns(clock_arrays, scenario.tick_s)
+        clock_done = result.nodes.get(clock) or {}
+        if "supervision" in clock_done:
+            controller_report = (result.nodes.get(controller) or {}).get("report")
+            summary["control"] = control_verdict(scenario, controller, len(trace), clock_done, controller_report, ident)
+        if hasattr(clock_cls, "metrics") and np.count_nonzero(trace.phase == 2) > 1:
+            summary["metrics"] = clock_cls.metrics(trace)
         if compare:
             try:
-                summary.update(lockstep_comparison(scenario, trace, should_stop))
-                summary["first_transfer_miss_tick"] = first_transfer_miss_tick(result.nodes)
+                summary.update(lockstep_comparison(scenario, clock_cls, trace, should_stop))
+                summary["first_transfer_miss_tick"] = first_transfer_miss_tick(config, scenario, result.nodes)
             except ComparisonInterrupted:
                 summary["lockstep_skipped"] = "a stop was asked for while the lockstep simulation ran"
     return summary
 
 
-SUMMARY_RESERVE = ".summary-reserve"
-SUMMARY_RESERVE_BYTES = 1 << 20
-
-
-def reserve_summary_space(run_dir: Path) -> None:
-    """Hold space for summary.json from the start: a disk the run fills (its recording, its
-    logs) still takes the summary, which frees the reserve just before it is written."""
-    fd = os.open(Path(run_dir) / SUMMARY_RESERVE, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        os.posix_fallocate(fd, 0, SUMMARY_RESERVE_BYTES)
-    finally:
-        os.close(fd)
+def identification(config, graph, transfers: dict) -> dict | None:
+    """The report of the task whose models the controller flies on (else of the first task
+    writing models): the identification object of summary.json."""
+    writers = [n for n in config.nodes_of("task") if "model" in graph.task_class(n).outputs.values()]
+    controller = graph.controller()
+    if controller in graph:
+        source = [graph[controller].inputs.get(name) for name, spec in graph.task_class(controller).inputs.items()
+                  if spec.signal == "model"]  # fmt: skip
+        writers = [s for s in source if s in writers] + writers
+    for node in writers:
+        report = (transfers.get(node) or {}).get("report")
+        if report is not None:
+            return report
+    return None
 
 
 def write_summary(run_dir: Path, summary: dict) -> str | None:

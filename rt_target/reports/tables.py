@@ -9,7 +9,7 @@ import numpy as np
 
 from rt_target.core import thesis
 from rt_target.reports.control_verdict import control_verdict, verdict_line
-from plant_node.metrics import control_metrics
+from rt_target.runtime.run_config import clock_io_name
 
 
 def _eigen_pairs(values) -> list[list[float]]:
@@ -41,7 +41,7 @@ def model_table(model) -> str:
     lines += ["B  (inputs da, dr)"]
     lines += _matrix_rows(model.B, thesis.B_EQ_4_30)
     lines += ["Eigenvalues, ours (Table 4.4)"]
-    from dmdc_node.modes import label_modes
+    from rt_target.core.modes import label_modes
 
     for mode, value in label_modes(model.eigenvalues()).items():
         ref = thesis.EIGENVALUES_TABLE_4_4[mode]
@@ -82,32 +82,46 @@ class Progress:
         self.stream.flush()
 
 
+def thesis_results(scenario, controller: str) -> dict | None:
+    """The thesis's control figures for this noise case and the controller's counterpart."""
+    graph = scenario.graph
+    flier = graph.clock.name if controller == "classic" else controller
+    counterpart = getattr(graph.task_class(flier), "thesis_counterpart", None)
+    return thesis.CONTROL_RESULTS.get((scenario.noise.case, counterpart))
+
+
+def clock_metrics(scenario, trace) -> dict | None:
+    """The clock task's figures of the control phase (the plant's: Table 5.6), if it flew one."""
+    if np.count_nonzero(trace.phase == 2) <= 1:
+        return None
+    return scenario.graph.task_class(scenario.graph.clock.name).metrics(trace)
+
+
 def sim_json(result) -> dict:
     scenario = result.scenario
     trace = result.trace
-    plant = result.plant_state
+    clock_report = result.reports.get(result.clock)
     control = None
-    if plant is not None:
-        control = control_verdict(scenario, result.controller, len(trace), plant.supervision, plant.departure,
-                                  result.mpc_report, result.identification)  # fmt: skip
-    has_control = np.count_nonzero(trace.phase == 2) > 1
+    if clock_report is not None:
+        control = control_verdict(scenario, result.controller, len(trace), clock_report, result.controller_report,
+                                  result.identification)  # fmt: skip
     data = {
         "scenario": scenario.name,
         "controller": result.controller,
         "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
         "control": control,
-        "metrics": control_metrics(trace) if has_control else None,
-        "thesis": thesis.CONTROL_RESULTS.get((scenario.noise.case, result.controller)),
+        "metrics": clock_metrics(scenario, trace),
+        "thesis": thesis_results(scenario, result.controller),
         "wall_s": result.wall_s,
         "sim_s": result.sim_s,
         "realtime_ratio": result.sim_s / result.wall_s if result.wall_s > 0 else None,
     }
     if result.identification is not None:
         data["identification"] = result.identification
-    if result.mpc_commands:
-        fallbacks = [c for c in result.mpc_commands if c.fallback]
-        data["mpc"] = {
-            "steps": len(result.mpc_commands),
+    if result.commands:
+        fallbacks = [c for c in result.commands if c.fallback]
+        data[result.controller] = {
+            "steps": len(result.commands),
             "fallbacks": len(fallbacks),
             "fallback_statuses": sorted({c.solve_status for c in fallbacks}),
         }
@@ -148,13 +162,13 @@ def sim_table(data: dict) -> str:
     if ident and ident.get("error"):
         lines.append(f"  identification refused: {ident['error']}")
     elif ident:
-        lines += ["", "  identification (DMDc)       ours       thesis"]
+        lines += ["", "  identification              ours       thesis"]
         theirs = thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
         for mode, err in ident["mode_error_pct"].items():
             lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}{_fmt(theirs.get(mode), '.2f'):>12}")
-    if data.get("mpc"):
-        mp = data["mpc"]
-        lines.append(f"  MPC steps {mp['steps']}, QP fallbacks {mp['fallbacks']}")
+    controller = data.get(data["controller"])
+    if isinstance(controller, dict) and "steps" in controller:
+        lines.append(f"  {data['controller']} steps {controller['steps']}, fallbacks {controller['fallbacks']}")
     if data.get("files"):
         lines += ["", "  files: " + ", ".join(data["files"].values())]
     return "\n".join(lines)
@@ -265,12 +279,15 @@ def run_table(summary: dict) -> str:
             f"{str(t['misses']) + ' (' + str(t['miss_episodes']) + ')':>14}"
             f"{str(t['late_wakeups']) + ' (' + str(t['late_wakeup_episodes']) + ')':>15}"
         )
-    if (plant_io := summary.get("plant_io")) is not None:
-        sent = plant_io["sent_after_tick_us"]
+    transfers = summary.get("transfers", {})
+    clock = next((n for n, t in transfers.items() if "ticks" in (t or {})), None)
+    io = clock_io_name(clock) if clock else None
+    if io and (clock_io := summary.get(io)) is not None:
+        sent = clock_io["sent_after_tick_us"]
         lines.append(
-            f"  plant I/O (CPU {summary['cores'].get('plant_io', '-')}): {plant_io['steps']} steps put the plant's "
+            f"  {clock} I/O (CPU {summary['cores'].get(io, '-')}): {clock_io['steps']} steps put the {clock}'s "
             f"samples and frames {_us(sent, 'p50')} / {_us(sent, 'p99')} / {_us(sent, 'max')} us (p50/p99/max) "
-            f"after their tick's release; TET p99 {_us(plant_io['tet_us'], 'p99')} us"
+            f"after their tick's release; TET p99 {_us(clock_io['tet_us'], 'p99')} us"
         )
     for when, ct in (summary.get("cyclictest") or {}).items():
         if when == "during":
@@ -285,21 +302,7 @@ def run_table(summary: dict) -> str:
     for node, problem in (summary.get("unreadable_logs") or {}).items():
         lines.append(f"  {node}: {problem}")
     lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
-    transfers = summary.get("transfers", {})
-    plant, mpc, dmdc = transfers.get("plant", {}), transfers.get("mpc", {}), transfers.get("dmdc", {})
-    if summary["controller"] == "mpc" and plant:
-        lines.append(
-            f"  commands missing at their tick: {plant.get('missing_commands', 0)}, arrived late: "
-            f"{plant.get('late_commands', 0)}; MPC samples missing: {mpc.get('missing_samples', 0)}, models "
-            f"applied late: {len(mpc.get('late_models', []))}; MPC QP fallbacks: {mpc.get('fallbacks', 0)}"
-        )
-        data = (summary.get("identification") or {}).get("data") or {}
-        if dmdc.get("missing_frames") or data.get("lost_frames") or data.get("refused_frames"):
-            lines.append(
-                f"  DMDc frames missing: {dmdc.get('missing_frames', 0)}; the identification lost "
-                f"{data.get('lost_frames', 0)} and refused {data.get('refused_frames', 0)}, and dropped "
-                f"{data.get('training_pairs_dropped')} of {data.get('training_pairs_expected')} training pairs"
-            )
+    lines += transfer_lines(summary, clock)
     forged = {n: t.get("forged_messages", 0) for n, t in transfers.items() if (t or {}).get("forged_messages")}
     dropped = {n: t.get("wire_errors", 0) for n, t in transfers.items() if (t or {}).get("wire_errors")}
     if dropped:
@@ -328,8 +331,40 @@ def run_table(summary: dict) -> str:
             verdict += (f", after the first transfer miss at tick {miss}" if miss is not None and miss < summary["first_differing_tick"]
                         else ", with no transfer miss before it: a fault")  # fmt: skip
         shown = "n/a" if match is None else f"{match:.3g}"
-        lines.append(f"  lockstep match: max |difference| {shown} over {summary['compared_ticks']} plant ticks ({verdict})")
+        lines.append(f"  lockstep match: max |difference| {shown} over {summary['compared_ticks']} {clock or 'clock'} ticks "
+                     f"({verdict})")  # fmt: skip
     lines += ["", "  misses: steps not finished by their next release; late wake-ups: steps woken more than a",
               "  period after their release, as cyclictest counts them; episodes: runs of consecutive steps",
               "", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]
     return "\n".join(lines)
+
+
+def transfer_lines(summary: dict, clock: str | None) -> list[str]:
+    """What did not come, or came late, between the tasks (nothing when all came in time
+    and nothing was lost; the commands' line whenever a controller flies)."""
+    transfers = summary.get("transfers", {})
+    parts = []
+    clock_done = transfers.get(clock) or {}
+    for key in clock_done:
+        if key.startswith("missing_") and key.endswith("s") and isinstance(clock_done[key], int):
+            name = key[len("missing_"):]
+            parts.append(f"{name} missing at their tick: {clock_done[key]}, arrived late: "
+                         f"{clock_done.get('late_' + name, 0)}")  # fmt: skip
+    for node, done in transfers.items():
+        if node == clock or not isinstance(done, dict) or "report" not in done:
+            continue
+        items = [f"{node} {k[len('missing_'):]} missing: {v}" for k, v in done.items()
+                 if k.startswith("missing_") and isinstance(v, int) and (v or "samples" in k)]  # fmt: skip
+        items += [f"{k[len('late_'):]} applied late: {len(v)}" for k, v in done.items()
+                  if k.startswith("late_") and isinstance(v, list)]  # fmt: skip
+        report = done.get("report") or {}
+        if "fallbacks" in report:
+            items.append(f"{node} fallbacks: {report['fallbacks']}")
+        data = report.get("data") or {}
+        if data.get("lost_frames") or data.get("refused_frames"):
+            items.append(f"the identification lost {data.get('lost_frames', 0)} and refused "
+                         f"{data.get('refused_frames', 0)}, and dropped {data.get('training_pairs_dropped')} of "
+                         f"{data.get('training_pairs_expected')} training pairs")  # fmt: skip
+        if items:
+            parts.append(", ".join(items))
+    return ["  " + "; ".join(parts)] if parts else []

@@ -1,4 +1,4 @@
-"""The MPC's commands for the plant in shared memory: one slot per MPC step, no messages.
+"""A controller's commands for the clock task in shared memory: one slot per step, no messages.
 
 The plant's I/O process receives each command over zenoh and writes it into the slot of
 its MPC step; the plant reads the slot of an effective tick at that tick, a few loads. So
@@ -67,3 +67,37 @@ class CommandSlots:
     def written_ns(self) -> np.ndarray:
         """When each slot was written (0: never)."""
         return np.array(self._written[: self.n_steps])
+
+
+class CommandIntake:
+    """The command the clock task applies at each of its source's effective ticks, from the slots.
+
+    From `needed_from` on (the control phase), at each effective tick the command due then
+    is taken; none there is a miss (the clock task holds the last one). A missing command
+    that lands in its slot later, within LATE_WINDOW_TICKS, is counted late, and never
+    applied out of turn.
+    """
+
+    LATE_WINDOW_TICKS = 1000
+
+    def __init__(self, slots: CommandSlots, period_ticks: int, needed_from: int):
+        self.slots, self.period_ticks, self.needed_from = slots, period_ticks, needed_from
+        self.missing: list[int] = []
+        self.late: list[int] = []
+        self._unanswered: list[int] = []
+
+    def at(self, tick: int) -> tuple[tuple[float, float] | None, list[int]]:
+        """(the command due at `tick` or None, the ticks whose command was found to have come late)."""
+        if tick % self.period_ticks:
+            return None, []
+        command = self.slots.take(tick)
+        came_late = []
+        if self._unanswered:
+            came_late = [t for t in self._unanswered if self.slots.take(t) is not None]
+            self.late += came_late
+            self._unanswered = [t for t in self._unanswered
+                                if t not in came_late and t > tick - self.LATE_WINDOW_TICKS]  # fmt: skip
+        if command is None and tick >= self.needed_from:
+            self.missing.append(tick)
+            self._unanswered.append(tick)
+        return command, came_late

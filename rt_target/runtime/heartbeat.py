@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rt_target.transport.sessions import NODES
 
 FIELDS = ("steps", "phase", "alive")  # phase: 0 setting up, 1 ready, 2 looping, 3 writing, 4 finished
 
@@ -21,11 +20,12 @@ class Heartbeat:
     # takes seconds without a step; the launcher must not take that for a hang.
     SETTING_UP, READY, LOOPING, WRITING, FINISHED = 0, 1, 2, 3, 4
 
-    def __init__(self, path: str | Path, create: bool = False):
+    def __init__(self, path: str | Path, n_nodes: int, create: bool = False):
+        """One row per node of the run (its index: RunConfig.index)."""
         path = Path(path)
         if create:
-            np.zeros((len(NODES), len(FIELDS)), dtype=np.int64).tofile(path)
-        self._map = np.memmap(path, dtype=np.int64, mode="r+", shape=(len(NODES), len(FIELDS)))
+            np.zeros((n_nodes, len(FIELDS)), dtype=np.int64).tofile(path)
+        self._map = np.memmap(path, dtype=np.int64, mode="r+", shape=(n_nodes, len(FIELDS)))
 
     def beat(self, node_index: int, steps: int) -> None:
         self._map[node_index, 0] = steps

@@ -37,11 +37,11 @@ from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.spawn import child_env
 from rt_target.runtime.node import LAUNCHER_PID_ENV
 from rt_target.runtime.realtime import available_cpus
-from rt_target.runtime.run_config import (DEFAULT_OFFSET_US, DEFAULT_PRIORITIES, DEFAULT_SPIN_US, RELEASE_PHASE_US,
-                                  NodeSettings, RunConfig, make_private_dir, write_private)
-from rt_target.reports.summary import reserve_summary_space
+from rt_target.runtime.run_config import (CLOCK_IO_OFFSET_US, CLOCK_IO_PRIORITY_ABOVE, IO_THREAD_PRIORITY, RECORDER,
+                                          RELEASE_PHASE_US, NodeSettings, RunConfig, clock_io_name, make_private_dir,
+                                          reserve_summary_space, write_private)
 from rt_target.config.scenario import Scenario, load_scenario
-from rt_target.transport.sessions import NODES, Endpoints
+from rt_target.transport.sessions import Endpoints
 
 READY_TIMEOUT_S = 60.0
 WRITING_TIMEOUT_S = 600.0  # saving the logs of a many-hour soak, with no step meanwhile
@@ -73,7 +73,7 @@ class ProgressWatch:
         if (steps, phase) != seen:
             self._last[node] = ((steps, phase), now)
             return None
-        looping_limit = max(self.stall_s, RECORDER_STALL_S) if node == "recorder" else self.stall_s
+        looping_limit = max(self.stall_s, RECORDER_STALL_S) if node == RECORDER else self.stall_s
         limit = WRITING_TIMEOUT_S if phase == Heartbeat.WRITING else looping_limit
         return now - since if now - since > limit else None
 
@@ -127,29 +127,36 @@ def _describe_status(code: int | None) -> str:
     return f"exit status {code}"
 
 
-def plan_nodes(scenario: Scenario, realtime: bool) -> tuple[dict[str, NodeSettings], list[str]]:
-    """CPU and priority of each node from the scenario's core map; CPUs this machine
-    does not offer are dropped with a warning (the run goes on unpinned)."""
+def plan_nodes(scenario: Scenario, realtime: bool, record: bool) -> tuple[dict[str, NodeSettings], list[str]]:
+    """Every node of the run, in the order they connect, with its CPU and priority from the
+    graph: the active tasks, the recorder, and the clock task's I/O process (on the CPU of
+    the clock task's controller, or of its first reader: the clock task's CPU stays its
+    own). CPUs this machine does not offer are dropped with a warning (the run goes on
+    unpinned)."""
     offered = available_cpus()
-    warnings = []
-    nodes = {}
-    for name in ("plant", "mpc", "dmdc"):
-        cpu = getattr(scenario.cores, name)
+    graph = scenario.graph
+    clock = graph.clock.name
+    warnings, nodes = [], {}
+    for entry in graph.active():
+        cpu = entry.core
         if realtime and cpu not in offered:
-            warnings.append(
-                f"cores.{name} = {cpu}: this machine offers CPUs {sorted(offered)}; {name} runs unpinned"
-            )
+            warnings.append(f"tasks.{entry.name}.core = {cpu}: this machine offers CPUs {sorted(offered)}; "
+                            f"{entry.name} runs unpinned")  # fmt: skip
             cpu = None
-        nodes[name] = NodeSettings(
-            cpu if realtime else None,
-            DEFAULT_PRIORITIES[name] if realtime else None,
-            DEFAULT_SPIN_US[name],
-            DEFAULT_OFFSET_US[name],
-        )
-    # The plant's I/O process shares the MPC's CPU: the plant's stays the plant's alone.
-    nodes["plant_io"] = NodeSettings(nodes["mpc"].cpu, DEFAULT_PRIORITIES["plant_io"] if realtime else None,
-                                     DEFAULT_SPIN_US["plant_io"], DEFAULT_OFFSET_US["plant_io"])  # fmt: skip
-    nodes["recorder"] = NodeSettings(None, None)
+        nodes[entry.name] = NodeSettings(cpu if realtime else None, entry.priority if realtime else None,
+                                         entry.spin_us, entry.offset_us, "clock" if entry.name == clock else "task",
+                                         entry.period_ticks)  # fmt: skip
+    if record:
+        nodes[RECORDER] = NodeSettings(None, None, role="recorder")
+    others = [e.name for e in graph.others()]
+    if others:
+        controller = graph.controller()
+        near = controller if controller in others else others[0]
+        cpu = nodes[near].cpu
+        same_cpu = [n.fifo_priority for n in nodes.values() if n.cpu == cpu and n.fifo_priority and n.role == "task"]
+        priority = min(max(same_cpu, default=60) + CLOCK_IO_PRIORITY_ABOVE, IO_THREAD_PRIORITY - 1)
+        nodes[clock_io_name(clock)] = NodeSettings(cpu, priority if realtime else None, 0, CLOCK_IO_OFFSET_US,
+                                                   "clock_io", 1)  # fmt: skip
     return nodes, warnings
 
 
@@ -162,7 +169,8 @@ class Launcher:
         self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
         end_tick = self.scenario.total_ticks
         if duration_s is not None:
-            shortest = self.scenario.dmdc_period_ticks * self.scenario.plant_dt_s  # one step of the slowest task
+            slowest = max(e.period_ticks for e in self.scenario.graph.active())
+            shortest = slowest * self.scenario.tick_s  # one step of the slowest task
             if not (math.isfinite(duration_s) and duration_s >= shortest):
                 raise ValueError(f"--duration {duration_s:g}: must be a finite number of seconds >= {shortest:g} "
                                  f"(one step of every task); the scenario lasts {self.scenario.phases.end_s:g} s")  # fmt: skip
@@ -201,11 +209,9 @@ class Launcher:
     def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live,
                  faults: dict) -> None:  # fmt: skip
         """Plan the nodes and write run.json and the heartbeat (the files a run needs first)."""
-        node_settings, self.warnings = plan_nodes(self.scenario, realtime)
-        self.node_names = ["plant"] if self.scenario.controller == "classic" else ["plant", "plant_io", "mpc", "dmdc"]
-        if record or live:
-            self.node_names.append("recorder")
-        endpoints = Endpoints.plan(self.private_dir, [n for n in NODES if n in self.node_names], transport)
+        node_settings, self.warnings = plan_nodes(self.scenario, realtime, record or bool(live))
+        self.node_names = list(node_settings)
+        endpoints = Endpoints.plan(self.private_dir, self.node_names, transport)
         self.config = RunConfig(
             self.run_id, str(self.run_dir.resolve()), self.private_dir, scenario_path,
             self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, end_tick,
@@ -213,16 +219,20 @@ class Launcher:
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
         reserve_summary_space(self.run_dir)
-        self.heartbeat = Heartbeat(self.config.heartbeat_path, create=True)
+        self.heartbeat = Heartbeat(self.config.heartbeat_path, len(self.node_names), create=True)
         credentials.create(self.private_dir, self.node_names)  # the run's passwords and message keys
 
     # -------------------------------------------------------------- processes
     def _spawn(self, name: str) -> NodeProcess:
         log_path = self.run_dir / f"{name}.log"
         env = child_env(**{LAUNCHER_PID_ENV: str(os.getpid())})  # the node dies with us (rt_target.runtime.node)
-        module = {"recorder": "rt_target.recording", "plant_io": "plant_node.io_process"}.get(name, f"{name}_node")
+        config = str(self.run_dir / "run.json")
+        if self.config.nodes[name].role == "recorder":
+            command = [sys.executable, "-m", "rt_target.recording", "--config", config]
+        else:
+            command = [sys.executable, "-m", "rt_target.runtime", "--config", config, "--node", name]
         process = subprocess.Popen(
-            [sys.executable, "-m", module, "--config", str(self.run_dir / "run.json")],
+            command,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
             text=True, start_new_session=True, env=env,
         )  # fmt: skip
@@ -265,7 +275,7 @@ class Launcher:
     def _stop_all(self, grace_s: float = 5.0) -> None:
         """SIGTERM the real-time nodes (each ends its loop and hands back its results), then
         let the recorder write what they sent last, then close it with the run's events."""
-        workers = [n for n in self.nodes.values() if n.name != "recorder"]
+        workers = [n for n in self.nodes.values() if n.name != RECORDER]
         for node in workers:
             if node.process.poll() is None:
                 try:
@@ -286,7 +296,7 @@ class Launcher:
     def _event(self, event: dict) -> None:
         """A launcher event: in summary.json, and in the recording's /events."""
         self.events.append(event)
-        recorder = self.nodes.get("recorder")
+        recorder = self.nodes.get(RECORDER)
         if recorder is not None and recorder.process.poll() is None:
             kind = event.get("event", "note")
             detail = {k: v for k, v in event.items() if k != "event"}
@@ -299,7 +309,7 @@ class Launcher:
         """Tell the recorder to write the rest and close its file, and wait while it makes
         progress; one that makes none for RECORDER_STALL_S (or takes over `timeout_s`) is
         killed, and the run's summary says so."""
-        recorder = self.nodes.get("recorder")
+        recorder = self.nodes.get(RECORDER)
         if recorder is None or recorder.process.poll() is not None:
             return
         try:
@@ -307,11 +317,11 @@ class Launcher:
         except (BrokenPipeError, OSError):
             pass
         watch = ProgressWatch(RECORDER_STALL_S)
-        index = NODES.index("recorder")
+        index = self.config.index(RECORDER)
         deadline = time.monotonic() + timeout_s
         while recorder.process.poll() is None:
             now = time.monotonic()
-            quiet = watch.quiet_for("recorder", self.heartbeat.steps(index), self.heartbeat.phase(index), now)
+            quiet = watch.quiet_for(RECORDER, self.heartbeat.steps(index), self.heartbeat.phase(index), now)
             if quiet is not None or now > deadline:
                 recorder.process.kill()
                 recorder.process.wait()
@@ -348,7 +358,7 @@ class Launcher:
             except StartInterrupted:
                 self.phase_stopped = "start-up"
                 raise
-            recorder = self.nodes.get("recorder")
+            recorder = self.nodes.get(RECORDER)
             live_url = recorder.ready.get("live_url") if recorder is not None else None
             if live_url:
                 self.status_line(f"live view: {live_url}")
@@ -391,9 +401,9 @@ class Launcher:
         if node.lost:
             return
         node.lost = True
-        self._event({"event": "recorder_lost", "node": "recorder", "reason": what,
+        self._event({"event": "recorder_lost", "node": RECORDER, "reason": what,
                      "exit_status": node.process.poll()})  # fmt: skip
-        flying = any(n.process.poll() is None for n in self.nodes.values() if n.name != "recorder")
+        flying = any(n.process.poll() is None for n in self.nodes.values() if n.name != RECORDER)
         goes_on = "the run goes on unrecorded from here" if flying else "the recording's end is lost"
         print(f"rt-target run: warning: the recorder {what}; {goes_on} (run.mcap keeps what it wrote; its log: "
               f"{node.log_path.name})", file=sys.stderr)  # fmt: skip
@@ -419,7 +429,7 @@ class Launcher:
 
     def _supervise(self, t0_ns: int) -> None:
         watch = ProgressWatch(self.stall_s)
-        total_s = self.config.end_tick / self.scenario.rates.plant_hz
+        total_s = self.config.end_tick / self.scenario.tick_hz
         last_status = 0.0
         while True:
             now = time.monotonic()
@@ -427,7 +437,7 @@ class Launcher:
             for node in self.nodes.values():
                 self._take_messages(node)
                 code = node.process.poll()
-                index = NODES.index(node.name)
+                index = self.config.index(node.name)
                 if code is None:
                     running += 1
                     steps, phase = self.heartbeat.steps(index), self.heartbeat.phase(index)
@@ -437,19 +447,19 @@ class Launcher:
                         node.process.wait()
                         doing = "writing its logs" if phase == Heartbeat.WRITING else f"at step {steps}"
                         what = f"stopped answering (no progress for {quiet_s:.1f} s, {doing}) and was killed"
-                        if node.name == "recorder":  # not a real-time task: the run flies on, unrecorded
+                        if node.name == RECORDER:  # not a real-time task: the run flies on, unrecorded
                             self._recorder_lost(node, what)
                             continue
                         self._fail(node, what)
                 elif code != 0 and not self._stop.is_set():
-                    if node.name == "recorder":
+                    if node.name == RECORDER:
                         self._recorder_lost(node, f"died ({_describe_status(code)})")
                         continue
                     self._fail(node, f"died ({_describe_status(code)})")
                 elif code == 0 and node.done is None:
                     self._take_messages(node)
             workers_running = sum(
-                1 for n in self.nodes.values() if n.name != "recorder" and n.process.poll() is None
+                1 for n in self.nodes.values() if n.name != RECORDER and n.process.poll() is None
             )
             if workers_running == 0:
                 self._finish_recorder()
@@ -460,6 +470,6 @@ class Launcher:
                 return
             if now - last_status > 0.5:
                 last_status = now
-                plant_steps = self.heartbeat.steps(0)
-                self.status(f"{plant_steps / self.scenario.rates.plant_hz:6.1f} / {total_s:.1f} s real time")
+                ticks = self.heartbeat.steps(self.config.index(self.config.clock))
+                self.status(f"{ticks / self.scenario.tick_hz:6.1f} / {total_s:.1f} s real time")
             time.sleep(0.05)

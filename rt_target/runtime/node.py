@@ -31,10 +31,9 @@ from rt_target.transport.credentials import Credentials
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
 from rt_target.runtime.run_config import IO_THREAD_PRIORITY, RunConfig
-from rt_target.transport.sessions import NODES, Topics, open_session
+from rt_target.transport.sessions import Topics, open_session
 from rt_target.transport.wire import Forged, WireError, decode, encode_event
 
-TASK_NODES = ("plant", "mpc", "dmdc")  # the ones on fixed-rate loops (the recorder is not)
 LAUNCHER_PID_ENV = "RT_TARGET_LAUNCHER_PID"  # set by the launcher for the nodes it spawns
 PR_SET_PDEATHSIG = 1
 
@@ -50,18 +49,20 @@ def die_with_launcher() -> bool:
 
 
 class NodeRuntime:
-    def __init__(self, name: str, config_path: str):
+    def __init__(self, name: str, config_path: str, speaks_for: str | None = None):
+        """`speaks_for`: the task whose key tags what this node publishes (the clock task's
+        I/O process speaks for the clock task); its own name by default."""
         self.name = name
-        self.index = NODES.index(name)
         self.config = RunConfig.load(config_path)
+        self.index = self.config.index(name)
         self.scenario = self.config.scenario()
         self.settings = self.config.nodes[name]
         self.topics = Topics(self.config.run_id)
         self.credentials = Credentials.load(self.config.private_dir)
-        self.key = self.credentials.key(name)  # tags what this node publishes
+        self.key = self.credentials.key(speaks_for or name)  # tags what this node publishes
         self._owner_keys: dict[str, bytes] = {}
         self.forged = 0  # messages whose tag did not verify (dropped)
-        self.heartbeat = Heartbeat(self.config.heartbeat_path)
+        self.heartbeat = Heartbeat(self.config.heartbeat_path, len(self.config.nodes))
         self.session = None
         self.stop_requested = False
         self.loop = None
@@ -85,9 +86,9 @@ class NodeRuntime:
         return self.launcher_gone or (expected is not None and os.getppid() != int(expected))
 
     def task_timing(self, period_ticks: int) -> tuple[int, int]:
-        """(steps, period in ns) of a task that runs every `period_ticks` plant ticks."""
+        """(steps, period in ns) of a task that runs every `period_ticks` ticks of the clock task."""
         n_steps = -(-self.config.end_tick // period_ticks)
-        return n_steps, period_ticks * 1_000_000_000 // self.scenario.rates.plant_hz
+        return n_steps, period_ticks * 1_000_000_000 // self.scenario.tick_hz
 
     def publish_recording(self, publishers: dict, records: bool = True) -> tuple:
         """Declare the record and event publishers (when the run records) and wait until every
@@ -110,7 +111,7 @@ class NodeRuntime:
     def open_transport(self):
         """Zenoh's I/O threads start here, before this thread is pinned, and inherit the
         affinity it has now: every CPU but the plant's, which stays the plant's alone."""
-        plant_cpu = self.config.nodes["plant"].cpu
+        plant_cpu = self.config.nodes[self.config.clock].cpu
         if self.config.realtime and plant_cpu is not None:
             try:
                 pin_thread(other_cpus({plant_cpu}))
@@ -158,7 +159,7 @@ class NodeRuntime:
             return self.realtime_report
         request = RealtimeRequest(cpu=self.settings.cpu, fifo_priority=self.settings.fifo_priority)
         report = apply_realtime(request)
-        plant_cpu = self.config.nodes["plant"].cpu
+        plant_cpu = self.config.nodes[self.config.clock].cpu
         io_cpus = other_cpus({plant_cpu}) if plant_cpu is not None else available_cpus()
         problems = tune_helper_threads(io_cpus, IO_THREAD_PRIORITY if self.settings.fifo_priority else None)
         if problems:
@@ -234,7 +235,7 @@ class NodeRuntime:
         peer's transport threads working, and on the shared CPU those outrank the MPC: the
         DMDc, done 100 ms before the end, woke the MPC's last step 10 ms late (in three
         default runs of four, always at the same tick)."""
-        others = [NODES.index(n) for n in TASK_NODES if n != self.name]
+        others = [self.config.index(n) for n in self.config.task_nodes if n != self.name]
         deadline = time.monotonic() + timeout_s
         while not self.stop_requested and time.monotonic() < deadline:
             if all(self.heartbeat.phase(i) != Heartbeat.LOOPING for i in others):

@@ -1,14 +1,18 @@
-"""The nodes' per-step record columns, and the batches the MPC and the DMDc publish of them.
+"""The tasks' per-step record columns, and the batches a task's node publishes of them.
 
-A node keeps its per-step data in column arrays anyway (`COLUMNS`). The MPC and the DMDc
-publish the new slice of each column every few steps, back to back, as raw bytes: one
-memory copy per column, a few microseconds a batch. The plant does not publish: its
-columns are a file mapping the recorder reads (shared_columns.py), because even a batch
-every 50 ticks cost that tick hundreds of microseconds in zenoh. The recorder rebuilds
-the columns and writes one MCAP message per step.
+A node keeps its per-step data in column arrays anyway. Every task but the clock task
+publishes the new slice of each of its columns (`TASK_COLUMNS`: its timing, whether its
+trigger was missing, how many outputs it published) every few steps, back to back, as raw
+bytes: one memory copy per column, a few microseconds a batch. The clock task does not
+publish: its columns (its own rows, `record_columns` of its class, and its timing) are a
+file mapping the recorder reads (shared_columns.py), because even a batch every 50 ticks
+cost that tick hundreds of microseconds in zenoh. The recorder rebuilds the columns and
+writes one MCAP message per step; what a task's outputs were it records from the outputs
+themselves.
 
-Batch layout: u8 node code, i64 first step, u32 steps, then every column of the node's
-schema in order, each `steps` values of its dtype and shape, little-endian.
+Batch layout: i64 first step, u32 steps, then every column of the layout in order, each
+`steps` values of its dtype and shape, little-endian. The key expression it comes on says
+whose it is.
 """
 
 from __future__ import annotations
@@ -18,54 +22,48 @@ import struct
 import numpy as np
 
 TIMING_COLUMNS = [("release_ns", "<i8", ()), ("wake_ns", "<i8", ()), ("start_ns", "<i8", ()), ("end_ns", "<i8", ())]
-
-COLUMNS = {
-    "plant": [("phase", "i1", ()), ("mpc_applied", "?", ()), ("state", "<f8", (16,)), ("measurement", "<f8", (6,)),
-              ("command", "<f8", (2,)), ("reference", "<f8", (2,)), *TIMING_COLUMNS],
-    "mpc": [("ran", "?", ()), *TIMING_COLUMNS, ("has_command", "?", ()), ("command", "<f8", (2,)),
-            ("fallback", "?", ()), ("sample_missing", "?", ())],
-    "dmdc": [("ran", "?", ()), *TIMING_COLUMNS, ("frames", "<i8", ()), ("published", "?", ())],
-}  # fmt: skip
-NODE_CODES = {"plant": 1, "mpc": 2, "dmdc": 3}
-_HEADER = struct.Struct("<BqI")
+TASK_COLUMNS = [("ran", "?", ()), *TIMING_COLUMNS, ("trigger_missing", "?", ()), ("published", "<i4", ())]
+_HEADER = struct.Struct("<qI")
 
 
-def encode_batch(node: str, first_step: int, columns: list[np.ndarray]) -> bytes:
-    """`columns`: the slices of the node's columns, in `COLUMNS[node]` order."""
+def clock_columns(clock_cls) -> list:
+    """The clock task's shared columns: its own rows, then its timing."""
+    return [*clock_cls.record_columns, *TIMING_COLUMNS]
+
+
+def encode_batch(first_step: int, columns: list[np.ndarray], layout=TASK_COLUMNS) -> bytes:
+    """`columns`: the slices of the node's columns, in `layout` order."""
     n = columns[0].shape[0]
-    parts = [_HEADER.pack(NODE_CODES[node], first_step, n)]
-    for (name, dtype, shape), column in zip(COLUMNS[node], columns, strict=True):
+    parts = [_HEADER.pack(first_step, n)]
+    for (name, dtype, shape), column in zip(layout, columns, strict=True):
         if column.shape != (n, *shape):
-            raise ValueError(f"{node} column {name}: shape {column.shape}, expected {(n, *shape)}")
+            raise ValueError(f"column {name}: shape {column.shape}, expected {(n, *shape)}")
         parts.append(np.ascontiguousarray(column, dtype=dtype).tobytes())
     return b"".join(parts)
 
 
-def decode_batch(payload: bytes) -> tuple[str, dict[str, np.ndarray]]:
-    """(node, columns) with a `step` column (the plant's steps are its ticks)."""
-    code, first, n = _HEADER.unpack_from(payload)
-    node = next((k for k, v in NODE_CODES.items() if v == code), None)
-    if node is None:
-        raise ValueError(f"record batch of unknown node code {code}")
+def decode_batch(payload: bytes, layout=TASK_COLUMNS) -> dict[str, np.ndarray]:
+    """The columns of a batch, with a `step` column; ValueError for one that does not fit."""
+    first, n = _HEADER.unpack_from(payload)
     columns = {"step": np.arange(first, first + n, dtype=np.int64)}
     offset = _HEADER.size
-    for name, dtype, shape in COLUMNS[node]:
+    for name, dtype, shape in layout:
         dt = np.dtype(dtype)
         count = n * int(np.prod(shape, dtype=np.int64))
         columns[name] = np.frombuffer(payload, dtype=dt, count=count, offset=offset).reshape((n, *shape))
         offset += count * dt.itemsize
     if offset != len(payload):
-        raise ValueError(f"{node} record batch: {len(payload) - offset} bytes left over")
-    return node, columns
+        raise ValueError(f"record batch: {len(payload) - offset} bytes left over")
+    return columns
 
 
 class BatchPublisher:
     """Publishes the steps [published, upto) of a node's columns every `every` steps."""
 
-    def __init__(self, node: str, publisher, columns, every: int, key: bytes):
+    def __init__(self, publisher, columns, every: int, key: bytes, layout=TASK_COLUMNS):
         """`columns(start, stop)` returns the node's column slices of steps [start, stop);
         `key`: the node's message key."""
-        self.node, self._publisher, self._columns, self.every, self.key = node, publisher, columns, every, key
+        self._publisher, self._columns, self.every, self.key, self.layout = publisher, columns, every, key, layout
         self.published = 0
 
     def maybe_publish(self, upto: int) -> None:
@@ -77,6 +75,6 @@ class BatchPublisher:
             return
         from rt_target.transport.wire import encode_record
 
-        payload = encode_batch(self.node, self.published, self._columns(self.published, upto))
+        payload = encode_batch(self.published, self._columns(self.published, upto), self.layout)
         self._publisher.put(encode_record(upto, payload, self.key))
         self.published = upto

@@ -12,36 +12,41 @@ from rt_target.config.scenario import Scenario, load_scenario
 from rt_target.transport.sessions import Endpoints
 
 
+ROLES = ("clock", "task", "clock_io", "recorder")
+RECORDER = "recorder"
+
+
 @dataclass(frozen=True)
 class NodeSettings:
     cpu: int | None
     fifo_priority: int | None
     spin_us: int = 0
     offset_us: int = 0
+    role: str = "task"  # "clock" (the plant), "task", "clock_io" (the clock task's I/O process), "recorder"
+    period_ticks: int = 1  # of its task (the clock task's I/O process: the clock's, 1)
 
 
-# SCHED_FIFO priorities in rate-monotonic order (the faster task wins), under the
-# kernel's own threads at 99 and cyclictest's customary 80..99. The plant's I/O process
-# sends the plant's samples and frames from the MPC's CPU: above the MPC and the DMDc
-# there (a sample must not wait for a QP), under the I/O threads that carry it.
-DEFAULT_PRIORITIES = {"plant": 80, "plant_io": 72, "mpc": 70, "dmdc": 60, "recorder": None}
+def clock_io_name(clock: str) -> str:
+    """The node that carries the clock task's messages (the plant's I/O process)."""
+    return f"{clock}_io"
+
+
 # t0, the first release of every task, falls this far past a whole millisecond of
 # CLOCK_MONOTONIC. The kernel's scheduler tick fires on whole multiples of its period
 # (HZ 250: 4 ms) of that clock; with releases on whole milliseconds it came with every
-# fourth plant release and made those 15-100 us late, 25% of all ticks (2026-12-14 00:49).
-# Half a millisecond past keeps it in the plant's idle time, and gives a witness beside
-# the run a known phase to keep clear of (rt_target.witness.beside).
+# fourth plant release and made those 15-100 us late, 25 % of all ticks. Half a
+# millisecond past keeps it in the plant's idle time, and gives a witness beside the run
+# a known phase to keep clear of (rt_target.witness.beside).
 RELEASE_PHASE_US = 500
-# Zenoh I/O threads of every node: off the plant's CPU, above the compute tasks there
+# Zenoh I/O threads of every node: off the clock task's CPU, above the compute tasks there
 # (rt_target.runtime.realtime.tune_helper_threads says why).
 IO_THREAD_PRIORITY = 75
-# The plant spins the last 100 us before a release: waking from a sleep alone is tens
-# of microseconds late on this VM (NOTES.md). The slower tasks start a little after
-# their release so that the plant's sample of that tick has arrived.
-DEFAULT_SPIN_US = {"plant": 100, "mpc": 0, "dmdc": 0, "recorder": 0, "plant_io": 0}
-# The plant's I/O process looks for the plant's rows of a tick 100 us after its release
-# (the plant's tick takes 25-50 us) and polls from there.
-DEFAULT_OFFSET_US = {"plant": 0, "mpc": 1000, "dmdc": 2000, "recorder": 0, "plant_io": 100}
+# The clock task's I/O process sends its samples and frames from a reader's CPU: above
+# every task there (a sample must not wait for a QP), under the I/O threads that carry
+# it. It looks for the clock task's rows of a tick this far after its release (the
+# plant's tick takes 25-50 us) and polls from there.
+CLOCK_IO_PRIORITY_ABOVE = 2
+CLOCK_IO_OFFSET_US = 100
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,27 @@ class RunConfig:
     live: str | None = None  # the recorder also streams to Rerun: "spawn", "serve", or None
     faults: dict = field(default_factory=dict)  # injected for tests (tools/faults.py): {"lose_frames": [ticks]}
 
+    @property
+    def node_names(self) -> list[str]:
+        """Every node of the run, in the order they connect (node i to those before it)."""
+        return list(self.nodes)
+
+    def index(self, node: str) -> int:
+        """A node's slot in the heartbeat."""
+        return self.node_names.index(node)
+
+    def nodes_of(self, role: str) -> list[str]:
+        return [name for name, settings in self.nodes.items() if settings.role == role]
+
+    @property
+    def clock(self) -> str:
+        return self.nodes_of("clock")[0]
+
+    @property
+    def task_nodes(self) -> list[str]:
+        """The nodes on fixed-rate loops that are the graph's tasks."""
+        return [name for name, settings in self.nodes.items() if settings.role in ("clock", "task")]
+
     def scenario(self) -> Scenario:
         return load_scenario(self.scenario_path).with_run_options(self.controller, self.noise_case, self.seed)
 
@@ -72,10 +98,9 @@ class RunConfig:
     def heartbeat_path(self) -> Path:
         return Path(self.private_dir) / "heartbeat"
 
-    @property
-    def commands_path(self) -> Path:
-        """The plant's command slots, which the plant's I/O process fills (rt_target.runtime.command_slots)."""
-        return Path(self.private_dir) / "plant.commands"
+    def slots_path(self, node: str, input_name: str) -> Path:
+        """A clock input's slots, which the clock's I/O process fills (rt_target.runtime.command_slots)."""
+        return Path(self.private_dir) / f"{node}.{input_name}.slots"
 
     def columns_path(self, node: str) -> Path:
         """The file mapping of the node's record columns, which the recorder reads."""
@@ -111,3 +136,17 @@ def make_private_dir(prefix: str) -> str:
     shm = Path("/dev/shm")
     in_memory = shm.is_dir() and os.access(shm, os.W_OK | os.X_OK)
     return tempfile.mkdtemp(prefix=prefix, dir=str(shm) if in_memory else None)
+
+
+SUMMARY_RESERVE = ".summary-reserve"
+SUMMARY_RESERVE_BYTES = 1 << 20
+
+
+def reserve_summary_space(run_dir: Path) -> None:
+    """Hold space for summary.json from the start: a disk the run fills (its recording, its
+    logs) still takes the summary, which frees the reserve just before it is written."""
+    fd = os.open(Path(run_dir) / SUMMARY_RESERVE, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.posix_fallocate(fd, 0, SUMMARY_RESERVE_BYTES)
+    finally:
+        os.close(fd)

@@ -7,7 +7,7 @@ zenoh every 50 ticks made that tick 200-350 us long (p50), and it was the tick o
 every plant overrun that no machine stall explained (docs/recording.md).
 
 Layout: a 64-byte header (magic, steps the file holds, steps complete, steps whose task
-rows are written), then each column of `records.COLUMNS[node]` as one contiguous block of
+rows are written), then each column of its layout (records.clock_columns) as one contiguous block of
 all its steps. A step's task rows (state, measurement, ...) are written within the step,
 its timing once it has ended: the plant's I/O process reads the former as soon as they are
 there, the recorder whole steps. The writer stores a step's rows, then the count; x86-64
@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rt_target.runtime.records import COLUMNS
 
 MAGIC = b"RTCOLS01"
 _HEADER = struct.Struct("<8sqq")  # magic, steps held, steps complete
@@ -34,22 +33,22 @@ _ROWS_WRITTEN_OFFSET = 24
 _ALIGN = 64
 
 
-def layout(node: str, n_steps: int) -> tuple[dict[str, int], int]:
-    """(byte offset of each column, file size) for `n_steps` steps of `node`'s columns."""
+def layout(columns, n_steps: int) -> tuple[dict[str, int], int]:
+    """(byte offset of each column, file size) for `n_steps` steps of `columns`."""
     offsets, offset = {}, HEADER_BYTES
-    for name, dtype, shape in COLUMNS[node]:
+    for name, dtype, shape in columns:
         offsets[name] = offset
         offset += -(-n_steps * int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN
     return offsets, offset
 
 
 class SharedColumns:
-    """The columns of `node` for `n_steps` steps; `path` None keeps them in private memory."""
+    """`columns` ((name, dtype, shape) each) for `n_steps` steps; `path` None keeps them in private memory."""
 
-    def __init__(self, node: str, n_steps: int, path: str | Path | None = None, create: bool = True):
+    def __init__(self, columns, n_steps: int, path: str | Path | None = None, create: bool = True):
         """`create` False: open the file a node created (the recorder), read-only."""
-        self.node = node
-        offsets, size = layout(node, n_steps)
+        self.spec = list(columns)
+        offsets, size = layout(self.spec, n_steps)
         if path is None:
             self._buffer = np.zeros(size, dtype=np.uint8)
         elif create:
@@ -60,7 +59,7 @@ class SharedColumns:
             self._buffer = np.memmap(path, dtype=np.uint8, mode="r", shape=(size,))
         self.n_steps = n_steps
         self.columns = {name: np.ndarray((n_steps, *shape), dtype, self._buffer, offsets[name])
-                        for name, dtype, shape in COLUMNS[node]}  # fmt: skip
+                        for name, dtype, shape in self.spec}  # fmt: skip
         self._complete = np.ndarray((1,), np.int64, self._buffer, _COMPLETE_OFFSET)
         self._rows_written = np.ndarray((1,), np.int64, self._buffer, _ROWS_WRITTEN_OFFSET)
         if path is None or create:

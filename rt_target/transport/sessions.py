@@ -20,21 +20,19 @@ from dataclasses import dataclass
 
 import zenoh
 
-NODES = ("plant", "mpc", "dmdc", "recorder", "plant_io")  # plant_io: plant_node.io_process
-
-
 @dataclass(frozen=True)
 class Endpoints:
-    """The locator each node listens on; node i connects to the locators of nodes < i."""
+    """The locator each node listens on, in the run's node order; node i connects to the
+    locators of the nodes before it."""
 
     listen: dict[str, str]
 
     def connect_for(self, node: str) -> list[str]:
-        order = [n for n in NODES if n in self.listen]
+        order = list(self.listen)
         return [self.listen[n] for n in order[: order.index(node)]]
 
     @classmethod
-    def plan(cls, run_dir: str, nodes=NODES, kind: str = "unix") -> "Endpoints":
+    def plan(cls, run_dir: str, nodes, kind: str = "unix") -> "Endpoints":
         if kind == "unix":
             return cls({n: f"unixsock-stream/{run_dir}/{n}.sock" for n in nodes})
         if kind == "tcp":
@@ -60,9 +58,10 @@ def session_config(listen: list[str], connect: list[str], auth: dict | None = No
             "retry": {"period_init_ms": 20, "period_max_ms": 200, "period_increase_factor": 2},
         },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        # Low-latency transport needs QoS off (NOTES.md). Shared memory is off: it would
-        # set itself up (segments, watchdog threads) inside the loop on the first message
-        # of a few kB, a 40 ms step we measured, and our messages are small.
+        # Low-latency transport needs QoS off (zenoh's DEFAULT_CONFIG.json5: the two are
+        # incompatible). Shared memory is off: it would set itself up (segments, watchdog
+        # threads) inside the loop on the first message of a few kB, a 40 ms step we
+        # measured, and our messages are small.
         "transport": {
             "unicast": {"lowlatency": True, "qos": {"enabled": False}},
             "shared_memory": {"enabled": False},
@@ -80,14 +79,15 @@ def open_session(node: str, endpoints: Endpoints, credentials) -> zenoh.Session:
 
 
 class Topics:
-    """Key expressions of one run: rt/<run_id>/<the node that publishes there>/<what>."""
+    """Key expressions of one run: rt/<run_id>/<the task that owns it>/<what>. A task's
+    output signal is under its name (the clock task's samples and frames too, which its
+    I/O process puts there for it)."""
 
     def __init__(self, run_id: str):
         self.prefix = f"rt/{run_id}"
-        self.sample = f"{self.prefix}/plant_io/sample"
-        self.frame = f"{self.prefix}/plant_io/frame"
-        self.command = f"{self.prefix}/mpc/command"
-        self.model = f"{self.prefix}/dmdc/model"
+
+    def output(self, task: str, signal: str) -> str:
+        return f"{self.prefix}/{task}/{signal}"
 
     def owner(self, key_expr) -> str | None:
         """The node that owns (alone publishes on) a key expression of this run."""

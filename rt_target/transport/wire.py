@@ -155,3 +155,12 @@ def _parse(header: Header, body: memoryview):
             raise WireError(f"an event's tick must be an integer, got {event.get('tick')!r}")
         return event
     return bytes(body)
+
+
+SIGNAL_KINDS = {"sample": KIND_SAMPLE, "frame": KIND_FRAME, "command": KIND_COMMAND, "model": KIND_MODEL}
+_ENCODERS = {"sample": encode_sample, "frame": encode_frame, "command": encode_command, "model": encode_model}
+
+
+def encode(signal: str, message, key: bytes) -> bytes:
+    """A message of one of the tasks' signals (rt_target.core.task.SIGNALS)."""
+    return _ENCODERS[signal](message, key)

@@ -18,7 +18,7 @@ from rt_target.reports.summary import UnreadableLog, load_node_arrays
 # often than every 1 ms nor more often than every 250 us: fine enough to place a stall
 # within a quarter of a deadline, and no finer, because each wake-up preempts the tasks
 # there. Every 200 us beside the MPC (period 10 ms) made its TET p99 2.09 ms against
-# 1.29 ms with no witness (default run, 2026-12-14 00:25 and 00:30).
+# 1.29 ms with no witness (two default runs, one with `--beside`, one without).
 WITNESS_INTERVAL_US = (250, 1000)
 # And it wakes in step with the tasks, never as they wake: the run's releases fall
 # RELEASE_PHASE_US past whole milliseconds of CLOCK_MONOTONIC (the launcher aligns t0), and
@@ -27,9 +27,9 @@ WITNESS_INTERVAL_US = (250, 1000)
 # runs 25-120 us from it (CPU time p50 29, p99 118), the witness's wake-ups (20-40 us each
 # here) then fall 125, 375, 625 and 875 us past each release, clear of the plant's. At the
 # phase chance gave it, waking every 200 us, the witness made the plant's release latency
-# p50 31 us where it is 0 (2026-12-14 00:45); 75 us past the release it preempted 8 % of
-# the plant's ticks (their involuntary switches, 12-minute soak 2026-12-14 03:10), and a
-# preempted tick loses 20-30 us and its caches.
+# p50 31 us where it is 0; 75 us past the release it preempted 8 % of the plant's ticks
+# (their involuntary switches, in a 12-minute soak), and a preempted tick loses 20-30 us
+# and its caches.
 WITNESS_PHASE_US = (RELEASE_PHASE_US + 125) % 1000
 
 
@@ -41,21 +41,20 @@ def witness_interval_us(period_us: float) -> int:
 
 def start_beside(launcher) -> dict:
     """cyclictest on every CPU a real-time task runs on, one priority above all of ours there
-    (the tasks, and the transport's I/O threads off the plant's CPU)."""
-    nodes = launcher.config.nodes
-    plant_cpu = nodes["plant"].cpu
-    scenario = launcher.scenario
-    plant_period_us = 1e6 / scenario.rates.plant_hz
-    period_us = {"plant": plant_period_us, "mpc": plant_period_us * scenario.mpc_period_ticks,
-                 "dmdc": plant_period_us * scenario.dmdc_period_ticks}  # fmt: skip
+    (the tasks, and the transport's I/O threads off the clock task's CPU)."""
+    config = launcher.config
+    nodes = config.nodes
+    clock_cpu = nodes[config.clock].cpu
+    tick_us = 1e6 / launcher.scenario.tick_hz
+    period_us = {name: tick_us * nodes[name].period_ticks for name in config.task_nodes}
     top: dict[int, int] = {}
     shortest: dict[int, float] = {}
     for name in launcher.node_names:
         settings = nodes[name]
         if settings.cpu is not None and settings.fifo_priority is not None:
-            io = IO_THREAD_PRIORITY if settings.cpu != plant_cpu else 0
+            io = IO_THREAD_PRIORITY if settings.cpu != clock_cpu else 0
             top[settings.cpu] = max(top.get(settings.cpu, 0), settings.fifo_priority, io)
-            # The plant's I/O process has no deadline of its own to judge; it follows the plant's ticks.
+            # The clock task's I/O process has no deadline of its own to judge; it follows the clock's ticks.
             shortest[settings.cpu] = min(shortest.get(settings.cpu, float("inf")), period_us.get(name, float("inf")))
     witnesses = {cpu: CyclictestBeside(cpu, priority=min(99, prio + 1), interval_us=witness_interval_us(shortest[cpu]),
                                        phase_us=WITNESS_PHASE_US)
@@ -72,8 +71,8 @@ def beside_report(by_cpu: dict, config) -> dict:
     cpus = {cpu: {k: v for k, v in seen.items() if k not in ("spike_end_ns", "spike_latency_us")}
             for cpu, seen in by_cpu.items()}  # fmt: skip
     tasks = {}
-    for task in ("plant", "mpc", "dmdc"):
-        cpu = config.nodes[task].cpu if task in config.nodes else None
+    for task in config.task_nodes:
+        cpu = config.nodes[task].cpu
         if cpu not in by_cpu or not by_cpu[cpu].get("available"):
             continue
         try:

@@ -68,7 +68,7 @@ def supervision_repeat(budget_s: float) -> dict:
     x = (0.01, 0.2, -0.01, 0.3) + (0.0,) * 12
     departure = call_stats_us(time_calls(lambda: task.supervisor.departure(x), budget_s))
     return {"supervise_per_mpc_tick": supervise, "departure_check_python": departure,
-            "mpc_period_ticks": scenario.mpc_period_ticks}  # fmt: skip
+            "mpc_period_ticks": scenario.period_ticks(scenario.controller)}  # fmt: skip
 
 
 def run(repeats: int, budget_s: float, progress=None) -> dict:

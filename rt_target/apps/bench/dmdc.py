@@ -19,7 +19,7 @@ from dmdc_node.replay import frames
 from dmdc_node.task import DmdcTask
 from rt_target.apps.bench import BenchError
 from rt_target.apps.bench.timing import call_stats_us, series_fits, spread_of, time_calls
-from rt_target.sim.lockstep import simulate
+from rt_target.sim.engine import simulate
 from rt_target.config.scenario import load_scenario
 
 STATES = (4, 8, 16, 32)
@@ -66,18 +66,18 @@ def discovery_setup(scenario=None):
             return task, state, frame, ordinary
         if frame.tick == task.discovery_tick - task.period_ticks:
             ordinary = (state, frame)  # the last sampling-only step before discovery
-        state, _ = task.step(state, frame)
+        state, _ = task.take_frame(state, frame)
     raise BenchError(f"dmdc benchmark: no frame at the discovery tick {task.discovery_tick}")
 
 
 def time_discovery(budget_s: float, setup=None) -> dict:
     """Per-call times of the discovery step and of an ordinary (sampling-only) step."""
     task, state, frame, (ordinary_state, ordinary_frame) = setup or discovery_setup()
-    refused, update = task.step(state, frame)
+    refused, update = task.take_frame(state, frame)
     if update is None:
         raise BenchError(f"dmdc benchmark: the DMDc task published no model at the discovery tick ({refused.error})")
-    discovery = call_stats_us(time_calls(lambda: task.step(state, frame), budget_s, min_calls=3))
-    ordinary = call_stats_us(time_calls(lambda: task.step(ordinary_state, ordinary_frame), budget_s / 2, min_calls=20))
+    discovery = call_stats_us(time_calls(lambda: task.take_frame(state, frame), budget_s, min_calls=3))
+    ordinary = call_stats_us(time_calls(lambda: task.take_frame(ordinary_state, ordinary_frame), budget_s / 2, min_calls=20))
     return {"discovery_us": discovery, "ordinary_step_us": ordinary, "snapshots": update.report["snapshots"],
             "regressors": 6 + len(task.sampler.extra_names), "discovery_tick": task.discovery_tick}  # fmt: skip
 

@@ -45,8 +45,9 @@ def task_for(prediction_horizon: int, control_horizon: int, scenario=None, build
     other horizons. A build is what a model update costs the task: prediction matrices,
     H, the constraint matrix, the Clarabel solver, the integral gains."""
     scenario = scenario or load_scenario()
-    mpc = replace(scenario.mpc, prediction_horizon=prediction_horizon, control_horizon=control_horizon)
-    task = MpcTask(scenario.with_overrides(mpc=mpc))
+    name = scenario.controller
+    mpc = replace(scenario.config_of(name), prediction_horizon=prediction_horizon, control_horizon=control_horizon)
+    task = MpcTask(scenario.with_config(name, mpc))
     model = ModelUpdate(0, 0, true_discrete_model(mpc.ts_s), {})
     build_ns = []
     for _ in range(max(1, builds)):
@@ -88,7 +89,7 @@ def fly(prediction_horizon: int, control_horizon: int, n_steps: int, warmup_step
         t1 = clock_ns()
         qp.unconstrained(qp.gradient(x, memory.u_mpc, reference))
         t2 = clock_ns()
-        state, command = task.step(state, sample)
+        state, command = task.decide(state, sample)
         t3 = clock_ns()
         if j >= warmup_steps:
             solve_ns.append(t1 - t0)

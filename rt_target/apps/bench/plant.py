@@ -11,7 +11,7 @@ paced as the node paces it, one a millisecond, and from cold caches: every other
 step after reading through 64 MB of other memory, past a core's 2 MB L2 and its TLBs'
 reach, as a tick finds its core when the machine has just run something else there
 (docs/soak.md: the plant's overruns that no cyclictest stall explains look like such
-ticks). The lockstep figure is `rt_target.sim.lockstep.simulate` of the whole default
+ticks). The lockstep figure is `rt_target.sim.engine.simulate` of the whole default
 scenario (plant 1 kHz, DMDc 10 Hz with its discovery at 25 s, MPC 100 Hz from 50 s) in
 one process: simulated seconds per wall second.
 """
@@ -23,12 +23,13 @@ import time
 import numpy as np
 
 from plant_node.compiled_tick import compiled_tick_for
-from plant_node.node import PlantLog
+from plant_node.realtime import PlantLog
 from plant_node.plant import Plant
 from plant_node.task import PlantTask
 from rt_target.apps.bench import BenchError
 from rt_target.apps.bench.timing import call_stats_us, clock_ns, spread, spread_of
-from rt_target.sim.lockstep import simulate
+from rt_target.sim.engine import simulate
+from rt_target.runtime.records import clock_columns
 from rt_target.runtime.shared_columns import SharedColumns
 from rt_target.config.scenario import load_scenario
 
@@ -49,18 +50,18 @@ UNITS = ("step_compiled", "step_python", "tick_python", "tick_compiled")
 def stepper(unit: str, scenario, n_ticks: int):
     """A function running the next tick of `unit`, for up to n_ticks ticks."""
     if unit == "tick_compiled":
-        tick, why = compiled_tick_for(PlantTask(scenario), SharedColumns("plant", n_ticks).columns, n_ticks)
+        tick, why = compiled_tick_for(PlantTask(scenario), SharedColumns(clock_columns(PlantTask), n_ticks).columns, n_ticks)
         if tick is None:
             raise BenchError(f"the compiled plant tick is not available: {why}")
         counter = iter(range(n_ticks))
         return lambda: tick.tick(next(counter), None)
     task = plant_task(scenario, None if unit != "step_python" else False)
-    log = PlantLog(SharedColumns("plant", n_ticks).columns) if unit == "tick_python" else None
+    log = PlantLog(SharedColumns(clock_columns(PlantTask), n_ticks).columns) if unit == "tick_python" else None
     state = task.initial_state()
 
     def one_tick():
         nonlocal state
-        state, record = task.step(state)
+        state, record = task.fly(state)
         if log is not None:
             log.add(record)
 

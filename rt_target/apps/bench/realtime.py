@@ -132,7 +132,7 @@ def end_to_end(run_dir: Path, scenario) -> dict:
     # The plant tick under way when the command landed; it was due at 10j + 10.
     plant_wake = plant["timing_wake_ns"]
     seen_tick = np.searchsorted(plant_wake, seen[j], side="right") - 1
-    due_tick = (j + 1) * scenario.mpc_period_ticks
+    due_tick = (j + 1) * scenario.period_ticks("mpc")
     parts = {
         "total": seen[j] - sent[j],
         "sample_sent_to_mpc_release": release - sent[j],
@@ -187,14 +187,14 @@ def tet_fractions(summary: dict, run_dir: Path, scenario) -> dict:
         }
     mpc = arrays["mpc"]
     steps = np.arange(mpc["timing_ran"].size)
-    control = mpc["timing_ran"] & ((steps + 1) * scenario.mpc_period_ticks >= scenario.control_start_tick)
+    control = mpc["timing_ran"] & ((steps + 1) * scenario.period_ticks("mpc") >= scenario.control_start_tick)
     tet_control = (mpc["timing_end_ns"][control] - mpc["timing_start_ns"][control]) / 1e3
     period_us = out["mpc"]["period_us"]
     control_stats = _pct(tet_control)
     fraction = {k: v / period_us for k, v in control_stats.items() if k != "count" and v is not None}
     out["mpc_control_phase"] = {"tet_us": control_stats, "fraction": fraction}
     dmdc = arrays["dmdc"]
-    discovery_step = -(-scenario.training_end_tick // scenario.dmdc_period_ticks)
+    discovery_step = -(-scenario.training_end_tick // scenario.period_ticks("dmdc"))
     if discovery_step < dmdc["timing_ran"].size and dmdc["timing_ran"][discovery_step]:
         tet = float(dmdc["timing_end_ns"][discovery_step] - dmdc["timing_start_ns"][discovery_step]) / 1e3
         out["dmdc_discovery_step"] = {"step": int(discovery_step), "tet_us": tet,
@@ -208,7 +208,8 @@ def cyclictest_baseline(seconds: float) -> dict:
     from rt_target.runtime.realtime import available_cpus
     from rt_target.config.scenario import load_scenario
 
-    cpu = load_scenario().cores.plant
+    scenario = load_scenario()
+    cpu = scenario.graph.clock.core
     if cpu not in available_cpus():
         return {"available": False, "reason": f"CPU {cpu} is not offered here"}
     return {"cpu": cpu, "seconds": seconds, **run_cyclictest(cpu, seconds)}
@@ -242,9 +243,9 @@ def run(runs: int, quick: bool, keep_dir: Path | None = None, progress=None) -> 
                 "scenario": summary["scenario"],
                 "duration_s": summary["duration_s"],
                 "cores": summary["cores"],
-                "discovery_s": -(-scenario.training_end_tick // scenario.dmdc_period_ticks) * scenario.dmdc_period_ticks
-                * scenario.plant_dt_s,
-                "control_start_s": scenario.control_start_tick * scenario.plant_dt_s,
+                "discovery_s": -(-scenario.training_end_tick // scenario.period_ticks("dmdc")) * scenario.period_ticks("dmdc")
+                * scenario.tick_s,
+                "control_start_s": scenario.control_start_tick * scenario.tick_s,
                 "wall_s": time.monotonic() - started,
                 "tet": tet_fractions(summary, run_dir, scenario),
                 "end_to_end": end_to_end(run_dir, scenario),

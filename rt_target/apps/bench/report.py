@@ -504,7 +504,7 @@ def _plant(results: dict) -> list[str]:
              f"{sp(tick_ratio['step'])}x faster; paced median {sp(tick_c['paced_step_us']['median'], unit=' us')} "
              f"({sp(tick_ratio['paced'])}x), cold median {sp(tick_c['cold_step_us']['median'], unit=' us')} "
              f"({sp(tick_ratio['cold'])}x), cold max {sp(tick_c['cold_step_us']['max'], unit=' us')}"],
-            [f"`rt_target.sim.lockstep.simulate`, the {lock['sim_s']:g} s '{lock['scenario']}' scenario, controller "
+            [f"`rt_target.sim.engine.simulate`, the {lock['sim_s']:g} s '{lock['scenario']}' scenario, controller "
              f"{lock['controller']} (plant 1 kHz, DMDc 10 Hz with its discovery, MPC 100 Hz from 50 s)",
              f"{sp(lock['wall_s'], unit=' s')} wall", "", f"**{sp(lock['realtime_multiple'])}x real time**"],
         ]),  # fmt: skip

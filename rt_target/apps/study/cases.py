@@ -67,12 +67,24 @@ def scenario_for(base, noise: str, seed: int, method_key: str | None):
     if method_key is None:
         return scenario
     chosen = method(method_key)
-    return scenario.with_overrides(dmdc=replace(scenario.dmdc, **chosen.dmdc), mpc=replace(scenario.mpc, **chosen.mpc))
+    controller, identifier = roles(scenario)
+    scenario = scenario.with_config(identifier, replace(scenario.config_of(identifier), **chosen.dmdc))
+    return scenario.with_config(controller, replace(scenario.config_of(controller), **chosen.mpc))
+
+
+def roles(scenario) -> tuple[str, str]:
+    """(the controller, the identifier feeding its model) of the scenario's graph: the study
+    varies their [mpc] and [dmdc] tables."""
+    graph = scenario.graph
+    controller = graph.controller()
+    identifier = next(source for name, source in graph[controller].inputs.items()
+                      if graph.task_class(controller).inputs[name].signal == "model")  # fmt: skip
+    return controller, identifier
 
 
 def case_key(noise: str, controller: str, method_key: str | None) -> str:
     """The name of one study.json entry, e.g. "high/mpc/robust" or "high/classic"."""
-    return f"{noise}/{controller}" + (f"/{method_key}" if controller == "mpc" else "")
+    return f"{noise}/{controller}" + (f"/{method_key}" if controller != "classic" else "")
 
 
 def seeds_for(noise: str, seeds: tuple[int, ...]) -> tuple[int, ...]:

@@ -27,7 +27,7 @@ import numpy as np
 
 from plant_node.task import ActuatorInputOffset, PlantTask
 from rt_target.apps.study.margins import Margin, StabilityCriterion, Verdict, first_loss_of_stability, gain_factor
-from rt_target.sim.segments import SegmentedLockstep
+from rt_target.sim.engine import Engine
 
 TAIL_S = 10.0  # after the last roll command: 1 s for its transient, then 9 s judged
 GAIN_UP_DB = tuple(float(x) for x in range(2, 21, 2))
@@ -64,9 +64,11 @@ def criterion_for(t_s, nominal_signals: dict, control_start_s: float, tail_start
 class MarginRuns:
     """Runs one case's perturbed loops from its checkpoint; `margins()` does the searches."""
 
-    def __init__(self, scenario, controller: str, dmdc_task, mpc_task, checkpoint):
+    def __init__(self, scenario, controller: str, engine: Engine, checkpoint):
+        """`engine`: the case's, whose tasks (the controller's and the identifier's, as they
+        stand at `checkpoint`) every perturbed run reuses; the plant is built per run."""
         self.scenario, self.tail_start_s = margin_scenario(scenario)
-        self.controller, self.dmdc_task, self.mpc_task = controller, dmdc_task, mpc_task
+        self.controller, self.engine = controller, engine
         self.checkpoint = checkpoint
         self.runs = 0
         t_s, signals, _ = self.signals(ActuatorInputOffset(from_tick=self.scenario.control_start_tick))
@@ -74,8 +76,9 @@ class MarginRuns:
         self.nominal = self.criterion.verdict(t_s, signals)
 
     def signals(self, offset: ActuatorInputOffset):
-        plant = PlantTask(self.scenario, self.controller, offset)
-        run = SegmentedLockstep(self.scenario, plant, self.dmdc_task, self.mpc_task)
+        flown = self.engine.scenario
+        plant = PlantTask(flown, actuator_offset=offset, controller="classic" if self.controller == "classic" else None)
+        run = Engine(flown, {**self.engine.tasks, self.engine.clock_name: plant})
         watch = lambda r: (  # noqa: E731
             None if abs(r.state[0]) < DEPARTED_BETA_RAD and abs(r.state[1]) < DEPARTED_P_RAD_S else "departed"
         )
@@ -101,7 +104,7 @@ class MarginRuns:
         """Upper and lower gain margin (dB) and delay margin (s) per surface."""
         if self.nominal.unstable:
             return {"error": f"the unperturbed loop does not settle ({self.nominal.reason}): no margin is defined"}
-        tick_s = self.scenario.plant_dt_s
+        tick_s = self.scenario.tick_s
         out = {"nominal_activity": self.nominal.activity, "surfaces": {}}
         for i, name in enumerate(SURFACES):
             gain_run = lambda db: self.run(self.offset(i, gain=gain_factor(db)))  # noqa: E731

@@ -66,9 +66,9 @@ def run_unit(scenario_spec, unit: tuple, methods: tuple[str, ...], figure_seed: 
 
         _, noise, seed, controller, method = unit
         scenario = scenario_for(base, noise, seed, method)
-        run = case_tasks(scenario, controller)
-        checkpoint = resume_point(run, prefix(scenario))
-        result = MarginRuns(scenario, controller, run.dmdc_task, run.mpc_task, checkpoint).margins()
+        engine = case_tasks(scenario, controller)
+        checkpoint = resume_point(engine, prefix(scenario))
+        result = MarginRuns(scenario, controller, engine, checkpoint).margins()
     return unit, result, time.perf_counter() - started
 
 

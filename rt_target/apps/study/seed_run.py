@@ -2,25 +2,22 @@
 
 The plant's open-loop phase does not depend on the controller, so it is simulated once
 (`prefix`); each method's DMDc and MPC replay it and only the control phase is simulated
-per case (`segments.py`; equal to a whole lockstep run bit for bit). Each case gives the
-document `rt-target sim --json` prints, plus downsampled series for the figures.
+per case (the engine's segments and checkpoints, rt_target/sim/engine.py; equal to a
+whole lockstep run bit for bit). Each case gives the document `rt-target sim --json`
+prints, plus downsampled series for the figures.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from dmdc_node.identify import free_run
-from dmdc_node.task import DmdcTask
-from mpc_node.task import MpcTask
-from plant_node.task import PlantTask
-from rt_target.sim.lockstep import SimResult
-from rt_target.reports.tables import sim_json
 from rt_target.apps.study.cases import METHOD_KEYS, case_key, scenario_for
-from rt_target.sim.segments import SegmentedLockstep, build_trace, with_plant_state
+from rt_target.reports.tables import sim_json
+from rt_target.sim.engine import Engine
 
 SERIES_EVERY_TICKS = 10  # figures sample the 1 kHz trace every 10 ms
 
@@ -30,38 +27,40 @@ class Prefix:
     """The open-loop plant ticks before the first MPC release that acts (shared by all cases)."""
 
     records: list
-    plant_state: object  # PlantTaskState at `start_tick`
+    plant_state: object  # the plant task's state at `start_tick`
     start_tick: int
     wall_s: float
 
 
 def start_tick_of(scenario) -> int:
-    """The first MPC release whose command acts in the control phase (49 990 by default)."""
-    return scenario.control_start_tick - scenario.mpc_period_ticks
+    """The first controller release whose command acts in the control phase (49 990 by default)."""
+    controller = scenario.graph.controller() if scenario.controller != "classic" else None
+    period = scenario.period_ticks(controller) if controller else 10
+    return scenario.control_start_tick - period
 
 
 def prefix(scenario) -> Prefix:
     started = time.perf_counter()
-    run = SegmentedLockstep(scenario, PlantTask(scenario, "classic"))
-    segment = run.advance(run.start(), start_tick_of(scenario))
-    return Prefix(segment.records, segment.checkpoint.plant, start_tick_of(scenario), time.perf_counter() - started)
+    engine = Engine(scenario.with_run_options(controller="classic"))
+    segment = engine.advance(engine.start(), start_tick_of(scenario))
+    return Prefix(segment.records, segment.checkpoint.states[engine.clock_name], start_tick_of(scenario),
+                  time.perf_counter() - started)  # fmt: skip
 
 
-def case_tasks(scenario, controller: str, plant_task=None) -> SegmentedLockstep:
-    plant = plant_task or PlantTask(scenario, controller)
-    if controller == "classic":
-        return SegmentedLockstep(scenario, plant)
-    return SegmentedLockstep(scenario, plant, DmdcTask(scenario), MpcTask(scenario))
+def case_tasks(scenario, controller: str, plant_task=None) -> Engine:
+    """The engine of one case: the classical law alone, or the scenario's controller and identifier."""
+    flown = scenario.with_run_options(controller="classic") if controller == "classic" else scenario
+    tasks = {} if plant_task is None else {flown.graph.clock.name: plant_task}
+    return Engine(flown, tasks)
 
 
-def resume_point(run: SegmentedLockstep, pre: Prefix):
-    """The checkpoint at the prefix's end for this run's tasks (they replay the prefix)."""
-    if run.dmdc_task is None and run.mpc_task is None:
-        from rt_target.sim.segments import Checkpoint
-
-        return Checkpoint(pre.start_tick, pre.plant_state, None, None, (), (), ())
-    replayed = run.advance(run.start(), pre.start_tick, replay=pre.records)
-    return with_plant_state(replayed.checkpoint, pre.plant_state)
+def resume_point(engine: Engine, pre: Prefix):
+    """The checkpoint at the prefix's end for this engine's tasks (they replay the prefix)."""
+    clock = engine.clock_name
+    if len(engine.tasks) == 1:
+        return replace(engine.start(), tick=pre.start_tick, states={clock: pre.plant_state})
+    replayed = engine.advance(engine.start(), pre.start_tick, replay=pre.records)
+    return replayed.checkpoint.with_states(**{clock: pre.plant_state})
 
 
 def series(trace, from_tick: int) -> dict:
@@ -108,29 +107,33 @@ def _float32(values: np.ndarray) -> np.ndarray:
 
 def run_case(base, noise: str, seed: int, controller: str, method_key: str | None, pre: Prefix) -> dict:
     """One case from the shared prefix: {"data": sim --json document, "series", "fit"}."""
-    scenario = scenario_for(base, noise, seed, method_key if controller == "mpc" else None)
+    scenario = scenario_for(base, noise, seed, method_key if controller != "classic" else None)
     started = time.perf_counter()
-    run = case_tasks(scenario, controller)
-    cp = resume_point(run, pre)
-    segment = run.advance(cp, scenario.total_ticks)
-    trace = build_trace(scenario.plant_dt_s, segment.records)
-    end = segment.checkpoint
-    identification = run.dmdc_task.report(end.dmdc) if run.dmdc_task else None
-    result = SimResult(scenario, controller, trace, pre.wall_s + time.perf_counter() - started,
-                       list(end.model_updates), list(end.mpc_commands), identification)  # fmt: skip
+    engine = case_tasks(scenario, controller)
+    cp = resume_point(engine, pre)
+    segment = engine.advance(cp, scenario.total_ticks)
+    result = engine.result(segment.checkpoint, segment.records, pre.wall_s + time.perf_counter() - started)
+    trace = result.trace
     data = sim_json(result)
-    data["sim_s"] = scenario.total_ticks * scenario.plant_dt_s
+    data["sim_s"] = scenario.total_ticks * scenario.tick_s
     data["realtime_ratio"] = data["sim_s"] / data["wall_s"]
-    data["method"] = method_key if controller == "mpc" else None
-    if run.mpc_task is not None:
-        data.setdefault("mpc", {"steps": 0, "fallbacks": 0, "fallback_statuses": []})  # no model, no command
-        data["mpc"]["report"] = MpcTask.report(end.mpc)
-        data["mpc"]["model_updates"] = len(end.model_updates)
+    data["method"] = method_key if controller != "classic" else None
+    identifier = _identifier(engine)
+    if controller != "classic":
+        name = result.controller
+        data.setdefault(name, {"steps": 0, "fallbacks": 0, "fallback_statuses": []})  # no model, no command
+        data[name]["report"] = result.controller_report
+        data[name]["model_updates"] = len(result.model_updates)
     return {
         "data": data,
         "series": series(trace, scenario.control_start_tick),
-        "fit": fit_series(run.dmdc_task, end.dmdc) if run.dmdc_task else None,
+        "fit": fit_series(engine.tasks[identifier], segment.checkpoint.states[identifier]) if identifier else None,
     }
+
+
+def _identifier(engine: Engine) -> str | None:
+    """The task that writes the models, if the case has one."""
+    return next((name for name, task in engine.tasks.items() if "model" in task.outputs.values()), None)
 
 
 def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_series: bool = False) -> dict:
@@ -138,10 +141,11 @@ def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_serie
     scenario = base.with_run_options(noise_case=noise, seed=seed)
     pre = prefix(scenario)
     cases = {case_key(noise, "classic", None): run_case(base, noise, seed, "classic", None, pre)}
+    controller = scenario.controller
     for key in methods:
-        cases[case_key(noise, "mpc", key)] = run_case(base, noise, seed, "mpc", key, pre)
+        cases[case_key(noise, controller, key)] = run_case(base, noise, seed, controller, key, pre)
     out = {"noise": noise, "seed": seed, "prefix_wall_s": pre.wall_s, "cases": cases}
     if with_prefix_series:
-        trace = build_trace(scenario.plant_dt_s, pre.records)
+        trace = Engine(scenario.with_run_options(controller="classic")).clock.trace(pre.records)
         out["prefix_series"] = {**series(trace, 0), "measured": np.degrees(trace.measurement[::SERIES_EVERY_TICKS, :4]).astype(np.float32)}
     return out

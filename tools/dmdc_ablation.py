@@ -1,6 +1,6 @@
 """The evidence behind the default DMDc sampling: each option on or off, per noise case.
 
-`python -m dmdc_node.ablation` simulates the default scenario's open-loop 0-50 s (the
+`python tools/dmdc_ablation.py` simulates the default scenario's open-loop 0-50 s (the
 same data an MPC run trains on) for the clean, medium and high noise cases, plus the
 clean case seen through ideal sensors and with the excitation halved, and prints the
 mode eigenvalue errors of every sampling variant as markdown tables (docs/dmdc.md).
@@ -10,16 +10,19 @@ Nothing here is tuned: each variant is a fixed set of options.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dmdc_node.options import NUISANCE_TERMS
-from dmdc_node.replay import frames
-from dmdc_node.task import DmdcTask
-from rt_target.core import thesis
-from rt_target.config.scenario import load_scenario
+from dmdc_node.config import NUISANCE_TERMS  # noqa: E402
+from dmdc_node.replay import frames  # noqa: E402
+from dmdc_node.task import DmdcTask  # noqa: E402
+from plant_node.open_loop import open_loop_rows as simulate_rows  # noqa: E402
+from rt_target.config.scenario import load_scenario  # noqa: E402
+from rt_target.core import thesis  # noqa: E402
 
 # (label, input_sampling, sensor_alignment, nuisance_terms)
 VARIANTS = (
@@ -39,34 +42,11 @@ IDEAL_VARIANTS = tuple(
 )
 
 
-def simulate_rows(scenario, source: str = "measured", linear_aircraft: bool = False) -> np.ndarray:
-    """Rows [beta, p, r, phi, da, dr] per plant tick of the open-loop 0-50 s.
-
-    source "measured": what the DMDc receives; "ideal": the true states and deflections.
-    linear_aircraft: the plant with the nonlinear terms removed (AircraftParams.nonlinear),
-    whose exact linear model is the trim Jacobian.
-    """
-    from plant_node.aircraft import AircraftParams
-    from plant_node.plant import Plant
-    from plant_node.task import PlantTask
-
-    task = PlantTask(scenario, "classic")
-    if linear_aircraft:
-        task.plant = Plant(replace(task.plant.params, aircraft=AircraftParams(nonlinear=False)))
-    state = task.initial_state()
-    rows = np.empty((scenario.control_start_tick + 1, 6))
-    for k in range(rows.shape[0]):
-        state, record = task.step(state)
-        x = record.state
-        rows[k] = record.measurement if source == "measured" else (x[0], x[1], x[2], x[3], x[4], x[6])
-    return rows
-
-
 def with_method(scenario, input_sampling: str, alignment: str, terms) -> object:
     dmdc = replace(
-        scenario.dmdc, input_sampling=input_sampling, sensor_alignment=alignment, nuisance_terms=tuple(terms)
+        scenario.config_of("dmdc"), input_sampling=input_sampling, sensor_alignment=alignment, nuisance_terms=tuple(terms)
     )
-    return scenario.with_overrides(dmdc=dmdc)
+    return scenario.with_config("dmdc", dmdc)
 
 
 def evaluate(scenario, rows: np.ndarray) -> dict:
@@ -76,7 +56,7 @@ def evaluate(scenario, rows: np.ndarray) -> dict:
     discovery_ms = None
     for frame in frames(rows, task.period_ticks):
         started = time.perf_counter()
-        state, _ = task.step(state, frame)
+        state, _ = task.take_frame(state, frame)
         if frame.tick == task.discovery_tick:
             discovery_ms = (time.perf_counter() - started) * 1e3
     report = task.report(state)
@@ -98,7 +78,7 @@ def _row(label: str, result: dict) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m dmdc_node.ablation", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python tools/dmdc_ablation.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--cases", default="clean,medium,high", help="noise cases, comma-separated")
     args = parser.parse_args(argv)
     base = load_scenario()
