@@ -45,10 +45,11 @@ class SupervisionState:
 class CommandSupervisor:
     """Takes (or refuses) the MPC command due at an effective tick; decides who flies."""
 
-    def __init__(self, config: SupervisionConfig, position_limits_rad: tuple[float, float]):
+    def __init__(self, config: SupervisionConfig, position_limits_rad: tuple[float, float], source: str = "MPC"):
         if config.reversion not in REVERSION_MODES:
             raise ValueError(f"reversion = {config.reversion!r}: must be one of {', '.join(REVERSION_MODES)}")
         self.config = config
+        self.source = source  # whose commands, for the reasons a reversion gives
         self.da_limit, self.dr_limit = position_limits_rad
         self.classic_when_reverted = config.reversion == "classic"
         self._beta_max = math.radians(config.departure_beta_deg)
@@ -92,7 +93,7 @@ class CommandSupervisor:
             rejected=state.rejected + (not missing),
         )
         if not state.reverted and state.bad_in_a_row >= self.config.reversion_after:
-            why = f"{state.bad_in_a_row} MPC commands in a row {'missing' if missing else 'missing or rejected'}"
+            why = f"{state.bad_in_a_row} {self.source} commands in a row {'missing' if missing else 'missing or rejected'}"
             state = replace(state, reverted=True, reversions=state.reversions + ((tick, why),))
         return state, None
 

@@ -150,6 +150,7 @@ class PlantTask:
         self.supervisor = CommandSupervisor(
             scenario.supervision,
             (self.plant.aileron.params.position_limit_rad, self.plant.rudder.params.position_limit_rad),
+            getattr(scenario.graph.task_class(source), "thesis_counterpart", source) if source and not self.classic else "MPC",
         )
 
     def initial_state(self) -> PlantTaskState:

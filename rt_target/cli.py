@@ -272,7 +272,9 @@ def cmd_soak(args) -> int:
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """--scenario, --controller, --noise, --seed: what every command that flies takes."""
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML or a built-in name (default: the built-in one)")
+    p.add_argument("--scenario", metavar="FILE", action="append",
+                   help="scenario TOML or a built-in name (default: the built-in one); repeat it to lay several "
+                        "over the default in order")  # fmt: skip
     p.add_argument("--controller", metavar="TASK",
                    help="the task whose commands fly the control phase (a task of the scenario's graph that writes "
                         "commands), or classic: the clock task's own law (the plant's classical law) (default: the scenario's)")

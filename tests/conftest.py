@@ -18,6 +18,6 @@ def default_scenario():
 @pytest.fixture(scope="session")
 def classic_run(default_scenario):
     """The default 70 s scenario flown by the classical law, clean data (shared: ~1-2 s)."""
-    from rt_target.sim.lockstep import simulate
+    from rt_target.sim.engine import simulate
 
     return simulate(default_scenario, "classic")

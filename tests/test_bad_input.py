@@ -6,11 +6,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from inprocess import cli
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 
 
-def cli(*args, timeout=120):
+def cli_process(*args, timeout=120):
     return subprocess.run([sys.executable, "-m", "rt_target.cli", *args], capture_output=True, text=True, timeout=timeout)
 
 
@@ -22,7 +23,7 @@ def cli(*args, timeout=120):
         ("[mpc]\noutput_weights = [0.0, 0.0, 0.0, 0.0]\n", "at least one weight must be > 0"),
         ("[mpc]\nrate_weights = [0.0, 0.2]\n", "mpc.rate_weights"),
         ("[mpc]\nprediction_horizon = 4\ncontrol_horizon = 8\n", "prediction_horizon = 4"),
-        ("[rates]\nmpc_hz = 300\n", "whole multiple of the plant period"),
+        ("[tasks.mpc]\nrate_hz = 300\n", "whole multiple of the clock task's (plant, 1000 Hz)"),
         ('[noise]\ncase = "loud"\n', "noise.case = 'loud'"),
         ("[controls]\n", "unknown key 'controls'"),
         ("this is = = not toml\n", "not valid TOML"),
@@ -42,10 +43,10 @@ def test_bad_scenario_files_fail_before_anything_runs(tmp_path, text, fragment):
 @pytest.mark.realtime
 def test_a_core_map_naming_missing_cpus_warns_once_and_runs_unpinned(tmp_path):
     scenario = tmp_path / "cores.toml"
-    scenario.write_text(Path(SHORT).read_text() + "\n[cores]\nplant = 64\nmpc = 0\ndmdc = 0\n")
-    proc = cli("run", "--scenario", str(scenario), "--duration", "1", "--out", str(tmp_path / "out"), "--no-record")
+    scenario.write_text(Path(SHORT).read_text() + "\n[tasks.plant]\ncore = 64\n")
+    proc = cli_process("run", "--scenario", str(scenario), "--duration", "1", "--out", str(tmp_path / "out"), "--no-record")
     assert proc.returncode == 0, proc.stderr
-    warnings = [line for line in proc.stderr.splitlines() if "cores.plant = 64" in line]
+    warnings = [line for line in proc.stderr.splitlines() if "tasks.plant.core = 64" in line]
     assert len(warnings) == 1 and "runs unpinned" in warnings[0]
 
 
@@ -80,7 +81,7 @@ def test_a_scenario_that_is_not_utf8_names_the_file(tmp_path):
         ("[mpc]\nprediction_horizon = 1000000\n", "mpc.prediction_horizon = 1000000: must be an integer <= 1000"),
         ("[mpc]\ncontrol_horizon = 400\nprediction_horizon = 400\n", "mpc.control_horizon = 400: must be an integer <= 50"),
         ("[dmdc]\nrank = 13\n", "dmdc.rank = 13: must be 0..12"),
-        ("[rates]\nplant_hz = 1000000\nmpc_hz = 100\ndmdc_hz = 10\n", "rates.plant_hz = 1000000: must be an integer <= 10000"),
+        ("[tasks.plant]\nrate_hz = 1000000\n", "tasks.plant.rate_hz = 1000000: must be an integer <= 10000"),
         ("[control]\nbeta_com_deg = 1e300\n", "control.beta_com_deg = 1e+300: must lie within +-10 deg"),
         ("[[control.roll]]\nstart_s = 52.0\nduration_s = 1.0\np_com_dps = 900.0\n", "within +-180 deg/s"),
         ("[[training.sweep]]\nsurface = \"da\"\nstart_s = 0.0\nduration_s = 5.0\nf0_hz = 0.2\nf1_hz = 1.0\n"
@@ -133,7 +134,7 @@ def test_an_out_that_is_a_file_or_cannot_be_written_is_refused(tmp_path, command
 def test_readers_refuse_what_is_not_a_regular_file_at_once(tmp_path, command):
     fifo = tmp_path / "run.mcap"
     os.mkfifo(fifo)
-    one_line(cli(*command[:1], str(fifo), *command[1:], timeout=30), "not a regular file")
+    one_line(cli(*command[:1], str(fifo), *command[1:]), "not a regular file")
 
 
 def test_a_zero_tail_ends_the_stream_at_once(tmp_path):
@@ -146,6 +147,6 @@ def test_a_zero_tail_ends_the_stream_at_once(tmp_path):
         f.write(b"\x89MCAP0\r\n")
         f.truncate(64 << 20)
     started = time.monotonic()
-    proc = cli("tet", str(path), timeout=60)
+    proc = cli("tet", str(path))
     assert time.monotonic() - started < 10
     one_line(proc, "no complete chunk could be read")

@@ -73,7 +73,7 @@ def test_a_run_that_fails_to_start_leaves_no_cyclictest_beside_behind(monkeypatc
         raise KeyboardInterrupt
 
     launcher = SimpleNamespace(warnings=[], command="run", run=run, request_stop=lambda why: None,
-                               config=SimpleNamespace(nodes={"plant": SimpleNamespace(cpu=1)}))  # fmt: skip
+                               config=SimpleNamespace(clock="plant", nodes={"plant": SimpleNamespace(cpu=1)}))  # fmt: skip
     with pytest.raises(KeyboardInterrupt):
         cli._execute(launcher, SimpleNamespace(clear=lambda: None), 0, cli.StopSignals(), beside=True)
     assert stopped == [True]

@@ -1,6 +1,6 @@
-"""The compiled plant tick (plant_node/compiled_tick.py) flies what PlantTask.step flies, bit for bit.
+"""The compiled plant tick (plant_node/compiled_tick.py) flies what PlantTask.fly flies, bit for bit.
 
-The real-time plant runs the compiled tick, the lockstep simulator PlantTask.step: every
+The real-time plant runs the compiled tick, the lockstep engine PlantTask.step: every
 row either writes must be the same bytes (a -0.0 where Python has 0.0 counts as a
 difference), or the real-time run could not be proven equal to the simulation.
 """
@@ -13,44 +13,45 @@ import pytest
 
 from plant_node import compiled_tick as compiled_tick_module
 from plant_node.compiled_tick import COLUMNS, compiled_tick_for
-from plant_node.node import PlantLog
+from plant_node.realtime import PlantLog
 from plant_node.task import ActuatorInputOffset, PlantTask
-from rt_target.runtime.shared_columns import SharedColumns
 from rt_target.config.scenario import load_scenario
+from rt_target.runtime.records import clock_columns
+from rt_target.runtime.shared_columns import SharedColumns
 
 pytestmark = pytest.mark.skipif(compiled_tick_module.CompiledTick is None, reason="compiled plant tick not built")
+
+
+def plant_columns(n_ticks):
+    """The plant's shared columns for `n_ticks` ticks, in private memory."""
+    return SharedColumns(clock_columns(PlantTask), n_ticks).columns
 
 
 def mpc_commands(scenario, seed):
     """A command at most MPC ticks of the control phase, some beyond the surfaces' stops; none at the others."""
     rnd = random.Random(seed)
     return {k: (rnd.uniform(-0.6, 0.6), rnd.uniform(-0.6, 0.6))
-            for k in range(scenario.control_start_tick, scenario.total_ticks, scenario.mpc_period_ticks)
+            for k in range(scenario.control_start_tick, scenario.total_ticks, scenario.period_ticks("mpc"))
             if rnd.random() < 0.8}  # fmt: skip
 
 
 def fly_both(scenario, controller, commands, n_ticks=None):
     n_ticks = n_ticks or scenario.total_ticks
-    task = PlantTask(scenario, controller)
-    python_columns = SharedColumns("plant", n_ticks).columns
+    task = PlantTask(scenario, controller=controller)
+    python_columns = plant_columns(n_ticks)
     log, state = PlantLog(python_columns), task.initial_state()
     for k in range(n_ticks):
-        state, record = task.step(state, commands.get(k))
+        state, record = task.fly(state, commands.get(k))
         log.add(record)
-    compiled_columns = SharedColumns("plant", n_ticks).columns
-    twin = PlantTask(scenario, controller)
-    tick, why = compiled_tick_for(twin, compiled_columns, n_ticks)
-    assert tick is not None, why
-    # As the real-time plant drives it (plant_node/node.py): its supervision decides, at the
-    # MPC's effective ticks, which command flies and whether the classical law does.
-    supervision, classic = twin.supervisor.initial_state(), False
+    compiled_columns = plant_columns(n_ticks)
+    # As the real-time plant drives it (plant_node/realtime.py, PlantTicker): its supervision
+    # decides, at the MPC's effective ticks, which command flies and whether the classical law does.
+    ticker = PlantTask(scenario, controller=controller).realtime_ticker(compiled_columns, n_ticks)
+    assert ticker.compiled is not None, ticker.not_applied
     for k in range(n_ticks):
-        command = commands.get(k)
-        if controller == "mpc" and k >= scenario.control_start_tick and k % scenario.mpc_period_ticks == 0:
-            supervision, command, classic = twin.supervise(supervision, k, command)
-        tick.tick(k, command, classic)
-    assert supervision == state.supervision
-    return python_columns, compiled_columns, state, tick
+        ticker.tick(k, {"command": commands.get(k)})
+    assert ticker.supervision == state.supervision
+    return python_columns, compiled_columns, state, ticker.compiled
 
 
 @pytest.mark.parametrize("controller, noise", [("mpc", "clean"), ("mpc", "high"), ("classic", "medium")])
@@ -75,18 +76,18 @@ def test_a_whole_scenario_writes_the_same_bytes_as_the_python_tick(controller, n
 
 def test_a_departure_is_flagged_at_the_same_tick_as_the_python_tick():
     scenario = load_scenario()
-    scenario = dataclasses.replace(scenario, claw=dataclasses.replace(scenario.claw, k_p=8.0))  # diverges
+    scenario = scenario.with_config("plant", dataclasses.replace(scenario.config_of("plant"), k_p=8.0))  # diverges
     n_ticks = scenario.total_ticks
-    task = PlantTask(scenario, "classic")
+    task = PlantTask(scenario, controller="classic")
     state = task.initial_state()
-    python_columns = SharedColumns("plant", n_ticks).columns
+    python_columns = plant_columns(n_ticks)
     log = PlantLog(python_columns)
     for k in range(n_ticks):
-        state, record = task.step(state)
+        state, record = task.fly(state)
         log.add(record)
         if state.departure is not None:
             break
-    tick, _ = compiled_tick_for(PlantTask(scenario, "classic"), SharedColumns("plant", n_ticks).columns, n_ticks)
+    tick, _ = compiled_tick_for(PlantTask(scenario, controller="classic"), plant_columns(n_ticks), n_ticks)
     flagged = next(k for k in range(n_ticks) if tick.tick(k, None))
     assert state.departure is not None and flagged == state.departure[0] > scenario.control_start_tick
 
@@ -104,7 +105,7 @@ def test_a_soaks_rolls_and_a_short_run_write_the_same_bytes(tmp_path):
 
 def test_ticks_must_come_in_order_and_within_the_columns():
     scenario = load_scenario()
-    tick, _ = compiled_tick_for(PlantTask(scenario), SharedColumns("plant", 5).columns, 5)
+    tick, _ = compiled_tick_for(PlantTask(scenario), plant_columns(5), 5)
     tick.tick(0, None)
     with pytest.raises(ValueError, match="tick 2: the next tick is 1"):
         tick.tick(2, None)
@@ -113,12 +114,12 @@ def test_ticks_must_come_in_order_and_within_the_columns():
     with pytest.raises(ValueError, match="tick 5: the next tick is 5, of 5"):
         tick.tick(5, None)
     with pytest.raises(ValueError, match="MPC command"):
-        compiled_tick_for(PlantTask(scenario), SharedColumns("plant", 5).columns, 5)[0].tick(0, (1.0,))
+        compiled_tick_for(PlantTask(scenario), plant_columns(5), 5)[0].tick(0, (1.0,))
 
 
 def test_what_the_compiled_tick_does_not_fly_is_left_to_the_python_tick():
     task = PlantTask(load_scenario(), actuator_offset=ActuatorInputOffset(gain=(0.5, 1.0)))
-    tick, why = compiled_tick_for(task, SharedColumns("plant", 10).columns, 10)
+    tick, why = compiled_tick_for(task, plant_columns(10), 10)
     assert tick is None and "actuator input offset" in why
 
 

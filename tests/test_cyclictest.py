@@ -99,8 +99,11 @@ def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_o
     from types import SimpleNamespace
 
     from rt_target.witness import beside
-    from rt_target.runtime.run_config import DEFAULT_SPIN_US, RELEASE_PHASE_US, NodeSettings
+    from rt_target.runtime.run_config import RELEASE_PHASE_US, NodeSettings
     from rt_target.config.scenario import load_scenario
+
+    scenario = load_scenario()
+    plant_spin_us = scenario.graph.clock.spin_us
 
     started = []
 
@@ -114,13 +117,13 @@ def test_each_witness_wakes_four_times_in_the_shortest_period_on_its_cpu_clear_o
             # none in the first 100 us after a release (the plant's usual work), nor once the
             # plant has woken to spin to its release.
             phases = (self.phase_us - RELEASE_PHASE_US + np.arange(40) * self.interval_us) % 1000
-            assert np.all((phases >= 100) & (phases < 1000 - DEFAULT_SPIN_US["plant"])), phases
+            assert np.all((phases >= 100) & (phases < 1000 - plant_spin_us)), phases
 
     monkeypatch.setattr(beside, "CyclictestBeside", Witness)
-    nodes = {"plant": NodeSettings(1, 80), "mpc": NodeSettings(0, 70), "dmdc": NodeSettings(0, 60),
-             "recorder": NodeSettings(None, None)}  # fmt: skip
-    launcher = SimpleNamespace(scenario=load_scenario(), node_names=["plant", "mpc", "dmdc", "recorder"],
-                               config=SimpleNamespace(nodes=nodes))  # fmt: skip
+    nodes = {"plant": NodeSettings(1, 80, role="clock"), "mpc": NodeSettings(0, 70, period_ticks=10),
+             "dmdc": NodeSettings(0, 60, period_ticks=100), "recorder": NodeSettings(None, None, role="recorder")}  # fmt: skip
+    config = SimpleNamespace(nodes=nodes, clock="plant", task_nodes=["plant", "mpc", "dmdc"])
+    launcher = SimpleNamespace(scenario=scenario, node_names=list(nodes), config=config)
     beside.start_beside(launcher)
     assert sorted(started) == [(0, 76, 1000), (1, 81, 250)]
     assert [beside.witness_interval_us(p) for p in (500, 1000, 2000, 10_000, 100_000)] == [250, 250, 500, 1000, 1000]

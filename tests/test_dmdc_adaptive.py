@@ -7,7 +7,7 @@ import pytest
 
 from dmdc_node import adaptive
 from plant_node.linearize import true_discrete_model
-from rt_target.sim.lockstep import simulate
+from rt_target.sim.engine import simulate
 from rt_target.config.scenario import load_scenario
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
@@ -100,20 +100,17 @@ def test_models_are_published_every_update_period_effective_one_dmdc_period_late
 
 def test_the_mpc_flies_each_model_from_its_effective_tick(adaptive_run):
     """Stop the lockstep just before and just after an update's effective tick: the MPC's
-    model changes exactly there (rt_target/rate_transition.py semantics)."""
-    from dmdc_node.task import DmdcTask
-    from mpc_node.task import MpcTask
-    from plant_node.task import PlantTask
-    from rt_target.sim.segments import SegmentedLockstep
+    model changes exactly there (rt_target/core/rate_transition.py semantics)."""
+    from rt_target.sim.engine import Engine
 
     scenario, result = adaptive_run
     update = result.model_updates[3]
-    run = SegmentedLockstep(scenario, PlantTask(scenario, "mpc"), DmdcTask(scenario), MpcTask(scenario))
+    run = Engine(scenario)
     before = run.advance(run.start(), update.effective_tick).checkpoint  # ticks < effective tick
     after = run.advance(before, update.effective_tick + 1).checkpoint  # the release at the effective tick
-    assert before.mpc.model_step == result.model_updates[2].step
-    assert after.mpc.model_step == update.step
-    np.testing.assert_array_equal(after.mpc.model.A, update.model.A)
+    assert before.states["mpc"].model_step == result.model_updates[2].step
+    assert after.states["mpc"].model_step == update.step
+    np.testing.assert_array_equal(after.states["mpc"].model.A, update.model.A)
 
 
 def test_adaptive_models_converge_on_the_clean_aircraft(adaptive_run):

@@ -13,7 +13,8 @@ def load(tmp_path, text):
 
 def test_plain_dmdc_is_selectable(tmp_path):
     sc = load(tmp_path, '[dmdc]\ninput_sampling = "instant"\nsensor_alignment = "none"\nnuisance_terms = []\n')
-    assert (sc.dmdc.input_sampling, sc.dmdc.sensor_alignment, sc.dmdc.nuisance_terms) == ("instant", "none", ())
+    cfg = sc.config_of("dmdc")
+    assert (cfg.input_sampling, cfg.sensor_alignment, cfg.nuisance_terms) == ("instant", "none", ())
 
 
 @pytest.mark.parametrize(

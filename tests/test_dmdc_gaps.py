@@ -29,14 +29,14 @@ def identify(scenario, rows, lose=(), corrupt=()):
             bad = frame.rows.copy()
             bad[3, 1] = np.nan
             frame = DmdcFrame(frame.tick, frame.phase, bad)
-        state, _ = task.step(state, frame)
+        state, _ = task.take_frame(state, frame)
     return task, task.report(state)
 
 
 @pytest.mark.parametrize("regression", ["least_squares", "instrumental_variables"])
 def test_one_lost_frame_drops_the_pairs_it_touches_and_the_model_barely_moves(rows, regression):
     scenario = load_scenario()
-    scenario = scenario.with_overrides(dmdc=replace(scenario.dmdc, regression=regression))
+    scenario = scenario.with_config("dmdc", replace(scenario.config_of("dmdc"), regression=regression))
     _, whole = identify(scenario, rows)
     task, gapped = identify(scenario, rows, lose={12_000})
     assert "error" not in gapped, gapped.get("error")
@@ -62,7 +62,7 @@ def test_a_frame_with_a_non_finite_value_is_a_gap_too(rows):
 def test_it_refuses_only_when_too_few_pairs_remain(rows):
     scenario = load_scenario()
     # every other frame lost: no two consecutive intervals survive the filters' settling
-    lose = set(range(0, scenario.training_end_tick + 1, 2 * scenario.dmdc_period_ticks))
+    lose = set(range(0, scenario.training_end_tick + 1, 2 * scenario.period_ticks("dmdc")))
     _, report = identify(scenario, rows, lose=lose)
     assert report["error"].startswith("no model published")
     assert "lost" in report["error"] and report["data"]["lost_frames"] == len(lose) - 1 + 1
@@ -70,14 +70,14 @@ def test_it_refuses_only_when_too_few_pairs_remain(rows):
 
 def test_lost_frames_after_discovery_do_not_stop_the_adaptive_model(rows):
     scenario = load_scenario()
-    scenario = scenario.with_overrides(dmdc=replace(scenario.dmdc, adaptive=True))
+    scenario = scenario.with_config("dmdc", replace(scenario.config_of("dmdc"), adaptive=True))
     task = DmdcTask(scenario)
     state = task.initial_state()
     published = []
     for frame in frames(rows, task.period_ticks):
         if frame.tick in (30_000, 41_000):
             continue
-        state, update = task.step(state, frame)
+        state, update = task.take_frame(state, frame)
         if update is not None:
             published.append(update.effective_tick)
     assert len(published) >= 20 and published[-1] > 45_000  # kept republishing across both gaps

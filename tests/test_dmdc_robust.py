@@ -104,7 +104,7 @@ def test_kalman_needs_the_residual_covariance(aircraft):
 
 
 def test_the_mpc_uses_the_filter_when_the_scenario_asks(tmp_path):
-    from rt_target.sim.lockstep import simulate as lockstep
+    from rt_target.sim.engine import simulate as lockstep
 
     path = tmp_path / "kf.toml"
     path.write_text('[dmdc]\nregression = "instrumental_variables"\n[mpc]\nstate_estimator = "kalman"\n')
@@ -113,7 +113,7 @@ def test_the_mpc_uses_the_filter_when_the_scenario_asks(tmp_path):
     assert result.identification["options"]["regression"] == "instrumental_variables"
     assert "instrumental variables" in result.identification["method"]
     assert np.array(result.identification["residual_covariance"]).shape == (4, 4)
-    assert not any(c.fallback for c in result.mpc_commands) and len(result.mpc_commands) > 0
+    assert not any(c.fallback for c in result.commands) and len(result.commands) > 0
 
 
 def test_a_model_the_qp_cannot_be_built_for_is_rejected_not_fatal(default_scenario, aircraft):
@@ -144,8 +144,9 @@ def test_bad_robust_options_are_refused_naming_the_key(tmp_path, line, message):
 
 
 def test_the_defaults_are_the_plain_dmdc(default_scenario):
-    cfg = default_scenario.dmdc
-    assert (cfg.regression, cfg.adaptive, default_scenario.mpc.state_estimator) == ("least_squares", False, "none")
+    cfg = default_scenario.config_of("dmdc")
+    estimator = default_scenario.config_of("mpc").state_estimator
+    assert (cfg.regression, cfg.adaptive, estimator) == ("least_squares", False, "none")
 
 
 def test_an_unknown_state_estimator_is_refused_naming_the_key(tmp_path):

@@ -23,7 +23,7 @@ def scenario():
 @pytest.fixture(scope="module")
 def measured_rows(scenario):
     """Measured rows of the open-loop 0-50 s, clean data (the same as an MPC run's)."""
-    from rt_target.sim.lockstep import simulate
+    from rt_target.sim.engine import simulate
 
     return simulate(scenario, "classic", end_tick=scenario.control_start_tick + 1).trace.measurement
 
@@ -36,14 +36,14 @@ def default_run(scenario, measured_rows):
 
 
 def with_dmdc(scenario, **changes):
-    return scenario.with_overrides(dmdc=replace(scenario.dmdc, **changes))
+    return scenario.with_config("dmdc", replace(scenario.config_of("dmdc"), **changes))
 
 
 def test_publishes_exactly_one_discrete_model_one_period_after_training(scenario, default_run):
     _, _, updates = default_run
     assert len(updates) == 1
     update = updates[0]
-    n = scenario.dmdc_period_ticks
+    n = scenario.period_ticks("dmdc")
     assert update.effective_tick == scenario.training_end_tick + n
     assert update.step == scenario.training_end_tick // n
     assert update.model.is_discrete and update.model.dt_s == pytest.approx(0.1)
@@ -103,7 +103,8 @@ def test_plain_option_samples_the_measurements_at_t_k(scenario, measured_rows):
 def test_steps_after_validation_do_nothing(scenario, default_run):
     task, state, _ = default_run
     later = DmdcFrame(state.next_tick, 2, np.zeros((100, 6)))
-    assert task.step(state, later) == (state, None)
+    assert task.take_frame(state, later) == (state, None)
+    assert task.step(state, {"frame": later, "release": task.transition.release_at(later.tick)}) == (state, {"model": None})
 
 
 # ---------------------------------------------------------------- refusals

@@ -90,13 +90,14 @@ def test_live_serve_run_prints_the_url_listens_on_loopback_only_and_ends_its_ser
 def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
     import rerun as rr
 
-    from rt_target.recording.live import PLANT_DECIMATION, RerunLayout
+    from plant_node.task import PlantTask
+    from rt_target.recording.live import CLOCK_DECIMATION, RerunLayout
 
     rec = rr.RecordingStream("rt_target_test", recording_id="layout")
     rrd = tmp_path / "layout.rrd"
     rec.save(str(rrd))
     periods = {"plant": 1_000_000, "mpc": 10_000_000, "dmdc": 100_000_000}
-    layout = RerunLayout(rec, 0.001, periods)
+    layout = RerunLayout(rec, 0.001, periods, "plant", PlantTask)
     n = 250
     ticks = np.arange(n)
     phase = np.where(ticks < 120, 0, 1).astype(np.int8)
@@ -108,22 +109,23 @@ def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
     end[37] = start[37] + 900_000  # a 900 us spike inside the window of ticks 30..39
     end[201] = release[201] + 1_500_000  # a miss
     for a, b in ((0, 95), (95, 250)):  # two record batches, the first ending mid-window
-        layout.plant(ticks[a:b], phase[a:b], state[a:b], np.zeros((b - a, 6)), np.zeros((b - a, 2)),
-                     np.zeros((b - a, 2)))  # fmt: skip
+        layout.clock_rows({"step": ticks[a:b], "phase": phase[a:b], "state": state[a:b],
+                           "measurement": np.zeros((b - a, 6)), "command": np.zeros((b - a, 2)),
+                           "reference": np.zeros((b - a, 2))})  # fmt: skip
         layout.timing("plant", ticks[a:b], release[a:b], start[a:b], end[a:b])
     p_times = np.concatenate([t for t, _ in layout._buffers["outputs/p"]])
     p_values = np.concatenate([v for _, v in layout._buffers["outputs/p"]])
-    assert np.allclose(p_times, np.arange(0, n, PLANT_DECIMATION) * 0.001)
-    assert np.allclose(p_values[:, 0], np.arange(0, n, PLANT_DECIMATION) * 0.1)
+    assert np.allclose(p_times, np.arange(0, n, CLOCK_DECIMATION) * 0.001)
+    assert np.allclose(p_values[:, 0], np.arange(0, n, CLOCK_DECIMATION) * 0.1)
     layout.finish()  # sends everything, with the last partial TET window
     assert layout._buffers == {}
     rec.flush()
     rec.disconnect()
 
-    layout2 = RerunLayout(rr.RecordingStream("rt_target_test", recording_id="layout2"), 0.001, periods)
+    layout2 = RerunLayout(rr.RecordingStream("rt_target_test", recording_id="layout2"), 0.001, periods, "plant", PlantTask)
     layout2.timing("plant", ticks, release, start, end)
     tet = np.concatenate([v for _, v in layout2._buffers["timing/plant/tet"]])
-    assert tet.shape == (n // PLANT_DECIMATION, 2)  # 25 complete windows
+    assert tet.shape == (n // CLOCK_DECIMATION, 2)  # 25 complete windows
     layout2.timing("plant", ticks[:5] + n, release[:5], start[:5], end[:5])
     assert sum(v.shape[0] for _, v in layout2._buffers["timing/plant/tet"]) == 25  # a partial one waits
     assert tet[3, 0] == pytest.approx(900.0) and np.all(tet[:, 1] == 1000.0)

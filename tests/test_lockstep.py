@@ -1,8 +1,8 @@
 import numpy as np
 
 from plant_node.task import PlantTask
-from rt_target.sim.lockstep import simulate
 from rt_target.core.rate_transition import MeasurementFrame, RateTransition
+from rt_target.sim.engine import simulate
 
 
 def test_rate_transition_tick_arithmetic():
@@ -36,8 +36,8 @@ def test_classic_run_covers_70_s_and_reports_the_table_5_6_figures(classic_run):
 
 
 def test_lockstep_is_deterministic_with_noise(default_scenario):
-    noisy = default_scenario.with_overrides(
-        controller="classic", noise=type(default_scenario.noise)("high", 5, None)
+    noisy = default_scenario.with_run_options(controller="classic").with_overrides(
+        noise=type(default_scenario.noise)("high", 5, None)
     )
     a = simulate(noisy, end_tick=3000).trace
     b = simulate(noisy, end_tick=3000).trace
@@ -47,10 +47,10 @@ def test_lockstep_is_deterministic_with_noise(default_scenario):
 
 
 def test_held_mpc_command_stays_applied_until_a_new_one_arrives(default_scenario):
-    task = PlantTask(default_scenario, "mpc")
+    task = PlantTask(default_scenario, controller="mpc")
     state = task.initial_state()
     state = type(state)(default_scenario.control_start_tick, state.plant, state.claw, state.command)
-    state, first = task.step(state, (0.01, -0.02))
-    state, held = task.step(state, None)
+    state, first = task.fly(state, (0.01, -0.02))
+    state, held = task.fly(state, None)
     assert first.command == (0.01, -0.02) and first.mpc_command_applied
     assert held.command == (0.01, -0.02) and not held.mpc_command_applied

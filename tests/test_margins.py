@@ -132,11 +132,11 @@ def short():
 
 
 def deflections(scenario, offset=None, ticks=2_500):
-    task = PlantTask(scenario, "classic", offset)
+    task = PlantTask(scenario, actuator_offset=offset, controller="classic")
     state = task.initial_state()
     da, dr, commands = [], [], []
     for _ in range(ticks):
-        state, record = task.step(state)
+        state, record = task.fly(state)
         da.append(record.state[4])
         dr.append(record.state[6])
         commands.append(record.command)
@@ -184,8 +184,8 @@ def test_the_aircraft_margin_runs_judge_a_nominal_and_a_large_gain(short):
     from rt_target.apps.study.margin_runs import MarginRuns
     from rt_target.apps.study.seed_run import case_tasks, prefix, resume_point
 
-    run = case_tasks(short, "classic")
-    runs = MarginRuns(short, "classic", None, None, resume_point(run, prefix(short)))
+    engine = case_tasks(short, "classic")
+    runs = MarginRuns(short, "classic", engine, resume_point(engine, prefix(short)))
     assert not runs.nominal.unstable
     assert runs.run(runs.offset(0, gain=10.0)).unstable
     assert not runs.run(runs.offset(0, gain=1.25)).unstable

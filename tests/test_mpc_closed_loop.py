@@ -1,8 +1,8 @@
 """The MPC flying the nonlinear plant in lockstep with the TRUE discrete model (no DMDc).
 
-A stand-in DMDc task (mpc_node/fixed_model.py) publishes `true_discrete_model(0.1)` once,
-at DMDc step 250 (tick 25 000, effective 25 100), so these figures isolate the MPC from
-identification.
+A stand-in identifier task (mpc_node/fixed_model.py) publishes `true_discrete_model(0.1)`
+once, at DMDc step 250 (tick 25 000, effective 25 100), so these figures isolate the MPC
+from identification.
 """
 
 import dataclasses
@@ -10,30 +10,35 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpc_node.fixed_model import simulate_with_fixed_model
+from mpc_node.fixed_model import FixedModelSource
 from mpc_node.task import MpcTask
 from plant_node.aircraft import AircraftParams
 from plant_node.task import PlantTask
 from plant_node.metrics import control_metrics
+from rt_target.sim.engine import simulate
 
 
 class RecordingMpcTask(MpcTask):
     """MpcTask that keeps its inputs and final state, for replay and counters."""
 
-    def __init__(self, scenario):
-        super().__init__(scenario)
-        self.inputs, self.final_state = [], None
+    def __init__(self, scenario, entry=None):
+        super().__init__(scenario, entry)
+        self.received, self.final_state = [], None
 
-    def step(self, state, sample, model_update=None):
-        self.inputs.append((sample, model_update))
-        state, command = super().step(state, sample, model_update)
+    def step(self, state, inputs):
+        self.received.append(dict(inputs))
+        state, outputs = super().step(state, inputs)
         self.final_state = state
-        return state, command
+        return state, outputs
 
 
 def run_with_true_model(scenario, plant_task=PlantTask):
-    mpc = RecordingMpcTask(scenario)
-    return simulate_with_fixed_model(scenario, None, mpc, plant_task), mpc
+    scenario = scenario.with_run_options(controller="mpc")
+    graph = scenario.graph
+    mpc = RecordingMpcTask(scenario, graph["mpc"])
+    tasks = {graph.clock.name: plant_task(scenario, graph.clock), "dmdc": FixedModelSource(scenario, graph["dmdc"]),
+             "mpc": mpc}  # fmt: skip
+    return simulate(scenario, tasks=tasks), mpc
 
 
 @pytest.fixture(scope="module")
@@ -70,6 +75,7 @@ def bank_to_bank():
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="bank-to-bank rolls reach ~-90 deg bank, where the model's linear gravity term "
     "g cos(alpha) phi / V overstates g cos(alpha) sin(phi) / V by 40-60 %: |beta| ~2.6 deg "
     "(docs/control.md)",
@@ -82,8 +88,8 @@ def test_with_linear_kinematics_the_same_mpc_meets_the_sideslip_criterion(bank_t
     """The diagnosis of the xfail above: remove the plant's nonlinearity, keep everything else."""
 
     class LinearAircraftPlant(PlantTask):
-        def __init__(self, scenario, controller=None):
-            super().__init__(scenario, controller)
+        def __init__(self, scenario, entry=None, **options):
+            super().__init__(scenario, entry, **options)
             params = dataclasses.replace(self.plant.params, aircraft=AircraftParams(nonlinear=False))
             self.plant = type(self.plant)(params)
 
@@ -98,23 +104,23 @@ def test_applied_100_hz_commands_respect_the_10_ms_rate_bound_and_the_limits(tru
     trace = result.trace
     start = default_scenario.control_start_tick
     command = trace.command[start - 1 :]  # from the last open-loop command on
-    step_max = np.radians(default_scenario.mpc.rate_limits_dps) * 0.01
-    u_max = np.radians(default_scenario.mpc.input_limits_deg)
+    step_max = np.radians(default_scenario.config_of("mpc").rate_limits_dps) * 0.01
+    u_max = np.radians(default_scenario.config_of("mpc").input_limits_deg)
     changes = np.abs(np.diff(command, axis=0))
     assert np.all(changes <= step_max * (1 + 1e-12))
     assert np.all(np.abs(command) <= u_max)
     # The commands change only at MPC effective ticks (every 10 ms) and are held between.
     moving = np.flatnonzero(np.any(changes > 0, axis=1)) + start
-    assert np.all(moving % default_scenario.mpc_period_ticks == 0)
+    assert np.all(moving % default_scenario.period_ticks("mpc") == 0)
     assert np.max(changes[:, 0] / step_max[0]) > 0.5  # the bound is exercised, not vacuous
 
 
 def test_every_control_step_solves_and_the_run_is_fast(true_model_run, default_scenario):
     result, mpc = true_model_run
     n_active = (default_scenario.total_ticks - default_scenario.control_start_tick) // 10 + 1
-    assert len(result.mpc_commands) == n_active
-    assert [c.effective_tick for c in result.mpc_commands] == list(range(50_000, 70_001, 10))
-    assert not any(c.fallback for c in result.mpc_commands)
+    assert len(result.commands) == n_active
+    assert [c.effective_tick for c in result.commands] == list(range(50_000, 70_001, 10))
+    assert not any(c.fallback for c in result.commands)
     report = MpcTask.report(mpc.final_state)
     assert report["fallbacks"] == 0 and report["steps_without_model"] == 0 and report["model_step"] == 250
     assert report["limiter_acts"] == 0  # the QP's bounds, not the final limiter, kept the limits
@@ -125,8 +131,8 @@ def test_replaying_the_run_inputs_gives_the_same_commands_bit_for_bit(true_model
     result, mpc = true_model_run
     task = MpcTask(default_scenario)
     state, replayed = task.initial_state(), []
-    for sample, update in mpc.inputs:
-        state, command = task.step(state, sample, update)
-        if command is not None:
-            replayed.append(command)
-    assert replayed == result.mpc_commands
+    for inputs in mpc.received:
+        state, outputs = task.step(state, inputs)
+        if outputs["command"] is not None:
+            replayed.append(outputs["command"])
+    assert replayed == result.commands

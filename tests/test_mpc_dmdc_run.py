@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rt_target.cli import main
-from rt_target.sim.lockstep import simulate
+from rt_target.sim.engine import simulate
 from plant_node.metrics import control_metrics
 
 
@@ -26,7 +26,7 @@ def test_mpc_on_the_discovered_model_meets_table_5_6(clean_mpc_run):
     assert m["tau_r_s"] is not None and m["tau_r_s"] <= 1.0
     assert m["p_max_dps"] >= 30.0
     assert m["beta_max_deg"] <= 2.0
-    assert not any(c.fallback for c in clean_mpc_run.mpc_commands)
+    assert clean_mpc_run.commands and not any(c.fallback for c in clean_mpc_run.commands)
     assert [u.effective_tick for u in clean_mpc_run.model_updates] == [25_100]
 
 

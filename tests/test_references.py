@@ -45,6 +45,6 @@ def test_a_thirty_minute_soaks_rolls_match_the_scan_tick_by_tick(tmp_path):
     assert len(scenario.rolls) > 300
     references = References(scenario.rolls, scenario.beta_com_deg, scenario.phases.validation_end_s)
     for k in range(0, 1_800_000, 7):
-        t_s = k * scenario.plant_dt_s
+        t_s = k * scenario.tick_s
         assert references.at(t_s) == scanned(scenario.rolls, scenario.beta_com_deg,
                                               scenario.phases.validation_end_s, t_s), t_s  # fmt: skip

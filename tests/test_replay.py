@@ -43,8 +43,8 @@ def test_replay_plays_every_recorded_row_once_in_log_time_order(recording):
         def __init__(self):
             self.ticks, self.steps, self.events = [], {}, []
 
-        def plant(self, ticks, *columns):
-            self.ticks.extend(ticks.tolist())
+        def clock_rows(self, rows):
+            self.ticks.extend(rows["step"].tolist())
 
         def timing(self, task, steps, *columns):
             self.steps.setdefault(task, []).extend(steps.tolist())

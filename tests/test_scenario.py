@@ -13,9 +13,12 @@ def write(tmp_path, text):
 def test_default_scenario_loads_with_the_thesis_numbers(default_scenario):
     s = default_scenario
     assert (s.phases.training_end_s, s.phases.validation_end_s, s.phases.end_s) == (25.0, 50.0, 70.0)
-    assert (s.rates.plant_hz, s.rates.mpc_hz, s.rates.dmdc_hz) == (1000, 100, 10)
-    assert (s.mpc_period_ticks, s.dmdc_period_ticks, s.total_ticks) == (10, 100, 70_000)
-    assert (s.mpc.prediction_horizon, s.mpc.control_horizon) == (40, 10)
+    assert tuple(s.graph[name].rate_hz for name in ("plant", "mpc", "dmdc")) == (1000, 100, 10)
+    assert (s.period_ticks("mpc"), s.period_ticks("dmdc"), s.total_ticks) == (10, 100, 70_000)
+    assert (s.graph["plant"].core, s.graph["mpc"].core, s.graph["dmdc"].core) == (1, 0, 0)
+    assert s.graph.clock.name == "plant" and s.controller == "mpc"
+    mpc = s.config_of("mpc")
+    assert (mpc.prediction_horizon, mpc.control_horizon) == (40, 10)
     assert {sw.surface for sw in s.sweeps} == {"da", "dr"}
     assert s.phase_at_tick(24_999) == "training" and s.phase_at_tick(25_000) == "validation"
     assert s.phase_at_tick(50_000) == "control"
@@ -24,23 +27,28 @@ def test_default_scenario_loads_with_the_thesis_numbers(default_scenario):
 def test_a_file_overrides_only_what_it_names(tmp_path):
     s = load_scenario(write(tmp_path, '[noise]\ncase = "high"\nseed = 7\n'))
     assert (s.noise.case, s.noise.seed) == ("high", 7)
-    assert s.rates.plant_hz == 1000
+    assert s.tick_hz == 1000 and s.graph == load_scenario().graph
 
 
 @pytest.mark.parametrize(
     "text, fragments",
     [
         ("[mpc]\nprediction_horizon = 5\n", ["mpc.prediction_horizon = 5", "control_horizon (10)"]),
-        ("[rates]\nmpc_hz = 300\n", ["rates.mpc_hz = 300", "whole multiple", "500"]),
-        ("[rates]\ndmdc_hz = 0\n", ["rates.dmdc_hz = 0", "> 0"]),
+        ("[tasks.mpc]\nrate_hz = 300\n", ["tasks.mpc.rate_hz = 300", "whole multiple", "500"]),
+        ("[tasks.dmdc]\nrate_hz = 0\n", ["tasks.dmdc.rate_hz = 0", "> 0"]),
+        ("[rates]\nmpc_hz = 100\n", ["unknown key 'rates'", "[tasks.<name>] rate_hz"]),
+        ("[tasks.mpc]\nspeed = 3\n", ["unknown key 'tasks.mpc.speed'", "rate_hz"]),
+        ("[tasks.mpc]\npolicy = \"later\"\n", ["tasks.mpc.policy = 'later'", "catch_up"]),
+        ("[tasks.mpc]\nfactory = \"no_such_module:Task\"\nrate_hz = 100\n", ["tasks.mpc.factory", "cannot import"]),
+        ("[tasks.mpc]\ninputs = { sample = \"nobody\" }\n", ["tasks.mpc.inputs.sample = 'nobody'", "no such enabled task"]),
         ('[noise]\ncase = "loud"\n', ["noise.case = 'loud'", '"clean", "medium", "high"']),
         ("[mpc]\nrate_weights = [0.2, -1]\n", ["mpc.rate_weights", "> 0"]),
         ("[mpc]\ninput_limits_deg = [25]\n", ["mpc.input_limits_deg", "list of 2 numbers"]),
         ("[mpc]\ncontrol_horizon = 2.5\n", ["mpc.control_horizon = 2.5", "integer"]),
         ("[mpc]\nhorizon = 3\n", ["unknown key 'mpc.horizon'", "prediction_horizon"]),
-        ("[plant]\nmass = 3\n", ["unknown key 'plant'", "rates"]),
+        ("[plant]\nmass = 3\n", ["unknown key 'plant'", "tasks"]),
         ("[phases]\nvalidation_end_s = 20.0\n", ["training_end_s <= validation_end_s"]),
-        ("[cores]\nplant = -1\n", ["cores.plant = -1", ">= 0"]),
+        ("[tasks.plant]\ncore = -1\n", ["tasks.plant.core = -1", ">= 0"]),
         ("[[control.roll]]\nstart_s = 10.0\nduration_s = 2.0\np_com_dps = 30.0\n", ["control.roll[0].start_s = 10.0", "control phase"]),
         ("[[training.sweep]]\nsurface = \"elevator\"\nstart_s = 0.0\nduration_s = 1.0\nf0_hz = 1.0\nf1_hz = 2.0\namplitude_deg = 1.0\n", ["training.sweep[0].surface = 'elevator'", '"da", "dr"']),
         ("[noise\ncase = 1\n", ["not valid TOML"]),
@@ -59,7 +67,7 @@ def test_missing_file_is_a_clear_error(tmp_path):
 
 
 def test_default_excitation_keeps_the_aircraft_near_its_linear_regime(classic_run):
-    """SPEC sec. 2: about |phi| < 30 deg and |beta| < 5 deg during training and validation."""
+    """docs/model.md: about |phi| < 30 deg and |beta| < 5 deg during training and validation."""
     trace = classic_run.trace
     before_control = trace.phase < 2
     x_deg = np.degrees(np.abs(trace.x[before_control]))

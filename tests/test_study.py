@@ -24,14 +24,15 @@ def study_main(argv):
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory, monkeypatch_module):
-    # Margins: one step each way and a coarse bisection, so the test stays short (the
-    # search itself is tested in tests/test_margins.py); forked workers inherit this.
+    # Margins: one step each way, no bisection (a resolution of the whole step) and a 3 s
+    # judged tail, so the test stays short (the search itself is tested in
+    # tests/test_margins.py); forked workers inherit this.
     monkeypatch_module.setattr(margin_runs, "GAIN_UP_DB", (20.0,))
     monkeypatch_module.setattr(margin_runs, "GAIN_DOWN_DB", (-40.0,))
-    monkeypatch_module.setattr(margin_runs, "GAIN_RESOLUTION_DB", 10.0)
+    monkeypatch_module.setattr(margin_runs, "GAIN_RESOLUTION_DB", 20.0)
     monkeypatch_module.setattr(margin_runs, "DELAY_STEPS_MS", (400,))
-    monkeypatch_module.setattr(margin_runs, "DELAY_RESOLUTION_TICKS", 200)
-    monkeypatch_module.setattr(margin_runs, "TAIL_S", 5.0)
+    monkeypatch_module.setattr(margin_runs, "DELAY_RESOLUTION_TICKS", 400)
+    monkeypatch_module.setattr(margin_runs, "TAIL_S", 4.0)
     out = tmp_path_factory.mktemp("study")
     code = study_main(["study", "--scenario", str(SHORT), "--seeds", "2", "--out", str(out), "--margin-seeds", "1",
                        "--noise", "clean", "high", "--methods", "robust", "adaptive"])  # fmt: skip

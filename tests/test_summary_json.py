@@ -6,11 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from rt_target.core.json_files import dumps, finite, write_atomic
-from rt_target.sim.lockstep import simulate
-from rt_target.reports.summary import lockstep_comparison
-from rt_target.config.scenario import load_scenario
+from plant_node.task import PlantTask
 from plant_node.trace import Trace
+from rt_target.config.scenario import load_scenario
+from rt_target.core.json_files import dumps, finite, write_atomic
+from rt_target.reports.summary import lockstep_comparison
+from rt_target.sim.engine import simulate
 
 
 def test_non_finite_numbers_become_null_and_say_where_they_were():
@@ -48,7 +49,7 @@ def test_a_nan_state_is_a_difference_never_a_match(reference):
     state[2000:, :] = np.nan  # the real plant flew garbage from tick 2000
     nan_trace = Trace(trace.dt_s, trace.tick, trace.phase, state, trace.measurement, trace.command, trace.p_com,
                       trace.beta_com)  # fmt: skip
-    result = lockstep_comparison(scenario, nan_trace)
+    result = lockstep_comparison(scenario, PlantTask, nan_trace)
     assert result["bit_identical"] is False and result["first_differing_tick"] == 2000
     assert result["lockstep_match"] == 0.0 and "non-finite" in result["lockstep_note"]
     json.loads(dumps(result))
@@ -56,4 +57,4 @@ def test_a_nan_state_is_a_difference_never_a_match(reference):
 
 def test_the_same_trace_is_bit_for_bit(reference):
     scenario, trace = reference
-    assert lockstep_comparison(scenario, trace)["bit_identical"] is True
+    assert lockstep_comparison(scenario, PlantTask, trace)["bit_identical"] is True

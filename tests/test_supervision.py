@@ -12,9 +12,9 @@ import pytest
 
 from plant_node.supervision import CommandSupervisor, SupervisionConfig
 from plant_node.task import PlantTask
-from rt_target.sim.lockstep import simulate
-from rt_target.reports.tables import sim_json
 from rt_target.config.scenario import load_scenario
+from rt_target.reports.tables import sim_json
+from rt_target.sim.engine import simulate
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 LIMITS = (math.radians(25.0), math.radians(30.0))
@@ -76,13 +76,13 @@ def test_the_plant_flies_the_classical_law_after_reversion_in_lockstep():
     """A forged NaN for every MPC tick after 52 s: the plant rejects all of them, reverts
     after 5 and the classical law flies the aircraft within its limits to the end."""
     scenario = load_scenario()
-    task = PlantTask(scenario, "mpc")
+    task = PlantTask(scenario, controller="mpc")
     state = task.initial_state()
-    claw_task = PlantTask(scenario, "classic")
+    claw_task = PlantTask(scenario, controller="classic")
     applied_nan = False
     for k in range(scenario.total_ticks):
         command = (math.nan, math.nan) if k >= 52_000 else (0.0, 0.0)
-        state, record = task.step(state, command if k % 10 == 0 else None)
+        state, record = task.fly(state, command if k % 10 == 0 else None)
         applied_nan = applied_nan or not all(math.isfinite(c) for c in record.command)
     sup = state.supervision
     assert not applied_nan
@@ -103,7 +103,7 @@ def test_no_model_means_reversion_a_verdict_and_exit_3(tmp_path):
     control = sim_json(result)["control"]
     assert control["ok"] is False
     assert any("no model" in why for why in control["why"])
-    assert control["reversions"][0]["tick"] == scenario.control_start_tick + 4 * scenario.mpc_period_ticks
+    assert control["reversions"][0]["tick"] == scenario.control_start_tick + 4 * scenario.period_ticks("mpc")
     proc = cli("sim", "--scenario", str(layer), "--json")
     assert proc.returncode == 3, proc.stderr
     assert json.loads(proc.stdout)["control"]["ok"] is False
@@ -130,12 +130,12 @@ def test_the_mpc_plans_from_the_command_in_effect_when_it_was_not_its_own():
     scenario = load_scenario()
     task = MpcTask(scenario)
     start = scenario.control_start_tick - 10
-    update = ModelUpdate(0, 0, true_discrete_model(scenario.mpc.ts_s), {})
-    state, first = task.step(task.initial_state(), MpcSample(start, 1, (0.0,) * 4, (0.0, 0.0), 0.5, 0.0), update)
+    update = ModelUpdate(0, 0, true_discrete_model(scenario.config_of("mpc").ts_s), {})
+    state, first = task.decide(task.initial_state(), MpcSample(start, 1, (0.0,) * 4, (0.0, 0.0), 0.5, 0.0), update)
     ours = MpcSample(start + 10, 2, (0.0,) * 4, first.command, 0.5, 0.0)
     held = MpcSample(start + 10, 2, (0.0,) * 4, (0.0, 0.0), 0.5, 0.0)  # the plant flew something else
-    _, after_ours = task.step(state, ours)
-    _, after_held = task.step(state, held)
+    _, after_ours = task.decide(state, ours)
+    _, after_held = task.decide(state, held)
     step = math.radians(80.0) * 0.01  # the aileron's rate limit over one MPC period
     assert abs(after_held.command[0] - 0.0) <= step + 1e-12  # re-planned from 0, within one step of it
     assert abs(after_ours.command[0] - first.command[0]) <= step + 1e-12

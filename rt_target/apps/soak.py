@@ -63,7 +63,8 @@ def write_soak_scenario(base_path, duration_s: float, run_dir: Path) -> list[str
     base = load_scenario(base_path)
     layer = run_dir / "soak.toml"
     layer.write_text(soak_overlay(base, duration_s))
-    return ([str(base_path)] if base_path else []) + [str(layer)]
+    layers = [] if not base_path else list(base_path) if isinstance(base_path, (list, tuple)) else [base_path]
+    return [str(p) for p in layers] + [str(layer)]
 
 
 def start_load(duration_s: float) -> tuple[subprocess.Popen, str]:

@@ -5,7 +5,7 @@ thesis's graph: the plant at 1 kHz on its own CPU, the DMDc at 10 Hz and the MPC
 sharing the other, the MPC's commands flying the plant). A task's entry:
 
     [tasks.mpc]
-    factory = "mpc_node.task:MpcTask"   # or a file: "examples/lqr/lqr.py:LqrTask"
+    factory = "mpc_node.task:MpcTask"   # or a file, relative to the scenario: "my_task.py:MyTask"
     enabled = true
     rate_hz = 100                       # must divide the clock task's rate
     core = 0                            # the CPU it is pinned to
@@ -182,10 +182,10 @@ def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
             if not path.is_absolute():
                 path = Path(base_dir) / path
             path = path.resolve()
-            if not path.is_file():
-                raise ScenarioError(f"{key} = {spec!r}: no file {path}")
             name = f"rt_target_task_{abs(hash(str(path)))}"
-            module = sys.modules.get(name)
+            module = sys.modules.get(name)  # loaded once: a recording's copy may be gone since
+            if module is None and not path.is_file():
+                raise ScenarioError(f"{key} = {spec!r}: no file {path}")
             if module is None:
                 loader_spec = importlib.util.spec_from_file_location(name, path)
                 module = importlib.util.module_from_spec(loader_spec)

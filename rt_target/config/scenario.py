@@ -130,17 +130,34 @@ def load_scenario(path=None) -> Scenario:
     factory in a layer's [tasks.*] is found relative to that layer's file."""
     data = tomllib.loads(default_scenario_text())
     layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
-    base_dir = "."
     for layer in layers:
         source, text = scenario_layer_text(layer)
         try:
             user = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
-        data = _overlay(data, user, source)
         if Path(str(layer)).is_file():
-            base_dir = str(Path(str(layer)).resolve().parent)
-    return parse_scenario(data, source=" + ".join(map(str, layers)) or "<default>", base_dir=base_dir)
+            _anchor_factories(user, Path(str(layer)).resolve().parent)
+        data = _overlay(data, user, source)
+    return parse_scenario(data, source=" + ".join(map(str, layers)) or "<default>")
+
+
+def file_factories(data: dict) -> list[str]:
+    """The relative file paths of a scenario layer's file factories ("my_task.py:MyTask" -> "my_task.py")."""
+    paths = []
+    for entry in (data.get("tasks") or {}).values():
+        module = str((entry or {}).get("factory", "")).rpartition(":")[0] if isinstance(entry, dict) else ""
+        if module.endswith(".py") and not Path(module).is_absolute():
+            paths.append(module)
+    return paths
+
+
+def _anchor_factories(data: dict, layer_dir: Path) -> None:
+    """A layer's file factories found relative to that layer's file, whichever layer it is."""
+    for entry in (data.get("tasks") or {}).values():
+        if isinstance(entry, dict) and str(entry.get("factory", "")).rpartition(":")[0] in file_factories(data):
+            module, _, cls = entry["factory"].rpartition(":")
+            entry["factory"] = f"{layer_dir / module}:{cls}"
 
 
 def scenario_layer_text(layer) -> tuple[str, str]:
@@ -301,6 +318,10 @@ def _configured(scenario: Scenario, tables: dict) -> Scenario:
 def _checked(scenario: Scenario) -> Scenario:
     """Every cross-check an active task's class makes (its config against the rest of the graph)."""
     graph = scenario.graph
+    try:
+        graph.check()
+    except ScenarioError as exc:
+        raise ScenarioError(f"{scenario.source}: {exc}") from None
     for entry in graph.active():
         check = getattr(graph.task_class(entry.name), "check_scenario", None)
         if check is not None:

@@ -242,6 +242,9 @@ def clock_columns(loaded: Loaded, clock_cls) -> dict[str, np.ndarray]:
 
 
 # ---------------------------------------------------------------- scenario
+TASK_FILE_PREFIX = "task-file:"  # an attachment holding a task module a scenario layer names by its file
+
+
 def _layer_order(name: str) -> int:
     head = name.split("-", 1)[0]
     return int(head[len("layer"):]) if head[len("layer"):].isdigit() else 0
@@ -258,6 +261,11 @@ def scenario_layers(loaded: Loaded, directory: Path, with_default: bool = True) 
     elif with_default and "default.toml" in loaded.attachments:
         names = ["default.toml", *names]
     directory.mkdir(parents=True, exist_ok=True)
+    for name, content in loaded.attachments.items():  # the modules of the run's own tasks, where its layers find them
+        module = Path(name[len(TASK_FILE_PREFIX):]) if name.startswith(TASK_FILE_PREFIX) else None
+        if module is not None and not module.is_absolute() and ".." not in module.parts:
+            (directory / module).parent.mkdir(parents=True, exist_ok=True)
+            (directory / module).write_bytes(content)
     paths = []
     for i, name in enumerate(names):
         path = directory / f"{i}-{Path(name).name}"
@@ -301,6 +309,9 @@ def recorded_scenario(loaded: Loaded, directory: Path | None = None):
         if directory is not None:
             return attempt(directory)
         with tempfile.TemporaryDirectory(prefix="rt-scenario-") as tmp:
-            return attempt(Path(tmp))[0], []
+            scenario = attempt(Path(tmp))[0]
+            for name in scenario.graph.names:  # a task module of the recording's own, imported while its copy is here
+                scenario.graph.task_class(name)
+            return scenario, []
     except (ScenarioError, OSError, ValueError) as exc:
         raise RecordingError(f"{loaded.path}: the recorded scenario cannot be loaded ({exc})") from None

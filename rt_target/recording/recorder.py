@@ -38,6 +38,7 @@ from rt_target.runtime.node import NodeRuntime
 from rt_target.runtime.run_config import RECORDER
 from rt_target.runtime.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
+from rt_target.recording.messages import TASK_FILE_PREFIX
 from rt_target.core.flight import PHASE_NAMES
 from rt_target.runtime.records import TASK_COLUMNS, clock_columns, decode_batch
 from rt_target.runtime.shared_columns import SharedColumns
@@ -292,11 +293,22 @@ def scenario_attachments(path) -> dict[str, str]:
     """The default scenario and every layer laid over it, so the file tells what ran."""
     from rt_target.config.scenario import scenario_layer_text, default_scenario_text
 
+    import tomllib
+
+    from rt_target.config.scenario import file_factories
+
     layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
     texts = {"default.toml": default_scenario_text()}
     for i, layer in enumerate(layers):
         source, text = scenario_layer_text(layer)
         texts[f"layer{i + 1}-{Path(source).name}"] = text
+        # A task of one's own is part of what ran: its module goes with the recording, so that
+        # a replay elsewhere re-runs the same code.
+        if Path(str(layer)).is_file():
+            for module in file_factories(tomllib.loads(text)):
+                file = Path(str(layer)).resolve().parent / module
+                if file.is_file() and ".." not in Path(module).parts:
+                    texts[f"{TASK_FILE_PREFIX}{module}"] = file.read_text()
     return texts
 
 

@@ -103,7 +103,8 @@ def sim_json(result) -> dict:
     clock_report = result.reports.get(result.clock)
     control = None
     if clock_report is not None:
-        control = control_verdict(scenario, result.controller, len(trace), clock_report, result.controller_report,
+        ticks_run = int(trace.tick[-1]) + 1 if len(trace) else 0  # a study case's trace starts at its checkpoint
+        control = control_verdict(scenario, result.controller, ticks_run, clock_report, result.controller_report,
                                   result.identification)  # fmt: skip
     data = {
         "scenario": scenario.name,
@@ -161,7 +162,7 @@ def sim_table(data: dict) -> str:
     ident = data.get("identification")
     if ident and ident.get("error"):
         lines.append(f"  identification refused: {ident['error']}")
-    elif ident:
+    elif ident and ident.get("mode_error_pct"):
         lines += ["", "  identification              ours       thesis"]
         theirs = thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
         for mode, err in ident["mode_error_pct"].items():
@@ -260,20 +261,21 @@ def ours_explained_lines(explained: list[dict], stall_us: int | None, most: int 
 
 
 def run_table(summary: dict) -> str:
+    w = max([7, *(len(name) + 2 for name in summary["tasks"])])  # the name column fits every task's name
     lines = [
         f"Real-time run {summary['run_id']} '{summary['scenario']}': controller {summary['controller']}, "
         f"noise {summary['noise']['case']}, {summary['duration_s']:.1f} s"
         + (f" (interrupted in its {summary.get('stopped_in') or 'run'})" if summary.get("interrupted") else ""),
         "",
-        f"  {'task':<7}{'core':>5}{'rate':>7}{'steps':>8}{'TET p50':>9}{'p99':>7}{'max':>7}"
+        f"  {'task':<{w}}{'core':>5}{'rate':>7}{'steps':>8}{'TET p50':>9}{'p99':>7}{'max':>7}"
         f"{'latency p50':>13}{'p99':>7}{'max':>7}{'misses':>14}{'late wake-ups':>15}",
-        f"  {'':<7}{'':>5}{'Hz':>7}{'':>8}{'us':>9}{'us':>7}{'us':>7}{'us':>13}{'us':>7}{'us':>7}"
+        f"  {'':<{w}}{'':>5}{'Hz':>7}{'':>8}{'us':>9}{'us':>7}{'us':>7}{'us':>13}{'us':>7}{'us':>7}"
         f"{'(episodes)':>14}{'(episodes)':>15}",
     ]
     for name, t in summary["tasks"].items():
         core = summary["cores"].get(name)
         lines.append(
-            f"  {name:<7}{'-' if core is None else core:>5}{t['rate_hz']:>7.0f}{t['steps']:>8}"
+            f"  {name:<{w}}{'-' if core is None else core:>5}{t['rate_hz']:>7.0f}{t['steps']:>8}"
             f"{_us(t['tet_us'], 'p50'):>9}{_us(t['tet_us'], 'p99'):>7}{_us(t['tet_us'], 'max'):>7}"
             f"{_us(t['latency_us'], 'p50'):>13}{_us(t['latency_us'], 'p99'):>7}{_us(t['latency_us'], 'max'):>7}"
             f"{str(t['misses']) + ' (' + str(t['miss_episodes']) + ')':>14}"
@@ -295,7 +297,7 @@ def run_table(summary: dict) -> str:
         if isinstance(ct, dict) and ct.get("available"):
             lat = ct["latency_us"]
             lines.append(
-                f"  {'cyclic':<7}{summary['cyclictest']['cpu']:>5}{1e6 / ct['interval_us']:>7.0f}{ct['samples']:>8}"
+                f"  {'cyclic':<{w}}{summary['cyclictest']['cpu']:>5}{1e6 / ct['interval_us']:>7.0f}{ct['samples']:>8}"
                 f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7.0f}{'':>14}"
                 f"{str(ct['later_than_period']) + ' (' + str(ct.get('late_episodes', '?')) + ')':>15}   cyclictest {when} the run"
             )

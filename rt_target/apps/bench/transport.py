@@ -194,11 +194,12 @@ def _write_config(private_dir: str, realtime: bool) -> Path:
     from rt_target.transport.sessions import Endpoints
 
     scenario = load_scenario()
-    nodes, _warnings = plan_nodes(scenario, realtime)
+    planned, _warnings = plan_nodes(scenario, realtime, record=False)
+    nodes = {name: planned[name] for name in ("plant", "mpc")}  # the sender on the plant's CPU, the receiver on the MPC's
     endpoints = Endpoints.plan(private_dir, ("plant", "mpc"), "unix")
     config = RunConfig(f"bench-{secrets.token_hex(4)}", private_dir, private_dir, None, "mpc", scenario.noise.case,
                        scenario.noise.seed, 0, endpoints.listen, nodes, realtime, record=False)  # fmt: skip
-    Heartbeat(config.heartbeat_path, create=True)
+    Heartbeat(config.heartbeat_path, len(nodes), create=True)
     credentials.create(private_dir, ("plant", "mpc"))
     path = Path(private_dir) / "run.json"
     config.save(path)

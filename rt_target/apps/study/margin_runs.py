@@ -77,12 +77,18 @@ class MarginRuns:
 
     def signals(self, offset: ActuatorInputOffset):
         flown = self.engine.scenario
-        plant = PlantTask(flown, actuator_offset=offset, controller="classic" if self.controller == "classic" else None)
+        # The loop is judged beyond the supervision's departure limits (a low gain may drift
+        # past them and settle): the wider envelope of DEPARTED_* ends a run, or a non-finite state.
+        envelope = replace(flown.supervision, departure_beta_deg=math.inf, departure_p_dps=math.inf)
+        plant = PlantTask(flown.with_overrides(supervision=envelope), actuator_offset=offset,
+                          controller="classic" if self.controller == "classic" else None)  # fmt: skip
         run = Engine(flown, {**self.engine.tasks, self.engine.clock_name: plant})
         watch = lambda r: (  # noqa: E731
             None if abs(r.state[0]) < DEPARTED_BETA_RAD and abs(r.state[1]) < DEPARTED_P_RAD_S else "departed"
         )
         segment = run.advance(self.checkpoint, self.scenario.total_ticks, watch=watch)
+        if segment.stopped_early is None and plant.departure(segment.checkpoint.states[run.clock_name]) is not None:
+            segment = replace(segment, stopped_early="departed")
         self.runs += 1
         states = np.array([r.state for r in segment.records])
         t_s = np.array([r.t_s for r in segment.records])

@@ -124,7 +124,7 @@ def usage_table(cases: dict, noise: str, methods) -> list[str]:
     columns = [("classic", None)] + [("mpc", m) for m in methods]
     head = ["metric", "thesis MPC", "thesis classic"] + [("classic law" if c == "classic" else f"MPC, {method(m).label}") for c, m in columns]
     lines = [_row(head), _row(["---"] * len(head))]
-    t_mpc, t_classic = thesis.CONTROL_RESULTS[(noise, "mpc")], thesis.CONTROL_RESULTS[(noise, "classic")]
+    t_mpc, t_classic = thesis.CONTROL_RESULTS[(noise, "MPC")], thesis.CONTROL_RESULTS[(noise, "CLAW")]
     for key, label, unit in (("ce_deg_s", "CE", "deg s"), ("cre_deg", "CRE", "deg")):
         for surface in ("dr", "da"):
             row = [f"{label} {surface} [{unit}]", f"{t_mpc[key][surface]}", f"{t_classic[key][surface]}"]
@@ -188,7 +188,7 @@ def compliance_table(cases: dict, noise: str, methods) -> list[str]:
     head = ["requirement (Table 5.6)", "", "thesis MPC", "thesis classic"]
     head += [("classic law" if c == "classic" else f"MPC, {method(m).label}") for c, m in columns]
     lines = [_row(head), _row(["---"] * len(head))]
-    t_mpc, t_classic = thesis.CONTROL_RESULTS[(noise, "mpc")], thesis.CONTROL_RESULTS[(noise, "classic")]
+    t_mpc, t_classic = thesis.CONTROL_RESULTS[(noise, "MPC")], thesis.CONTROL_RESULTS[(noise, "CLAW")]
     entries = [cases.get(case_key(noise, c, m)) for c, m in columns]
     has_margins = any((e or {}).get("margins") for e in entries)
     if noise == "clean" or has_margins:
