@@ -277,7 +277,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
                         "over the default in order")  # fmt: skip
     p.add_argument("--controller", metavar="TASK",
                    help="the task whose commands fly the control phase (a task of the scenario's graph that writes "
-                        "commands), or classic: the clock task's own law (the plant's classical law) (default: the scenario's)")
+                        "commands), or classic: the clock task's own law (by default the aircraft's classical law) (default: the scenario's)")
     p.add_argument("--noise", choices=NOISE_CASES, help="override the scenario's noise case")
     p.add_argument("--seed", type=int, help="override the noise seed")
 
@@ -300,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="also write DIR/timeseries.csv and DIR/summary.json")
     p.set_defaults(func=cmd_sim)
 
-    p = sub.add_parser("run", help="the real-time run: the scenario's tasks (the plant, MPC and DMDc by default) as pinned "
+    p = sub.add_parser("run", help="the real-time run: the scenario's tasks (by default the aircraft, MPC and DMDc) as pinned "
                                    "processes over zenoh")
     add_scenario_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: the whole scenario)")

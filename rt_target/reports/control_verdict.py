@@ -44,7 +44,7 @@ def control_verdict(scenario, controller: str, ticks_run: int, clock_report: dic
                        + (f" ({refused})" if refused else ""))  # fmt: skip
         for tick, reason in sup["reversions"]:
             mode = "the classical law" if scenario.supervision.reversion == "classic" else "the last good command"
-            why.append(f"the plant reverted to {mode} at {tick * dt_s:.3f} s (tick {tick}): {reason}")
+            why.append(f"the {scenario.graph.clock.name} reverted to {mode} at {tick * dt_s:.3f} s (tick {tick}): {reason}")
         bad = sup["missing"] + sup["rejected"]
         tolerated = scenario.supervision.tolerated_missing_pct / 100.0 * commands_due
         if bad and bad > tolerated:
@@ -53,7 +53,7 @@ def control_verdict(scenario, controller: str, ticks_run: int, clock_report: dic
     return {
         "ok": not why,
         "why": why,
-        "flown_by": "the plant's classical law" if controller == "classic" else controller,
+        "flown_by": f"the {scenario.graph.clock.name}'s classical law" if controller == "classic" else controller,
         "commands_due": commands_due,
         "missing_commands": sup["missing"],
         "rejected_commands": sup["rejected"],

@@ -36,7 +36,7 @@ def add_parser(subparsers) -> None:
 
 
 def plan_from_args(args):
-    from rt_target.cli import UsageError
+    from rt_target.core.errors import UsageError
     from rt_target.config.scenario import load_scenario
     from rt_target.apps.study.runner import StudyPlan
 
@@ -57,7 +57,7 @@ def plan_from_args(args):
 
 
 def cmd_study(args) -> int:
-    from rt_target.cli import UsageError
+    from rt_target.core.errors import UsageError
     from rt_target.apps.study.report import write_study
     from rt_target.apps.study.runner import run_plan, study_cases
 
