@@ -21,7 +21,7 @@ def numeric_group_delay_s(tf, w=1e-3):
 def test_group_delay_formula_matches_the_sensor_phase(name):
     tf = SENSORS[name]
     assert group_delay_s(tf) == pytest.approx(numeric_group_delay_s(tf), rel=1e-3)
-    assert 0.03 < group_delay_s(tf) < 0.06  # NOTES.md: 38-57 ms
+    assert 0.03 < group_delay_s(tf) < 0.06  # 38-57 ms measured on the sensors of docs/model.md
     assert group_delay_s(None) == 0.0
 
 

@@ -48,7 +48,7 @@ def main():
         for s, noise, ctrl, m, _, fallbacks in results:
             if s != name:
                 continue
-            ref = thesis.CONTROL_RESULTS[(noise, ctrl)]
+            ref = thesis.CONTROL_RESULTS[(noise, {"mpc": "MPC", "classic": "CLAW"}[ctrl])]
             print(
                 f"| {noise} | {ctrl} | {fmt(m['tau_r_s'], '.3f')} ({ref['tau_r_s']}) | {m['p_max_dps']:.1f} "
                 f"| {m['beta_max_deg']:.2f} (≤ {ref['beta_max_deg']:g}) "

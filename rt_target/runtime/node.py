@@ -118,7 +118,7 @@ class NodeRuntime:
             except OSError:
                 pass  # go_realtime reports what could not be applied
         self.session = open_session(self.name, self.config.endpoint_plan, self.credentials)
-        atexit.register(self.close_session)  # however the node ends: an open session can hang the exit (NOTES.md)
+        atexit.register(self.close_session)  # however the node ends: an open zenoh session can hang the interpreter's exit
         return self.session
 
     def close_session(self) -> None:
