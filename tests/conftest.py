@@ -21,3 +21,11 @@ def classic_run(default_scenario):
     from rt_target.sim.engine import simulate
 
     return simulate(default_scenario, "classic")
+
+
+@pytest.fixture(scope="session")
+def mpc_run(default_scenario):
+    """The default 70 s scenario flown by the MPC on the DMDc's model, clean data (shared)."""
+    from rt_target.sim.engine import simulate
+
+    return simulate(default_scenario, "mpc")

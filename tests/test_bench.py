@@ -98,6 +98,8 @@ def test_log_log_fit_recovers_an_exponent_and_spread_is_over_repeats():
 
 
 def test_a_bad_out_path_is_one_line_and_status_2(tmp_path):
-    proc = bench("--quick", "--out", str(tmp_path / "no" / "such" / "dir" / "B.md"), timeout=60)
+    from inprocess import cli
+
+    proc = cli("bench", "--quick", "--out", str(tmp_path / "no" / "such" / "dir" / "B.md"))
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--out" in proc.stderr and "does not exist" in proc.stderr

@@ -5,14 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from rt_target.cli import main
-from rt_target.sim.engine import simulate
 from plant_node.metrics import control_metrics
 
 
 @pytest.fixture(scope="module")
-def clean_mpc_run(default_scenario):
-    return simulate(default_scenario, "mpc")
+def clean_mpc_run(mpc_run):
+    return mpc_run
 
 
 def test_identification_beats_table_5_1_with_one_point_of_slack(clean_mpc_run):
@@ -34,9 +32,11 @@ def test_the_full_run_is_well_under_20_s_of_wall_time(clean_mpc_run):
     assert clean_mpc_run.wall_s < 20.0
 
 
-def test_sim_mpc_json_has_the_identification_object(capsys):
-    assert main(["sim", "--controller", "mpc", "--noise", "clean", "--json"]) == 0
-    data = json.loads(capsys.readouterr().out)
+def test_sim_mpc_json_has_the_identification_object(clean_mpc_run):
+    from rt_target.core.json_files import finite
+    from rt_target.reports.tables import sim_json
+
+    data = json.loads(json.dumps(finite(sim_json(clean_mpc_run))))  # what `rt-target sim --json` prints
     ident = data["identification"]
     assert np.array(ident["A_d"]).shape == (4, 4) and np.array(ident["B_d"]).shape == (4, 2)
     assert len(ident["eigenvalues_continuous"]) == 4

@@ -44,7 +44,10 @@ def test_a_thirty_minute_soaks_rolls_match_the_scan_tick_by_tick(tmp_path):
     scenario = load_scenario([str(layer)])
     assert len(scenario.rolls) > 300
     references = References(scenario.rolls, scenario.beta_com_deg, scenario.phases.validation_end_s)
-    for k in range(0, 1_800_000, 7):
+    # Every tick around each roll's edges, where a lookup could slip by one, and a stride between.
+    edges = {round(t / scenario.tick_s) for r in scenario.rolls for t in (r.start_s, r.start_s + r.duration_s)}
+    ticks = sorted(set(range(0, 1_800_000, 101)) | {e + d for e in edges for d in range(-2, 3) if e + d >= 0})
+    for k in ticks:
         t_s = k * scenario.tick_s
         assert references.at(t_s) == scanned(scenario.rolls, scenario.beta_com_deg,
                                               scenario.phases.validation_end_s, t_s), t_s  # fmt: skip

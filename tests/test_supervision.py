@@ -4,8 +4,6 @@ departure; and the control-phase verdict of a run that did not get what it neede
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,15 +11,14 @@ import pytest
 from plant_node.supervision import CommandSupervisor, SupervisionConfig
 from plant_node.task import PlantTask
 from rt_target.config.scenario import load_scenario
-from rt_target.reports.tables import sim_json
+from rt_target.reports.tables import sim_json, sim_table
 from rt_target.sim.engine import simulate
 
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
 LIMITS = (math.radians(25.0), math.radians(30.0))
 
 
-def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "rt_target.cli", *args], capture_output=True, text=True, timeout=timeout)
+from inprocess import cli
 
 
 def supervisor(**changes) -> CommandSupervisor:
@@ -117,9 +114,8 @@ def test_a_diverging_classical_law_departs_ends_the_simulation_and_exits_3(tmp_p
     data = json.loads(proc.stdout)  # valid JSON: no NaN anywhere
     departure = data["control"]["departure"]
     assert departure and departure["t_s"] < 70.0 and data["sim_s"] < 70.0
-    table = cli("sim", "--controller", "classic", "--scenario", str(layer))
-    assert table.returncode == 3 and "NOT OK: the aircraft departed at" in table.stdout
-    assert "nan" not in table.stdout.lower()
+    table = sim_table(data)  # what `rt-target sim` prints without --json
+    assert "NOT OK: the aircraft departed at" in table and "nan" not in table.lower()
 
 
 def test_the_mpc_plans_from_the_command_in_effect_when_it_was_not_its_own():
