@@ -1,3 +1,4 @@
+import os
 import sys
 from pathlib import Path
 
@@ -6,6 +7,19 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    """The quick loop, `pytest -m "not realtime"` (units and lockstep flights, no real-time
+    process), spreads over every core with pytest-xdist when it is installed. A run with the
+    real-time tests stays in one process: they judge deadlines on CPUs no other test may
+    share. `-n 0` keeps the quick loop in one process too."""
+    if "PYTEST_XDIST_WORKER" in os.environ or hasattr(config, "workerinput"):
+        return  # a worker itself
+    if (config.getoption("markexpr", "") == "not realtime" and config.pluginmanager.hasplugin("xdist")
+            and config.getoption("numprocesses", None) is None and (os.cpu_count() or 1) > 1):  # fmt: skip
+        config.option.numprocesses = os.cpu_count()
 
 
 @pytest.fixture(scope="session")
