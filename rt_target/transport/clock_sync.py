@@ -1,0 +1,193 @@
+"""Another host's CLOCK_MONOTONIC against ours, the way NTP measures it: offset, drift and
+how sure we are.
+
+Each host has its own monotonic clock: its zero is the host's boot, and its rate is the
+host's oscillator. A run across hosts needs a time base. The plant's host is the master.
+Every other host estimates its clock against the master's with round trips over zenoh and
+releases its tasks in master time. One round trip gives four stamps:
+
+    t1  we send a ping        (our clock)
+    t2  the master gets it    (its clock)
+    t3  the master answers    (its clock)
+    t4  we get the answer     (our clock)
+
+offset = ((t2 - t1) + (t3 - t4)) / 2  is master time minus ours, exact when the two legs
+take as long; delay = (t4 - t1) - (t3 - t2)  is the time on the wire. Whatever the split
+between the legs, the true offset lies within +-delay/2 of the estimate. So the
+quickest round trips give the best estimates, and the largest of their half delays is
+the bound (NTP's clock filter). Drift is the slope between the quickest round trips of the first and the
+last window: two oscillators of the same nominal rate differ by some parts per million,
+and a longer exchange measures that better (the bound is the half delays over the span).
+
+`estimate(samples)` is pure arithmetic on stamps. `ClockServer` and `measure` carry the
+stamps over a zenoh session (any transport the run uses: unix socket, TCP, TLS).
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+PING = struct.Struct("<qq")  # sequence, t1
+PONG = struct.Struct("<qqqq")  # sequence, t1, t2, t3
+
+
+@dataclass(frozen=True)
+class ClockEstimate:
+    offset_ns: float  # master minus ours, at `at_ns` of our clock
+    uncertainty_ns: float  # the true offset lies within +- this
+    drift_ppm: float  # how fast the master's clock gains on ours, parts per million
+    drift_uncertainty_ppm: float  # the true drift lies within +- this
+    at_ns: int  # our clock's time the offset refers to
+    round_trips: int
+    best_delay_ns: int
+    median_delay_ns: float
+
+    def master_time(self, ours_ns: int) -> float:
+        """Our clock's reading turned into master time."""
+        return ours_ns + self.offset_ns + self.drift_ppm * 1e-6 * (ours_ns - self.at_ns)
+
+    def uncertainty_at(self, ours_ns: int) -> float:
+        """The bound on `master_time(ours_ns)`: it grows with the drift's own uncertainty."""
+        return self.uncertainty_ns + self.drift_uncertainty_ppm * 1e-6 * abs(ours_ns - self.at_ns)
+
+    def to_dict(self) -> dict:
+        return {"offset_ns": self.offset_ns, "uncertainty_ns": self.uncertainty_ns, "drift_ppm": self.drift_ppm,
+                "drift_uncertainty_ppm": self.drift_uncertainty_ppm, "round_trips": self.round_trips,
+                "best_delay_ns": self.best_delay_ns, "median_delay_ns": self.median_delay_ns}  # fmt: skip
+
+
+def estimate(samples, windows: int = 4) -> ClockEstimate:
+    """The offset, the drift and their bounds from round trips (t1, t2, t3, t4), in ns.
+
+    The exchange is cut into `windows` windows; in each, the quickest round trip gives an
+    offset good to its half delay. The drift is the slope through the first and last
+    windows' picks, good to the sum of their half delays over the time between them. The
+    offset is the last window's pick, carried to the end of the exchange by the drift."""
+    s = np.asarray(samples, dtype=np.int64).reshape(-1, 4)
+    if len(s) < 2:
+        raise ValueError(f"{len(s)} round trips: at least 2 are needed to estimate a clock")
+    t1, t2, t3, t4 = s.T
+    delay = (t4 - t1) - (t3 - t2)
+    if np.any(delay < 0):
+        raise ValueError("a round trip with a negative delay: the stamps are not (t1, t2, t3, t4) of one exchange")
+    offset = ((t2 - t1) + (t3 - t4)) / 2.0
+    mid = (t1 + t4) // 2
+    picks = [int(w[np.argmin(delay[w])]) for w in np.array_split(np.arange(len(s)), min(windows, len(s))) if len(w)]
+    first, last = picks[0], picks[-1]
+    span = float(mid[last] - mid[first])
+    if span > 0:
+        drift = (offset[last] - offset[first]) / span
+        drift_bound = (delay[first] + delay[last]) / 2.0 / span
+    else:
+        drift, drift_bound = 0.0, 0.0
+    at = int(mid[-1])
+    carry = float(at - mid[last])
+    return ClockEstimate(
+        offset_ns=float(offset[last] + drift * carry),
+        uncertainty_ns=float(delay[last] / 2.0 + drift_bound * carry),
+        drift_ppm=float(drift * 1e6),
+        drift_uncertainty_ppm=float(drift_bound * 1e6),
+        at_ns=at,
+        round_trips=len(s),
+        best_delay_ns=int(delay.min()),
+        median_delay_ns=float(np.median(delay)),
+    )
+
+
+class ClockServer:
+    """The master's side: answers every ping on `key`/ping with its stamps on `key`/pong."""
+
+    def __init__(self, session, key: str, clock=time.monotonic_ns):
+        self.clock = clock
+        self.publisher = session.declare_publisher(f"{key}/pong", express=True)
+        self.subscriber = session.declare_subscriber(f"{key}/ping", self._on_ping)
+        self.answered = 0
+
+    def _on_ping(self, sample) -> None:
+        t2 = self.clock()
+        try:
+            seq, t1 = PING.unpack(sample.payload.to_bytes())
+        except struct.error:
+            return  # not a ping: ignored
+        self.publisher.put(PONG.pack(seq, t1, t2, self.clock()))
+        self.answered += 1
+
+    def close(self) -> None:
+        self.subscriber.undeclare()
+        self.publisher.undeclare()
+
+
+def measure(session, key: str, round_trips: int = 200, interval_s: float = 0.005, timeout_s: float = 0.5,
+            clock=time.monotonic_ns) -> ClockEstimate:  # fmt: skip
+    """Our clock against the master's that a `ClockServer` on `key` serves: `round_trips`
+    pings, one every `interval_s`; a pong later than `timeout_s` is not waited for."""
+    samples, got = {}, threading.Condition()
+
+    def on_pong(sample) -> None:
+        t4 = clock()
+        try:
+            seq, t1, t2, t3 = PONG.unpack(sample.payload.to_bytes())
+        except struct.error:
+            return
+        with got:
+            samples[seq] = (t1, t2, t3, t4)
+            got.notify_all()
+
+    subscriber = session.declare_subscriber(f"{key}/pong", on_pong)
+    publisher = session.declare_publisher(f"{key}/ping", express=True)
+    try:
+        for seq in range(round_trips):
+            publisher.put(PING.pack(seq, clock()))
+            with got:
+                got.wait_for(lambda s=seq: s in samples, timeout=timeout_s)
+            time.sleep(interval_s)
+    finally:
+        subscriber.undeclare()
+        publisher.undeclare()
+    if len(samples) < 2:
+        raise TimeoutError(f"{len(samples)} of {round_trips} pings answered on {key}: is the master's clock served?")
+    return estimate([samples[k] for k in sorted(samples)])
+
+
+def main(argv=None) -> int:
+    """`serve --listen LOCATOR` (the master's clock) or `measure --connect LOCATOR` (ours
+    against it, printed as JSON): the clock exchange on its own, between two hosts."""
+    import argparse
+    import json
+    import signal
+
+    import zenoh
+
+    from rt_target.transport.sessions import session_config
+
+    parser = argparse.ArgumentParser(prog="python -m rt_target.transport.clock_sync")
+    parser.add_argument("role", choices=["serve", "measure"])
+    parser.add_argument("--listen", default=None, metavar="LOCATOR")
+    parser.add_argument("--connect", default=None, metavar="LOCATOR")
+    parser.add_argument("--key", default="rt/clock")
+    parser.add_argument("--round-trips", type=int, default=200)
+    args = parser.parse_args(argv)
+    session = zenoh.open(session_config([args.listen] if args.listen else [], [args.connect] if args.connect else []))
+    try:
+        if args.role == "serve":
+            server = ClockServer(session, args.key)
+            print(json.dumps({"serving": args.key, "clock_ns": time.monotonic_ns()}), flush=True)
+            stop = {signal.SIGTERM, signal.SIGINT}
+            signal.pthread_sigmask(signal.SIG_BLOCK, stop)
+            signal.sigwait(stop)
+            server.close()
+        else:
+            time.sleep(0.3)  # the link comes up
+            print(json.dumps(measure(session, args.key, args.round_trips).to_dict()), flush=True)
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
