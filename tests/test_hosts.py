@@ -34,14 +34,19 @@ def test_each_host_has_its_own_clock_and_only_the_hosts_see_each_other():
     assert hosts.run_id not in names  # removed again
 
 
-def test_the_clock_exchange_finds_the_offset_set_between_two_hosts_within_its_bound():
+def test_the_clock_exchange_finds_the_offset_set_between_two_hosts_within_its_bound(tmp_path):
+    from rt_target.transport.tls import make_run_ca
+
     with Hosts.make([0, OFFSET_S]) as hosts:
         master, other = hosts.hosts
-        locator = f"tcp/{master.address}:7447"
-        server = subprocess.Popen(clock_sync(master, "serve", "--listen", locator), stdout=subprocess.PIPE, text=True)
+        pki = make_run_ca(tmp_path / "tls", {"master": [master.address], "other": [other.address]})
+        locator = f"tls/{master.address}:7447"  # off the host: TLS, both ends the run's certificates
+        server = subprocess.Popen(clock_sync(master, "serve", "--listen", locator, "--tls", str(pki), "--node", "master"),
+                                  stdout=subprocess.PIPE, text=True)  # fmt: skip
         try:
             assert "serving" in server.stdout.readline()
-            proc = subprocess.run(clock_sync(other, "measure", "--connect", locator, "--round-trips", "100"),
+            proc = subprocess.run(clock_sync(other, "measure", "--connect", locator, "--round-trips", "100",
+                                             "--tls", str(pki), "--node", "other"),
                                   capture_output=True, text=True, timeout=60)  # fmt: skip
         finally:
             server.terminate()

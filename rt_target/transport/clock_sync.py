@@ -123,7 +123,7 @@ class ClockServer:
 
 
 def measure(session, key: str, round_trips: int = 200, interval_s: float = 0.005, timeout_s: float = 0.5,
-            clock=time.monotonic_ns) -> ClockEstimate:  # fmt: skip
+            clock=time.monotonic_ns, link_timeout_s: float = 10.0) -> ClockEstimate:  # fmt: skip
     """Our clock against the master's that a `ClockServer` on `key` serves: `round_trips`
     pings, one every `interval_s`; a pong later than `timeout_s` is not waited for."""
     samples, got = {}, threading.Condition()
@@ -138,8 +138,12 @@ def measure(session, key: str, round_trips: int = 200, interval_s: float = 0.005
             samples[seq] = (t1, t2, t3, t4)
             got.notify_all()
 
+    deadline = time.monotonic() + link_timeout_s
+    while not list(session.info.peers_zid()) and time.monotonic() < deadline:
+        time.sleep(0.02)  # the link to the master comes up (a TLS handshake takes a few ms)
     subscriber = session.declare_subscriber(f"{key}/pong", on_pong)
     publisher = session.declare_publisher(f"{key}/ping", express=True)
+    time.sleep(0.1)  # the declarations reach the master before the first ping
     try:
         for seq in range(round_trips):
             publisher.put(PING.pack(seq, clock()))
@@ -156,14 +160,18 @@ def measure(session, key: str, round_trips: int = 200, interval_s: float = 0.005
 
 def main(argv=None) -> int:
     """`serve --listen LOCATOR` (the master's clock) or `measure --connect LOCATOR` (ours
-    against it, printed as JSON): the clock exchange on its own, between two hosts."""
+    against it, printed as JSON): the clock exchange on its own, between two hosts. Off
+    loopback the link must be TLS (`--tls DIR --node NAME`: the run's certificates,
+    rt_target.transport.tls) unless `--insecure`."""
     import argparse
     import json
     import signal
+    import sys
 
     import zenoh
 
     from rt_target.transport.sessions import session_config
+    from rt_target.transport.tls import insecure_warning, link_policy, tls_section
 
     parser = argparse.ArgumentParser(prog="python -m rt_target.transport.clock_sync")
     parser.add_argument("role", choices=["serve", "measure"])
@@ -171,8 +179,23 @@ def main(argv=None) -> int:
     parser.add_argument("--connect", default=None, metavar="LOCATOR")
     parser.add_argument("--key", default="rt/clock")
     parser.add_argument("--round-trips", type=int, default=200)
+    parser.add_argument("--link-timeout", type=float, default=10.0, metavar="S", help="wait this long for the link")
+    parser.add_argument("--tls", metavar="DIR", help="the run's certificates (ca.pem, NODE.pem, NODE.key)")
+    parser.add_argument("--node", default=None, help="whose certificate to show (with --tls)")
+    parser.add_argument("--insecure", action="store_true", help="allow a link off loopback in the clear")
     args = parser.parse_args(argv)
-    session = zenoh.open(session_config([args.listen] if args.listen else [], [args.connect] if args.connect else []))
+    listen = [args.listen] if args.listen else []
+    connect = [args.connect] if args.connect else []
+    refusal = link_policy(listen + connect, args.insecure)
+    if refusal:
+        print(f"clock_sync: {refusal}", file=sys.stderr)
+        return 2
+    if args.insecure and insecure_warning(listen + connect):
+        print(f"clock_sync: {insecure_warning(listen + connect)}", file=sys.stderr)
+    config = session_config(listen, connect)
+    if args.tls:
+        config.insert_json5("transport/link/tls", json.dumps(tls_section(args.tls, args.node or args.role)))
+    session = zenoh.open(config)
     try:
         if args.role == "serve":
             server = ClockServer(session, args.key)
@@ -182,8 +205,11 @@ def main(argv=None) -> int:
             signal.sigwait(stop)
             server.close()
         else:
-            time.sleep(0.3)  # the link comes up
-            print(json.dumps(measure(session, args.key, args.round_trips).to_dict()), flush=True)
+            try:
+                print(json.dumps(measure(session, args.key, args.round_trips, link_timeout_s=args.link_timeout).to_dict()), flush=True)
+            except TimeoutError as exc:
+                print(f"clock_sync: {exc}", file=sys.stderr)
+                return 1
     finally:
         session.close()
     return 0
