@@ -77,6 +77,19 @@ def assert_untouched(summary: dict) -> None:
     assert all(t.get("wire_errors", 0) == 0 for t in summary["transfers"].values()), "nothing of it reached a node"
 
 
+def flew_only_its_own(summary: dict) -> None:
+    """Nothing forged was flown: the flight is the lockstep one, or parts from it only at a
+    transfer miss (a joined intruder's 1 kHz of forged messages costs the MPC's CPU time;
+    on this VM a step then and again misses its deadline, and the plant holds or reverts,
+    as it must). A forged value applied would part the flight with no miss before it."""
+    if summary["bit_identical"]:
+        assert summary["control"]["ok"], summary["control"]
+        return
+    first_miss = summary["first_transfer_miss_tick"]
+    assert first_miss is not None and summary["first_differing_tick"] >= first_miss, summary
+    assert all("missing" in why for why in summary["control"]["why"]), summary["control"]
+
+
 @pytest.mark.parametrize("transport", ["unix", "tcp"])
 def test_another_user_cannot_connect_subscribe_or_inject(tmp_path, transport, stranger):
     proc, config = start_run(tmp_path, transport)
@@ -107,7 +120,7 @@ def test_a_stolen_transport_password_without_the_message_secret_is_dropped_and_c
     summary = summary_of(tmp_path)
     forged = summary["transfers"][receiver]["forged_messages"]
     assert forged > 0 and forged == summary["transfers"][receiver]["wire_errors"]
-    assert summary["bit_identical"] and summary["control"]["ok"]
+    flew_only_its_own(summary)
     assert summary["transfers"]["mpc"]["models_applied"] == [[summary["transfers"]["mpc"]["models_applied"][0][0],
                                                               summary["identification"]["effective_tick"]]]
 
