@@ -5,30 +5,29 @@ import sys
 import numpy as np
 import pytest
 
-from rt_target.cli import main
+from inprocess import cli
 
 
-def run_cli(capsys, *args):
-    code = main(list(args))
-    out = capsys.readouterr()
-    return code, out.out, out.err
+def run_cli(*args):
+    proc = cli(*args)
+    return proc.returncode, proc.stdout, proc.stderr
 
 
-def test_model_json_has_a_b_and_eigenvalues(capsys):
-    code, out, _ = run_cli(capsys, "model", "--json")
+def test_model_json_has_a_b_and_eigenvalues():
+    code, out, _ = run_cli("model", "--json")
     data = json.loads(out)
     assert code == 0
     assert np.array(data["A"]).shape == (4, 4) and np.array(data["B"]).shape == (4, 2)
     assert len(data["eigenvalues"]) == 4 and all(len(e) == 2 for e in data["eigenvalues"])
 
 
-def test_model_table_is_readable(capsys):
-    code, out, _ = run_cli(capsys, "model")
+def test_model_table_is_readable():
+    code, out, _ = run_cli("model")
     assert code == 0 and "dutch_roll" in out and "eq 4.30" in out
 
 
-def test_sim_classic_json_and_out_dir(capsys, tmp_path):
-    code, out, err = run_cli(capsys, "sim", "--controller", "classic", "--noise", "clean", "--json", "--out", str(tmp_path))
+def test_sim_classic_json_and_out_dir(tmp_path):
+    code, out, err = run_cli("sim", "--controller", "classic", "--noise", "clean", "--json", "--out", str(tmp_path))
     assert code == 0
     data = json.loads(out)
     m = data["metrics"]
@@ -43,10 +42,10 @@ def test_sim_classic_json_and_out_dir(capsys, tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["metrics"] == m
 
 
-def test_bad_scenario_is_one_line_and_exit_2(capsys, tmp_path):
+def test_bad_scenario_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[mpc]\nprediction_horizon = 3\n")
-    code, out, err = run_cli(capsys, "sim", "--scenario", str(bad))
+    code, out, err = run_cli("sim", "--scenario", str(bad))
     assert code == 2
     assert err.count("\n") == 1 and "prediction_horizon = 3" in err and "Traceback" not in err
 

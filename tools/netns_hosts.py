@@ -135,8 +135,7 @@ def main(argv=None) -> int:
             return 2
         print(json.dumps(Hosts.make(offsets).to_dict(), indent=1))
     else:
-        Hosts.existing(args.id).remove()
-        subprocess.run(["ip", "netns", "delete", f"rtsw-{args.id}"], capture_output=True)
+        Hosts.existing(args.id).remove()  # its hosts, then its switch
     return 0
 
 

@@ -14,8 +14,9 @@ The design, redone whenever a model arrives (never in a control step):
 - u = -K [x - x_ref; z], x_ref = [beta_com, p_com, 0, 0], K the discrete LQR gain of (A, B) augmented with the integrators, from
   scipy.linalg.solve_discrete_are with the weights of the scenario's [lqr] table;
 - the command is kept within the actuators' position limits and moves at most their rate
-  limits per period (the plant would saturate anything beyond); while a surface is held at
-  its limit, the integrals stop (no wind-up).
+  limits per period from the command in effect (the MPC's own last guard,
+  mpc_node.limiter.limit_command); while a surface is held at its limit, the integrals
+  stop (no wind-up).
 Deterministic: the same samples and models give the same commands bit for bit.
 """
 
@@ -26,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import linalg
 
+from mpc_node.limiter import limit_command
 from rt_target.core.signals import MpcCommand
 from rt_target.core.task import Input, entry_of
 
@@ -122,9 +124,7 @@ class LqrTask:
         error[BETA] -= sample.beta_com
         error[P] -= sample.p_com
         wanted = -state.gain @ np.concatenate([error, z])
-        previous = np.clip(np.asarray(sample.applied_command, dtype=float), -self.u_max, self.u_max)
-        command = np.clip(wanted, np.maximum(-self.u_max, previous - self.step_max),
-                          np.minimum(self.u_max, previous + self.step_max))  # fmt: skip
+        command, _ = limit_command(wanted, sample.applied_command, self.u_max, self.step_max)
         if np.any(np.abs(command) >= self.u_max):
             z = np.array(state.integral)  # a surface at its stop: the integrals wait
         state = replace(state, integral=(float(z[0]), float(z[1])), last_command=tuple(map(float, command)),

@@ -142,22 +142,23 @@ def load_scenario(path=None) -> Scenario:
     return parse_scenario(data, source=" + ".join(map(str, layers)) or "<default>")
 
 
+def _relative_file(entry) -> str | None:
+    """The relative file path a task entry's factory names ("my_task.py:MyTask" -> "my_task.py"), else None."""
+    module = str(entry.get("factory", "")).rpartition(":")[0] if isinstance(entry, dict) else ""
+    return module if module.endswith(".py") and not Path(module).is_absolute() else None
+
+
 def file_factories(data: dict) -> list[str]:
-    """The relative file paths of a scenario layer's file factories ("my_task.py:MyTask" -> "my_task.py")."""
-    paths = []
-    for entry in (data.get("tasks") or {}).values():
-        module = str((entry or {}).get("factory", "")).rpartition(":")[0] if isinstance(entry, dict) else ""
-        if module.endswith(".py") and not Path(module).is_absolute():
-            paths.append(module)
-    return paths
+    """The relative file paths of a scenario layer's file factories."""
+    return [m for m in map(_relative_file, (data.get("tasks") or {}).values()) if m]
 
 
 def _anchor_factories(data: dict, layer_dir: Path) -> None:
     """A layer's file factories found relative to that layer's file, whichever layer it is."""
     for entry in (data.get("tasks") or {}).values():
-        if isinstance(entry, dict) and str(entry.get("factory", "")).rpartition(":")[0] in file_factories(data):
-            module, _, cls = entry["factory"].rpartition(":")
-            entry["factory"] = f"{layer_dir / module}:{cls}"
+        module = _relative_file(entry)
+        if module:
+            entry["factory"] = f"{layer_dir / module}:{entry['factory'].rpartition(':')[2]}"
 
 
 def scenario_layer_text(layer) -> tuple[str, str]:

@@ -53,11 +53,17 @@ def dumps(document: dict, indent: int | None = 2) -> str:
 
 def write_atomic(path: str | Path, text: str) -> Path:
     """Write `text` to `path` through a temporary file and a rename (same directory)."""
+    return replace_atomically(path, lambda f: f.write(text.encode()))
+
+
+def replace_atomically(path: str | Path, write) -> Path:
+    """`write(binary_file)` into a temporary file beside `path`, synced, then renamed over it:
+    a crash or a full disk leaves the old file or the new one, and no temporary behind."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_target.core.json_files import replace_atomically
 from rt_target.transport.credentials import Credentials
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
@@ -252,14 +253,4 @@ class NodeRuntime:
 
 def save_arrays(path: Path, arrays: dict) -> None:
     """np.savez through a temporary file: a full disk leaves no torn .npz behind."""
-    tmp = path.with_name(f".{path.name}.partial")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    replace_atomically(path, lambda f: np.savez(f, **arrays))

@@ -105,13 +105,18 @@ def link_policy(locators: list[str], insecure: bool = False) -> str | None:
     """None when the links may be opened as planned; else the one-line refusal. A link off
     loopback must be `tls/` (or `quic/`, TLS inside), unless `insecure` (then the caller
     warns: see `insecure_warning`)."""
-    clear = [loc for loc in locators if off_loopback(loc) and not loc.startswith(("tls/", "quic/"))]
+    clear = in_the_clear(locators)
     if clear and not insecure:
         return (f"{clear[0]}: a link off this host must be TLS (tls/ADDRESS:PORT with the run's certificates); "
                 "set insecure = true to allow it in the clear")  # fmt: skip
     return None
 
 
+def in_the_clear(locators: list[str]) -> list[str]:
+    """The locators that leave the host without TLS."""
+    return [loc for loc in locators if off_loopback(loc) and not loc.startswith(("tls/", "quic/"))]
+
+
 def insecure_warning(locators: list[str]) -> str | None:
-    clear = [loc for loc in locators if off_loopback(loc) and not loc.startswith(("tls/", "quic/"))]
+    clear = in_the_clear(locators)
     return f"warning: {', '.join(clear)} in the clear (insecure = true): anyone on that network can read the run" if clear else None
