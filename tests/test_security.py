@@ -67,6 +67,12 @@ def stranger():
     subprocess.run(["useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", STRANGER], check=True)
     entry = pwd.getpwnam(STRANGER)
     try:
+        # The stranger runs the intruder from this checkout: a checkout under a 0700 directory
+        # (mktemp -d) is not readable by another user, and then the test cannot run here.
+        readable = subprocess.run(["setpriv", f"--reuid={entry.pw_uid}", f"--regid={entry.pw_gid}", "--clear-groups",
+                                   sys.executable, "-c", f"open({INTRUDER!r}).close()"], capture_output=True)  # fmt: skip
+        if readable.returncode != 0:
+            pytest.skip(f"{ROOT} is not readable by another user (a 0700 directory above it); clone it where it is")
         yield entry.pw_uid, entry.pw_gid
     finally:
         subprocess.run(["userdel", STRANGER], capture_output=True)
