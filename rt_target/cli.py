@@ -137,7 +137,7 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
             duration_s=duration_s if duration_s is not None else getattr(args, "duration", None),
             out_dir=args.out, realtime=not args.no_realtime, transport=args.transport,
             record=not args.no_record, live=getattr(args, "live", None), status=status,
-            faults=_faults(getattr(args, "fault", None) or []),
+            faults=_faults(getattr(args, "fault", None) or []), tls_dir=getattr(args, "tls", None),
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -282,6 +282,47 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="override the noise seed")
 
 
+def cmd_agent(args) -> int:
+    from rt_target.runtime.agent import Agent
+    from rt_target.transport.tls import TlsError, link_policy
+
+    scheme = "tcp" if args.insecure else "tls"
+    locator = f"{scheme}/{args.listen}"
+    refusal = link_policy([locator], args.insecure)
+    if refusal:
+        raise UsageError(refusal)
+    if not args.insecure and not args.tls:
+        raise UsageError("--tls DIR is needed (this host's certificates from `rt-target certs`), or --insecure")
+    if args.insecure:
+        print(f"rt-target agent: warning: listening on {args.listen} in the clear (--insecure)", file=sys.stderr)
+    try:
+        agent = Agent(args.name, locator, None if args.insecure else args.tls, args.work)
+    except TlsError as exc:
+        raise UsageError(str(exc)) from None
+    except Exception as exc:  # noqa: BLE001 - zenoh says why it cannot listen
+        raise RunError(f"cannot listen on {locator}: {exc}") from None
+    agent.serve()
+    return 0
+
+
+def cmd_certs(args) -> int:
+    from rt_target.transport.tls import TlsError, make_run_ca
+
+    hosts = {}
+    for spec in args.hosts:
+        name, _, addresses = spec.partition("=")
+        if not name or not addresses:
+            raise UsageError(f"{spec}: must be NAME=ADDRESS[,ADDRESS...], e.g. b=192.168.1.11")
+        hosts[name] = addresses.split(",")
+    try:
+        out = make_run_ca(args.out, hosts)
+    except TlsError as exc:
+        raise RunError(str(exc)) from None
+    print(f"rt-target certs: a CA and a certificate for {', '.join(hosts)} in {out}; copy ca.pem, NAME.pem and "
+          f"NAME.key to each host (ca.key stays here)")  # fmt: skip
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rt-target",
@@ -319,7 +360,22 @@ def build_parser() -> argparse.ArgumentParser:
                         "(auto: spawn when a display is available, else serve)")
     p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
     p.add_argument("--fault", action="append", metavar="KIND:VALUE", help=argparse.SUPPRESS)  # tools/faults.py
+    p.add_argument("--tls", metavar="DIR", help="this host's certificates (`rt-target certs`), for a scenario "
+                                                "with tasks on other hosts")  # fmt: skip
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("agent", help="serve this host's part of runs whose scenario puts tasks here ([hosts])")
+    p.add_argument("--name", required=True, help="this host's name in the scenario's [hosts]")
+    p.add_argument("--listen", required=True, metavar="ADDRESS:PORT", help="where the launcher reaches this agent")
+    p.add_argument("--tls", metavar="DIR", help="this host's certificates: ca.pem, NAME.pem, NAME.key (`rt-target certs`)")
+    p.add_argument("--insecure", action="store_true", help="listen in the clear (for a scenario with hosts.insecure = true)")
+    p.add_argument("--work", metavar="DIR", default="agent-runs", help="where the runs' files go (default ./agent-runs)")
+    p.set_defaults(func=cmd_agent)
+
+    p = sub.add_parser("certs", help="make a CA and a certificate per host for runs across hosts (needs openssl)")
+    p.add_argument("hosts", nargs="+", metavar="NAME=ADDRESS[,ADDRESS...]", help="each host and the addresses it is dialled at")
+    p.add_argument("--out", default="rt-target-tls", metavar="DIR", help="where to write them (default ./rt-target-tls)")
+    p.set_defaults(func=cmd_certs)
 
     p = sub.add_parser("soak", help="the real-time target for a long time; exit non-zero on too many misses")
     p.add_argument("--duration", default="30m", metavar="D", help="how long: 30m, 1h, 600s ... (default 30m)")

@@ -13,6 +13,7 @@ sharing the other, the MPC's commands flying the plant). A task's entry:
     policy = "skip"                     # overrun policy: "skip" or "catch_up" (rt_target.runtime.loop)
     offset_us = 1000                    # its releases this far past the clock task's
     spin_us = 0                         # spin this long before each release instead of sleeping
+    host = "b"                          # optional: the host it runs on (rt_target.config.hosts)
     inputs = { sample = "plant", model = "dmdc" }   # input name -> the task it comes from
     config = "mpc"                      # the scenario table its class parses (default: the class's own)
 
@@ -52,6 +53,7 @@ class TaskEntry:
     inputs: dict  # input name -> source task name, or NONE
     config: str | None  # the scenario table the class parses, None for none
     keep: bool = False  # active even when no active task reads from it (an observer)
+    host: str = ""  # the [hosts] entry it runs on; "" for the launcher's (rt_target.config.hosts)
     period_ticks: int = 0  # set by the graph: the clock's rate over rate_hz
 
 
@@ -234,8 +236,9 @@ def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
             spin_us=int(t.number("spin_us", integer=True, min_value=0)),
             inputs=dict(inputs), config=config,
             keep=t.boolean("keep") if "keep" in t.table else False,
+            host=t.text("host") if "host" in t.table else "",
         ))  # fmt: skip
-        t.used.add("keep")
+        t.used |= {"keep", "host"}
         t.done()
     if not any(e.enabled for e in entries):
         raise ScenarioError(f"{tables.source}: tasks: no task is enabled")

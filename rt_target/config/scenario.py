@@ -17,6 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 from rt_target.config.graph import TaskGraph, parse_graph
+from rt_target.config.hosts import Hosts, check_placement, parse_hosts
 from rt_target.core.config_reader import ScenarioError, TableReader
 from rt_target.core.flight import (NOISE_CASES, REVERSION_MODES, SURFACES, NoiseConfig, Phases, Pulse, RollCommand,
                                    SupervisionConfig, Sweep)
@@ -27,6 +28,7 @@ PHASES = ("training", "validation", "control")
 FLIGHT_TABLES = ("name", "phases", "training", "validation", "control", "noise", "tasks")
 # Keys a scenario may set that the default leaves out (commented there).
 OPTIONAL_KEYS = {("noise", "sigma")}
+TASK_OPTIONAL_KEYS = {"host"}  # in any [tasks.<name>]
 # Tables of an older layout, and where their values are now.
 MOVED = {"rates": "the rates are [tasks.<name>] rate_hz now", "cores": "the CPUs are [tasks.<name>] core now"}
 # The real-time loop's own work (wake-up, spin, timing) takes tens of microseconds a tick
@@ -48,6 +50,7 @@ class Scenario:
     graph: TaskGraph
     configs: dict = field(default_factory=dict, compare=False)  # task name -> its parsed config table
     source: str = field(default="<default>", compare=False)
+    hosts: Hosts | None = None  # where the tasks run; None: all on this host
 
     # Tick arithmetic: every period is a whole number of the clock task's ticks (checked on load).
     @property
@@ -185,7 +188,8 @@ def _overlay(base: dict, user: dict, source: str, where: str = "") -> dict:
     merged = dict(base)
     for key, value in user.items():
         name = f"{where}.{key}" if where else key
-        if key not in base and (where in ("", "tasks") or (where, key) in OPTIONAL_KEYS):
+        optional = (where, key) in OPTIONAL_KEYS or (where.startswith("tasks.") and key in TASK_OPTIONAL_KEYS)
+        if key not in base and (where in ("", "tasks") or optional):
             merged[key] = value
             continue
         if key not in base:
@@ -288,8 +292,11 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".") 
     no.used.add("sigma")
     no.done()
 
+    hosts = parse_hosts(section("hosts") if "hosts" in data else None)
+    root.used.add("hosts")
+    check_placement(hosts, graph, source)
     scenario = Scenario(name, phases, tuple(sweeps), tuple(pulses), beta_com_deg, tuple(rolls),
-                        NoiseConfig(case, seed, sigma), supervision, graph, {}, source)  # fmt: skip
+                        NoiseConfig(case, seed, sigma), supervision, graph, {}, source, hosts)  # fmt: skip
     scenario = _checked(_configured(scenario, data))
     claimed = {e.config or getattr(graph.task_class(e.name), "config_table", None) for e in graph.entries}
     root.used |= {key for key in data if key in claimed or key in FLIGHT_TABLES}

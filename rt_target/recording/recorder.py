@@ -51,6 +51,9 @@ DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this lo
 CLOCK_ROWS_AT_ONCE = 50
 
 
+TIME_COLUMNS = ("release_ns", "wake_ns", "start_ns", "end_ns")  # CLOCK_MONOTONIC stamps of a record
+
+
 class McapRecording:
     """The MCAP writer with our channels registered, and per-topic counts."""
 
@@ -147,6 +150,8 @@ class Recorder:
         # What each task but the clock writes (the clock task's samples and frames are its ticks).
         self.outputs = {name: dict(graph.task_class(name).outputs) for name in tasks if name != self.clock}
         self.epoch_offset_ns = time.time_ns() - time.monotonic_ns()
+        # A node on another host stamps with that host's clock: made master time on arrival.
+        self.to_master_ns = {name: config.to_master_ns(name) for name in config.node_names}
         self.t0_ns = None
         self.next_step = {}
         self.last_phase = None
@@ -231,7 +236,8 @@ class Recorder:
         if signal == "command":
             period_ns, period_ticks = self.periods[task]
             self.write(f"/{task}/command", self.release_time(task, message.step),
-                       schemas.command_message(message, period_ticks), self.epoch(header.sender_time_ns))  # fmt: skip
+                       schemas.command_message(message, period_ticks),
+                       self.epoch(header.sender_time_ns + self.to_master_ns.get(task, 0)))  # fmt: skip
         elif signal == "model":
             self.write(f"/{task}/model", self.tick_time(header.tick), schemas.model_message(message))
 
@@ -244,6 +250,9 @@ class Recorder:
             self.gaps.append(gap)
             self.event(gap)
         self.next_step[node] = first + len(rows["step"])
+        shift = self.to_master_ns.get(node, 0)
+        if shift:
+            rows = {k: (v + shift if k in TIME_COLUMNS else v) for k, v in rows.items()}
         period_ns, ticks_per_step = self.periods[node]
         if node == self.clock:
             topic = f"/{node}/tick"

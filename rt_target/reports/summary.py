@@ -145,6 +145,7 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
         "cores": {n: s.cpu for n, s in config.nodes.items() if n in result.nodes},
         "recording": (result.nodes.get(RECORDER) or None),
         "events": result.events,
+        **({"hosts": result.hosts} if getattr(result, "hosts", None) else {}),
     }
     clock_arrays = None
     for node in sorted(result.nodes, key=lambda n: n != clock):  # the clock task first

@@ -34,12 +34,13 @@ from pathlib import Path
 from rt_target.transport import credentials
 from rt_target.core.errors import RunError
 from rt_target.runtime.heartbeat import Heartbeat
-from rt_target.runtime.spawn import child_env
+from rt_target.runtime.spawn import child_env, node_command
 from rt_target.runtime.node import LAUNCHER_PID_ENV
 from rt_target.runtime.realtime import available_cpus
 from rt_target.runtime.run_config import (CLOCK_IO_OFFSET_US, CLOCK_IO_PRIORITY_ABOVE, IO_THREAD_PRIORITY, RECORDER,
                                           RELEASE_PHASE_US, NodeSettings, RunConfig, clock_io_name, make_private_dir,
                                           reserve_summary_space, write_private)
+from rt_target.config.hosts import host_of
 from rt_target.config.scenario import Scenario, load_scenario
 from rt_target.transport.sessions import Endpoints
 
@@ -95,10 +96,30 @@ class NodeProcess:
     ready: dict | None = None
     done: dict | None = None
     lost: bool = False  # the recorder, given up on mid-run
+    host: str = ""  # another host's name when an agent runs it (rt_target.runtime.remote)
+    _seen: int = 0
+
+    @property
+    def remote(self) -> bool:
+        return bool(self.host)
 
     def send(self, obj: dict) -> None:
+        if self.remote:
+            self.process.send_line(obj)
+            return
         self.process.stdin.write(json.dumps(obj) + "\n")
         self.process.stdin.flush()
+
+    def pump(self) -> None:
+        """A remote node's lines, from its agent's status, into `lines`."""
+        if not self.remote:
+            return
+        if self.ready is None and self.process.ready() is not None:
+            self.lines.put(self.process.ready())
+        new = self.process.messages(self._seen)
+        self._seen += len(new)
+        for message in new:
+            self.lines.put(message)
 
 
 @dataclass
@@ -114,6 +135,7 @@ class LaunchResult:
     failure: str | None = None  # why the run failed, naming the node; None if it did not
     departure: dict | None = None  # the plant's departure ({"tick", "why"}) that ended the run
     phase_stopped: str | None = None  # "start-up" or "run" when a signal stopped it there
+    hosts: dict = field(default_factory=dict)  # a run on several hosts: each host's clock and nodes
 
 
 def _describe_status(code: int | None) -> str:
@@ -139,7 +161,8 @@ def plan_nodes(scenario: Scenario, realtime: bool, record: bool) -> tuple[dict[s
     warnings, nodes = [], {}
     for entry in graph.active():
         cpu = entry.core
-        if realtime and cpu not in offered:
+        elsewhere = scenario.hosts is not None and host_of(graph, scenario.hosts, entry.name) != scenario.hosts.master.name
+        if realtime and cpu not in offered and not elsewhere:  # another host's node says what it could not apply
             warnings.append(f"tasks.{entry.name}.core = {cpu}: this machine offers CPUs {sorted(offered)}; "
                             f"{entry.name} runs unpinned")  # fmt: skip
             cpu = None
@@ -160,13 +183,27 @@ def plan_nodes(scenario: Scenario, realtime: bool, record: bool) -> tuple[dict[s
     return nodes, warnings
 
 
+def placement(scenario: Scenario, node_names) -> dict[str, str]:
+    """node -> host, for a scenario with [hosts] ({} without): a task where its entry puts
+    it, the clock task's I/O process and the recorder on the launcher's host (they share
+    memory with the clock task)."""
+    hosts = scenario.hosts
+    if hosts is None:
+        return {}
+    tasks = set(scenario.graph.names)
+    return {n: host_of(scenario.graph, hosts, n) if n in tasks else hosts.master.name for n in node_names}
+
+
 class Launcher:
     def __init__(self, scenario_path: str | None = None, *, controller: str | None = None,
                  noise: str | None = None, seed: int | None = None, duration_s: float | None = None,
                  out_dir: str | Path | None = None, realtime: bool = True, transport: str = "unix",
                  record: bool = True, live: str | None = None, stall_s: float = 1.0, status=None,
-                 faults: dict | None = None):  # fmt: skip
+                 faults: dict | None = None, tls_dir: str | None = None):  # fmt: skip
         self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
+        self.status = status or (lambda text: None)
+        self.links = None  # the agents of the other hosts, when the scenario places tasks there
+        self.clocks = {}
         end_tick = self.scenario.total_ticks
         if duration_s is not None:
             slowest = max(e.period_ticks for e in self.scenario.graph.active())
@@ -186,16 +223,18 @@ class Launcher:
             raise RunError(f"cannot make the run directory {self.run_dir} ({exc.strerror or exc})") from None
         self.private_dir = make_private_dir(f"rt-{self.run_id}-")
         try:
-            self._prepare(scenario_path, end_tick, realtime, transport, record, live, faults or {})
+            self._reach_hosts(tls_dir, end_tick)
+            self._prepare(scenario_path, end_tick, realtime, transport, record, live, faults or {}, tls_dir)
         except OSError as exc:
             shutil.rmtree(self.private_dir, ignore_errors=True)
             raise RunError(f"cannot write the run's files in {self.run_dir} or {self.private_dir} "
                            f"({exc.strerror or exc})") from None  # fmt: skip
         except BaseException:
             shutil.rmtree(self.private_dir, ignore_errors=True)
+            if self.links is not None:
+                self.links.close()
             raise
         self.stall_s = stall_s
-        self.status = status or (lambda text: None)
         self.status_line = lambda text: print(f"rt-target run: {text}", file=sys.stderr, flush=True)
         self.nodes: dict[str, NodeProcess] = {}
         self.events: list[dict] = []
@@ -206,16 +245,52 @@ class Launcher:
         self.departure: dict | None = None
         self.phase_stopped: str | None = None
 
+    def _reach_hosts(self, tls_dir: str | None, end_tick: int) -> None:
+        """With tasks on other hosts: the links to their agents (TLS unless the scenario says
+        insecure), and each host's clock, refused when it is known too poorly."""
+        hosts = self.scenario.hosts
+        names = [e.name for e in self.scenario.graph.active()]
+        away = sorted({h for n, h in placement(self.scenario, names).items() if h != hosts.master.name}) if hosts else []
+        if not away:
+            return
+        if hosts.insecure:
+            print(f"rt-target run: warning: the links to {', '.join(away)} are in the clear (hosts.insecure = true): "
+                  "anyone on that network can read and inject into the run", file=sys.stderr)  # fmt: skip
+        elif not tls_dir:
+            raise RunError(f"the scenario puts tasks on {', '.join(away)}: links off this host must be TLS; "
+                           "give --tls DIR (the certificates `rt-target certs` made) or set hosts.insecure = true")  # fmt: skip
+        from rt_target.runtime.remote import AgentLinks, AgentError
+
+        self.status(f"reaching the agents of {', '.join(away)}")
+        try:
+            self.links = AgentLinks(hosts, None if hosts.insecure else tls_dir)
+            self.status("measuring the hosts' clocks")
+            self.clocks = self.links.measure_clocks()
+        except AgentError as exc:
+            raise RunError(str(exc)) from None
+        run_ns = int(end_tick * 1e9 / self.scenario.tick_hz)
+        for host, est in self.clocks.items():
+            bound_us = est.uncertainty_ns / 1e3
+            if bound_us > hosts.max_clock_uncertainty_us:
+                raise RunError(f"host {host}'s clock is known to +-{bound_us:.0f} us (quickest round trip "
+                               f"{est.best_delay_ns / 1e3:.0f} us), more than hosts.max_clock_uncertainty_us = "
+                               f"{hosts.max_clock_uncertainty_us:g}: its tasks would lose that much of their slack")  # fmt: skip
+        self.run_ns = run_ns
+
     def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live,
-                 faults: dict) -> None:  # fmt: skip
+                 faults: dict, tls_dir: str | None = None) -> None:  # fmt: skip
         """Plan the nodes and write run.json and the heartbeat (the files a run needs first)."""
         node_settings, self.warnings = plan_nodes(self.scenario, realtime, record or bool(live))
         self.node_names = list(node_settings)
-        endpoints = Endpoints.plan(self.private_dir, self.node_names, transport)
+        where = placement(self.scenario, self.node_names) if self.links is not None else {}
+        endpoints = Endpoints.plan(self.private_dir, self.node_names, transport, where, self.scenario.hosts)
+        master = self.scenario.hosts.master.name if where else ""
         self.config = RunConfig(
             self.run_id, str(self.run_dir.resolve()), self.private_dir, scenario_path,
             self.scenario.controller, self.scenario.noise.case, self.scenario.noise.seed, end_tick,
             endpoints.listen, node_settings, realtime, record or bool(live), live, faults,
+            endpoints.public, endpoints.dial, where, {h: int(round(e.offset_ns)) for h, e in self.clocks.items()},
+            master, str(Path(tls_dir).resolve()) if where and tls_dir and not self.scenario.hosts.insecure else None,
         )  # fmt: skip
         self.config.save(self.run_dir / "run.json")
         reserve_summary_space(self.run_dir)
@@ -226,11 +301,7 @@ class Launcher:
     def _spawn(self, name: str) -> NodeProcess:
         log_path = self.run_dir / f"{name}.log"
         env = child_env(**{LAUNCHER_PID_ENV: str(os.getpid())})  # the node dies with us (rt_target.runtime.node)
-        config = str(self.run_dir / "run.json")
-        if self.config.nodes[name].role == "recorder":
-            command = [sys.executable, "-m", "rt_target.recording", "--config", config]
-        else:
-            command = [sys.executable, "-m", "rt_target.runtime", "--config", config, "--node", name]
+        command = node_command(str(self.run_dir / "run.json"), name, self.config.nodes[name].role)
         process = subprocess.Popen(
             command,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
@@ -251,6 +322,7 @@ class Launcher:
                     pass
 
     def _take_messages(self, node: NodeProcess) -> None:
+        node.pump()
         while True:
             try:
                 message = node.lines.get_nowait()
@@ -348,11 +420,14 @@ class Launcher:
     # -------------------------------------------------------------- run
     def run(self) -> LaunchResult:
         started = time.monotonic()
+        here = self.config.host
         for name in self.node_names:
-            self.nodes[name] = self._spawn(name)
+            if self.config.node_hosts.get(name, here) == here:
+                self.nodes[name] = self._spawn(name)
         pids = {"launcher": os.getpid(), **{n: p.process.pid for n, p in self.nodes.items()}}
         (self.run_dir / "pids.json").write_text(json.dumps(pids) + "\n")
         try:
+            self._launch_remote()
             try:
                 self._wait_ready()
             except StartInterrupted:
@@ -363,8 +438,8 @@ class Launcher:
             if live_url:
                 self.status_line(f"live view: {live_url}")
             t0_ns = aligned_start_ns(time.monotonic_ns() + START_MARGIN_NS)
-            for node in self.nodes.values():
-                node.send({"start_ns": t0_ns})
+            for node in self.nodes.values():  # in each host's own clock
+                node.send({"start_ns": t0_ns + self.config.clock_offsets_ns.get(node.host, 0)})
             self._event({"event": "start", "t0_ns": t0_ns})
             # For tools that act on the run while it flies: t0 on CLOCK_MONOTONIC, shared by every process.
             write_private(self.run_dir / "start.json", json.dumps({"t0_ns": t0_ns}) + "\n")
@@ -378,6 +453,7 @@ class Launcher:
             raise
         finally:
             shutil.rmtree(self.private_dir, ignore_errors=True)
+            self._collect_remote()
         for node in self.nodes.values():
             self._take_messages(node)
         return LaunchResult(
@@ -387,13 +463,86 @@ class Launcher:
             self.interrupted,
             {n: (p.ready or {}).get("realtime", {}) for n, p in self.nodes.items()},
             time.monotonic() - started, self.events, self.failure, self.departure,
-            self.phase_stopped or ("run" if self.interrupted else None),
+            self.phase_stopped or ("run" if self.interrupted else None), self._hosts_report(),
         )  # fmt: skip
+
+    # -------------------------------------------------------------- other hosts
+    def _launch_remote(self) -> None:
+        """Hand each agent the run and its nodes there; they join like the launcher's own."""
+        if self.links is None:
+            return
+        from dataclasses import asdict
+
+        from rt_target.config.bundle import bundle
+        from rt_target.runtime.remote import RemoteProcess
+        from rt_target.runtime.spawn import code_fingerprint
+
+        import base64
+
+        credentials_files = {f.name: base64.b64encode(f.read_bytes()).decode() for f in Path(self.private_dir).iterdir()
+                             if f.name in (credentials.SECRET_FILE, credentials.USERS_FILE)}  # fmt: skip
+        self.links.follow(self.run_id)
+        hosts = self.scenario.hosts
+        for host in hosts.agents:
+            names = [n for n in self.node_names if self.config.node_hosts.get(n) == host.name]
+            if not names:
+                continue
+            request = {"run_id": self.run_id, "code": code_fingerprint(), "config": asdict(self.config),
+                       "credentials": credentials_files, "scenario": bundle(self.config.scenario_path),
+                       "nodes": names, "stall_s": self.stall_s, "link_timeout_s": hosts.link_timeout_s}  # fmt: skip
+            from rt_target.runtime.remote import AgentError
+
+            try:
+                self.links.launch(host.name, self.run_id, request)
+            except AgentError as exc:
+                self._stop_all(grace_s=2.0)
+                raise RunFailed(str(exc)) from None
+            for name in names:
+                process = RemoteProcess(self.links, host.name, self.run_id, name, -1, hosts.link_timeout_s)
+                self.nodes[name] = NodeProcess(name, process, self.run_dir / f"{name}.log", host=host.name)
+        self.nodes = {n: self.nodes[n] for n in self.node_names if n in self.nodes}  # the run's node order
+
+    def _collect_remote(self) -> None:
+        """Bring back what each remote node left: its "done" line, its .npz and its log."""
+        for node in self.nodes.values():
+            if not node.remote or node.process.lost:
+                continue
+            answer = node.process.fetch("done")
+            if isinstance(answer, dict) and answer.get("done"):
+                node.done = answer["done"]
+            for what, path in (("npz", self.run_dir / f"{node.name}.npz"), ("log", node.log_path)):
+                data = node.process.fetch(what)
+                if isinstance(data, bytes):
+                    path.write_bytes(data)
+
+    def _hosts_report(self) -> dict:
+        if self.links is None:
+            return {}
+        over_run = self.links.run_clocks()
+        hosts = self.scenario.hosts
+        report = {}
+        for host in hosts.entries:
+            nodes = [n for n, h in self.config.node_hosts.items() if h == host.name]
+            entry = {"role": "master" if host.agent is None else "agent", "address": host.address, "nodes": nodes}
+            if host.name in self.clocks:
+                entry["clock_at_start"] = self.clocks[host.name].to_dict()
+                if host.name in over_run:
+                    entry["clock_over_run"] = over_run[host.name].to_dict()
+                lost = [n.process.lost for n in self.nodes.values() if n.host == host.name and n.process.lost]
+                entry["agent"] = "lost" if lost else "ok"
+            report[host.name] = entry
+        self.links.close()
+        return {"time_base": f"CLOCK_MONOTONIC of {hosts.master.name} (the master); offsets are each host's "
+                             "clock minus the master's", "hosts": report}  # fmt: skip
 
     def _fail(self, node: NodeProcess, what: str) -> None:
         self._event({"event": "node_failed", "node": node.name, "reason": what,
-                     "exit_status": node.process.poll()})  # fmt: skip
+                     "exit_status": node.process.poll(), **({"host": node.host} if node.remote else {})})  # fmt: skip
         self._stop_all()
+        if node.remote and not node.process.lost:
+            log = node.process.fetch("log")
+            if isinstance(log, bytes) and log:
+                node.log_path.write_bytes(log)
         raise RunFailed(f"{node.name} {what}; the other nodes were stopped. Its log ({node.log_path}):{self._log_tail(node)}")
 
     def _recorder_lost(self, node: NodeProcess, what: str) -> None:
@@ -415,7 +564,9 @@ class Launcher:
                 self._take_messages(node)
                 code = node.process.poll()
                 if code is not None and node.ready is None:
-                    self._fail(node, f"exited before it was ready ({_describe_status(code)})")
+                    where = f" on host {node.host}" if node.remote else ""
+                    self._fail(node, node.process.why if node.remote and node.process.why else
+                               f"exited{where} before it was ready ({_describe_status(code)})")
             if all(node.ready for node in self.nodes.values()):
                 return
             if self._stop.is_set():
@@ -438,6 +589,10 @@ class Launcher:
                 self._take_messages(node)
                 code = node.process.poll()
                 index = self.config.index(node.name)
+                if node.remote:  # its agent watches its heartbeat; a lost agent is a dead node
+                    if code is not None and code != 0 and not self._stop.is_set():
+                        self._fail(node, node.process.why or f"died on host {node.host} ({_describe_status(code)})")
+                    continue
                 if code is None:
                     running += 1
                     steps, phase = self.heartbeat.steps(index), self.heartbeat.phase(index)

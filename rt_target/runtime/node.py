@@ -118,7 +118,7 @@ class NodeRuntime:
                 pin_thread(other_cpus({plant_cpu}))
             except OSError:
                 pass  # go_realtime reports what could not be applied
-        self.session = open_session(self.name, self.config.endpoint_plan, self.credentials)
+        self.session = open_session(self.name, self.config.endpoint_plan, self.credentials, self.config.tls())
         atexit.register(self.close_session)  # however the node ends: an open zenoh session can hang the interpreter's exit
         return self.session
 

@@ -65,6 +65,13 @@ class RunConfig:
     record: bool = True  # the recorder process records the nodes' records and events
     live: str | None = None  # the recorder also streams to Rerun: "spawn", "serve", or None
     faults: dict = field(default_factory=dict)  # injected for tests (tools/faults.py): {"lose_frames": [ticks]}
+    # A run on several hosts (rt_target.config.hosts); all empty on one host.
+    public_endpoints: dict[str, str] = field(default_factory=dict)  # node -> its listener for other hosts
+    dial_endpoints: dict[str, str] = field(default_factory=dict)  # node -> what other hosts connect to
+    node_hosts: dict[str, str] = field(default_factory=dict)  # node -> the host it runs on
+    clock_offsets_ns: dict[str, int] = field(default_factory=dict)  # host -> its CLOCK_MONOTONIC minus the master's
+    host: str = ""  # the host this copy is for (each agent writes its own)
+    tls_dir: str | None = None  # this host's certificates: ca.pem, <host>.pem, <host>.key
 
     @property
     def node_names(self) -> list[str]:
@@ -92,7 +99,20 @@ class RunConfig:
 
     @property
     def endpoint_plan(self) -> Endpoints:
-        return Endpoints(dict(self.endpoints))
+        return Endpoints(dict(self.endpoints), dict(self.public_endpoints), dict(self.dial_endpoints),
+                         dict(self.node_hosts))  # fmt: skip
+
+    def tls(self) -> dict | None:
+        """zenoh's TLS section for this host's links to the others, None on one host."""
+        if not self.tls_dir:
+            return None
+        from rt_target.transport.tls import tls_section
+
+        return tls_section(self.tls_dir, self.host)
+
+    def to_master_ns(self, node: str) -> int:
+        """What to add to a CLOCK_MONOTONIC reading of `node`'s host to make it master time."""
+        return -int(self.clock_offsets_ns.get(self.node_hosts.get(node, ""), 0))
 
     @property
     def heartbeat_path(self) -> Path:

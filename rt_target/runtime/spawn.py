@@ -18,3 +18,28 @@ def child_env(**extra: str) -> dict[str, str]:
         env.setdefault(var, "1")
     env.update(extra)
     return env
+
+
+PACKAGES = ("rt_target", "plant_node", "mpc_node", "dmdc_node")
+
+
+def node_command(config_path: str, name: str, role: str) -> list[str]:
+    """The command that runs one node of a run (the recorder, or a runtime node)."""
+    import sys
+
+    if role == "recorder":
+        return [sys.executable, "-m", "rt_target.recording", "--config", config_path]
+    return [sys.executable, "-m", "rt_target.runtime", "--config", config_path, "--node", name]
+
+
+def code_fingerprint() -> str:
+    """A digest of the runtime's and the tasks' source: two hosts of one run must run the
+    same code (a real run equals the lockstep simulation only then)."""
+    import hashlib
+
+    digest = hashlib.blake2b(digest_size=16)
+    for package in PACKAGES:
+        for path in sorted((REPOSITORY / package).rglob("*")):
+            if path.suffix in (".py", ".c", ".toml") and "__pycache__" not in path.parts:
+                digest.update(str(path.relative_to(REPOSITORY)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()

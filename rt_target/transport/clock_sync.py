@@ -122,40 +122,89 @@ class ClockServer:
         self.publisher.undeclare()
 
 
-def measure(session, key: str, round_trips: int = 200, interval_s: float = 0.005, timeout_s: float = 0.5,
-            clock=time.monotonic_ns, link_timeout_s: float = 10.0) -> ClockEstimate:  # fmt: skip
-    """Our clock against the master's that a `ClockServer` on `key` serves: `round_trips`
-    pings, one every `interval_s`; a pong later than `timeout_s` is not waited for."""
-    samples, got = {}, threading.Condition()
+class ClockProbe:
+    """Our side of the exchange with a `ClockServer` on `key`: pings, and the round trips
+    that came back. `ping_until` sends them one at a time; `watch` keeps pinging in a
+    thread (a run's whole length: the drift over minutes, good to a fraction of a ppm)."""
 
-    def on_pong(sample) -> None:
-        t4 = clock()
+    def __init__(self, session, key: str, clock=time.monotonic_ns):
+        self.clock = clock
+        self.samples: dict[int, tuple] = {}
+        self._got = threading.Condition()
+        self._seq = 0
+        self._stop = threading.Event()
+        self._thread = None
+        self.subscriber = session.declare_subscriber(f"{key}/pong", self._on_pong)
+        self.publisher = session.declare_publisher(f"{key}/ping", express=True)
+
+    def _on_pong(self, sample) -> None:
+        t4 = self.clock()
         try:
             seq, t1, t2, t3 = PONG.unpack(sample.payload.to_bytes())
         except struct.error:
             return
-        with got:
-            samples[seq] = (t1, t2, t3, t4)
-            got.notify_all()
+        with self._got:
+            self.samples[seq] = (t1, t2, t3, t4)
+            self._got.notify_all()
 
+    def ping(self, timeout_s: float) -> bool:
+        """One round trip; whether it came back within `timeout_s`."""
+        seq, self._seq = self._seq, self._seq + 1
+        self.publisher.put(PING.pack(seq, self.clock()))
+        with self._got:
+            return self._got.wait_for(lambda: seq in self.samples, timeout=timeout_s)
+
+    def ping_until(self, round_trips: int, interval_s: float, timeout_s: float) -> None:
+        for _ in range(round_trips):
+            self.ping(timeout_s)
+            time.sleep(interval_s)
+
+    def watch(self, interval_s: float = 0.1, timeout_s: float = 0.5) -> None:
+        def loop():
+            while not self._stop.wait(interval_s):
+                self.ping(timeout_s)
+
+        self._thread = threading.Thread(target=loop, name="clock-probe", daemon=True)
+        self._thread.start()
+
+    def estimate(self, since: int = 0) -> ClockEstimate:
+        """From the round trips of sequence `since` on."""
+        with self._got:
+            picked = [self.samples[k] for k in sorted(self.samples) if k >= since]
+        return estimate(picked)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.subscriber.undeclare()
+        self.publisher.undeclare()
+
+
+def wait_for_peer(session, link_timeout_s: float) -> bool:
+    """Whether a peer joined the session within `link_timeout_s` (a TLS handshake takes a few ms)."""
     deadline = time.monotonic() + link_timeout_s
-    while not list(session.info.peers_zid()) and time.monotonic() < deadline:
-        time.sleep(0.02)  # the link to the master comes up (a TLS handshake takes a few ms)
-    subscriber = session.declare_subscriber(f"{key}/pong", on_pong)
-    publisher = session.declare_publisher(f"{key}/ping", express=True)
+    while not list(session.info.peers_zid()):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def measure(session, key: str, round_trips: int = 200, interval_s: float = 0.005, timeout_s: float = 0.5,
+            clock=time.monotonic_ns, link_timeout_s: float = 10.0) -> ClockEstimate:  # fmt: skip
+    """Our clock against the master's that a `ClockServer` on `key` serves: `round_trips`
+    pings, one every `interval_s`; a pong later than `timeout_s` is not waited for."""
+    wait_for_peer(session, link_timeout_s)
+    probe = ClockProbe(session, key, clock)
     time.sleep(0.1)  # the declarations reach the master before the first ping
     try:
-        for seq in range(round_trips):
-            publisher.put(PING.pack(seq, clock()))
-            with got:
-                got.wait_for(lambda s=seq: s in samples, timeout=timeout_s)
-            time.sleep(interval_s)
+        probe.ping_until(round_trips, interval_s, timeout_s)
     finally:
-        subscriber.undeclare()
-        publisher.undeclare()
-    if len(samples) < 2:
-        raise TimeoutError(f"{len(samples)} of {round_trips} pings answered on {key}: is the master's clock served?")
-    return estimate([samples[k] for k in sorted(samples)])
+        probe.close()
+    if len(probe.samples) < 2:
+        raise TimeoutError(f"{len(probe.samples)} of {round_trips} pings answered on {key}: is the master's clock served?")
+    return probe.estimate()
 
 
 def main(argv=None) -> int:

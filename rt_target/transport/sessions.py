@@ -16,28 +16,55 @@ from __future__ import annotations
 
 import json
 import socket
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import zenoh
 
 @dataclass(frozen=True)
 class Endpoints:
-    """The locator each node listens on, in the run's node order; node i connects to the
-    locators of the nodes before it."""
+    """The locators of a run's nodes, in the run's node order; node i connects to the nodes
+    before it: on its own host by `listen` (a unix socket), on another host by `dial`.
+
+    A run on several hosts (rt_target.config.hosts): a node that a later node of another
+    host connects to also listens on `public` (TLS, or TCP when the scenario is insecure),
+    on its host's address and the next of its host's ports; `dial` is what the others
+    connect to (the same, or the host's relay)."""
 
     listen: dict[str, str]
+    public: dict[str, str] = field(default_factory=dict)
+    dial: dict[str, str] = field(default_factory=dict)
+    host: dict[str, str] = field(default_factory=dict)
+
+    def listen_for(self, node: str) -> list[str]:
+        return [self.listen[node]] + ([self.public[node]] if node in self.public else [])
 
     def connect_for(self, node: str) -> list[str]:
         order = list(self.listen)
-        return [self.listen[n] for n in order[: order.index(node)]]
+        here = self.host.get(node, "")
+        return [self.listen[n] if self.host.get(n, "") == here else self.dial[n] for n in order[: order.index(node)]]
 
     @classmethod
-    def plan(cls, run_dir: str, nodes, kind: str = "unix") -> "Endpoints":
+    def plan(cls, run_dir: str, nodes, kind: str = "unix", placement: dict | None = None, hosts=None) -> "Endpoints":
+        nodes = list(nodes)
         if kind == "unix":
-            return cls({n: f"unixsock-stream/{run_dir}/{n}.sock" for n in nodes})
-        if kind == "tcp":
-            return cls({n: f"tcp/127.0.0.1:{_free_loopback_port()}" for n in nodes})
-        raise ValueError(f"transport kind {kind!r}: must be 'unix' or 'tcp'")
+            listen = {n: f"unixsock-stream/{run_dir}/{n}.sock" for n in nodes}
+        elif kind == "tcp":
+            listen = {n: f"tcp/127.0.0.1:{_free_loopback_port()}" for n in nodes}
+        else:
+            raise ValueError(f"transport kind {kind!r}: must be 'unix' or 'tcp'")
+        if not placement:
+            return cls(listen)
+        scheme = "tcp" if hosts.insecure else "tls"
+        public, dial, used = {}, {}, {}
+        for i, n in enumerate(nodes):
+            here = placement[n]
+            if any(placement[later] != here for later in nodes[i + 1 :]):
+                entry = hosts[here]
+                port = entry.ports + used.get(here, 0)
+                used[here] = used.get(here, 0) + 1
+                public[n] = f"{scheme}/{entry.address}:{port}"
+                dial[n] = f"{scheme}/{entry.dial(port)}"
+        return cls(listen, public, dial, dict(placement))
 
 
 def _free_loopback_port() -> int:
@@ -72,10 +99,14 @@ def session_config(listen: list[str], connect: list[str], auth: dict | None = No
     return zenoh.Config.from_json5(json.dumps(config))
 
 
-def open_session(node: str, endpoints: Endpoints, credentials) -> zenoh.Session:
-    """The session of `node`, authenticated as it with the run's credentials."""
+def open_session(node: str, endpoints: Endpoints, credentials, tls: dict | None = None) -> zenoh.Session:
+    """The session of `node`, authenticated as it with the run's credentials; `tls`: zenoh's
+    transport.link.tls section for links to other hosts (rt_target.transport.tls)."""
     auth = credentials.zenoh_auth(node)
-    return zenoh.open(session_config([endpoints.listen[node]], endpoints.connect_for(node), auth))
+    config = session_config(endpoints.listen_for(node), endpoints.connect_for(node), auth)
+    if tls is not None:
+        config.insert_json5("transport/link/tls", json.dumps(tls))
+    return zenoh.open(config)
 
 
 class Topics:

@@ -1,0 +1,51 @@
+"""A scenario as text, to carry to another host: every layer laid over the default, and the
+task modules its file factories name, so that the host runs what this one would."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from rt_target.config.scenario import builtin_scenarios, file_factories, scenario_layer_text
+
+
+def layers_of(path) -> list:
+    return [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
+
+
+def bundle(path) -> list[dict]:
+    """[{"builtin": name}] or [{"name", "text", "modules": {relative path: text}}], layer by layer."""
+    out = []
+    for layer in layers_of(path):
+        if isinstance(layer, str) and layer in builtin_scenarios() and not Path(layer).exists():
+            out.append({"builtin": layer})
+            continue
+        source, text = scenario_layer_text(layer)
+        modules = {}
+        for module in file_factories(tomllib.loads(text)):
+            file = Path(str(layer)).resolve().parent / module
+            if file.is_file() and ".." not in Path(module).parts:
+                modules[module] = file.read_text()
+        out.append({"name": Path(source).name, "text": text, "modules": modules})
+    return out
+
+
+def unpack(layers: list[dict], directory: Path) -> list[str] | None:
+    """Write a bundle under `directory`; the scenario path to load (None: the default)."""
+    paths = []
+    for i, layer in enumerate(layers):
+        if "builtin" in layer:
+            paths.append(layer["builtin"])
+            continue
+        d = Path(directory) / f"layer{i + 1}"
+        d.mkdir(parents=True, exist_ok=True)
+        name = Path(layer["name"]).name
+        (d / name).write_text(layer["text"])
+        for module, text in layer.get("modules", {}).items():
+            if ".." in Path(module).parts or Path(module).is_absolute():
+                raise ValueError(f"task module {module!r}: must be a path inside its layer's folder")
+            target = d / module
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(text)
+        paths.append(str(d / name))
+    return paths or None
