@@ -19,10 +19,12 @@ It prints one JSON line when it listens and one with its counts when stopped (SI
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
+import queue
 import random
 import signal
+import socket
+import threading
 import time
 
 
@@ -32,75 +34,95 @@ class Link:
         self.cuts = cuts  # [(start_s, end_s)] from t0
         self.t0 = time.monotonic()
         self.random = random.Random(seed)
-        self.counts = {"chunks": 0, "bytes": 0, "lost": 0, "held_by_cut": 0}
+        self.lock = threading.Lock()
+        self.counts = {"chunks": 0, "bytes": 0, "lost": 0, "held_by_cut": 0, "late_us_max": 0.0}
 
     def due(self, now: float, previous_due: float) -> float:
-        t = now + self.delay_s + self.random.uniform(0.0, self.jitter_s)
-        if self.loss and self.random.random() < self.loss:
-            t += self.rto_s
-            self.counts["lost"] += 1
-        for start, end in self.cuts:
-            if start <= t - self.t0 < end:
-                t = self.t0 + end
-                self.counts["held_by_cut"] += 1
+        with self.lock:
+            t = now + self.delay_s + self.random.uniform(0.0, self.jitter_s)
+            if self.loss and self.random.random() < self.loss:
+                t += self.rto_s
+                self.counts["lost"] += 1
+            for start, end in self.cuts:
+                if start <= t - self.t0 < end:
+                    t = self.t0 + end
+                    self.counts["held_by_cut"] += 1
         return max(t, previous_due)  # a stream keeps its order
 
-    async def pipe(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        queue: asyncio.Queue = asyncio.Queue()
+    def pipe(self, source: socket.socket, sink: socket.socket) -> None:
+        """One direction: a reader stamps each chunk's due time, a writer sends it then.
+        Threads, not an event loop: epoll waits in whole milliseconds, and a delay of 0.2 ms
+        must be 0.2 ms (time.sleep is good to tens of microseconds)."""
+        chunks: queue.Queue = queue.Queue()
 
-        async def deliver():
-            while True:
-                due, data = await queue.get()
-                if data is None:
-                    break
+        def deliver():
+            while (item := chunks.get())[1] is not None:
+                due, data = item
                 wait = due - time.monotonic()
                 if wait > 0:
-                    await asyncio.sleep(wait)
-                writer.write(data)
-                await writer.drain()
+                    time.sleep(wait)
+                late_us = (time.monotonic() - due) * 1e6
+                with self.lock:
+                    self.counts["late_us_max"] = max(self.counts["late_us_max"], late_us)
+                try:
+                    sink.sendall(data)
+                except OSError:
+                    break
+            try:
+                sink.shutdown(socket.SHUT_WR)
+            except OSError:
+                pass
 
-        sender = asyncio.create_task(deliver())
+        writer = threading.Thread(target=deliver, daemon=True)
+        writer.start()
         last_due = 0.0
         try:
-            while data := await reader.read(65536):
+            while data := source.recv(65536):
                 last_due = self.due(time.monotonic(), last_due)
-                self.counts["chunks"] += 1
-                self.counts["bytes"] += len(data)
-                queue.put_nowait((last_due, data))
+                with self.lock:
+                    self.counts["chunks"] += 1
+                    self.counts["bytes"] += len(data)
+                chunks.put((last_due, data))
+        except OSError:
+            pass
         finally:
-            queue.put_nowait((0.0, None))
-            await sender
-            writer.close()
+            chunks.put((0.0, None))
+            writer.join()
 
 
-async def serve(args) -> None:
-    cuts = []
-    for cut in args.cut or []:
-        start, _, seconds = cut.partition(":")
-        cuts.append((float(start), float(start) + float(seconds)))
-    link = Link(args.delay_ms / 1e3, args.jitter_ms / 1e3, args.loss, args.rto_ms / 1e3, cuts, args.seed)
-    target_host, target_port = args.target.rsplit(":", 1)
+def _address(spec: str) -> tuple[str, int]:
+    host, _, port = spec.rpartition(":")
+    return host.strip("[]"), int(port)
 
-    async def on_client(reader, writer):
-        up_reader, up_writer = await asyncio.open_connection(target_host, int(target_port))
-        await asyncio.gather(link.pipe(reader, up_writer), link.pipe(up_reader, writer), return_exceptions=True)
 
-    host, port = args.listen.rsplit(":", 1)
-    server = await asyncio.start_server(on_client, host, int(port))
-    print(json.dumps({"listening": args.listen, "target": args.target}), flush=True)
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, stop.set)
-    async with server:
-        await stop.wait()
-    print(json.dumps(link.counts), flush=True)
+def forward(link: Link, listen: str, target: str) -> socket.socket:
+    server = socket.create_server(_address(listen), reuse_port=False)
+
+    def accept():
+        while True:
+            try:
+                client, _ = server.accept()
+            except OSError:
+                return
+            try:
+                upstream = socket.create_connection(_address(target))
+            except OSError:
+                client.close()
+                continue
+            for s in (client, upstream):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            threading.Thread(target=link.pipe, args=(client, upstream), daemon=True).start()
+            threading.Thread(target=link.pipe, args=(upstream, client), daemon=True).start()
+
+    threading.Thread(target=accept, daemon=True).start()
+    return server
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--listen", required=True, metavar="HOST:PORT")
-    parser.add_argument("--target", required=True, metavar="HOST:PORT")
+    parser.add_argument("--listen", required=True, action="append", metavar="HOST:PORT",
+                        help="repeatable: the i-th --listen forwards to the i-th --target")
+    parser.add_argument("--target", required=True, action="append", metavar="HOST:PORT")
     parser.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay added to each direction")
     parser.add_argument("--jitter-ms", type=float, default=0.0, help="uniform extra delay, 0..this")
     parser.add_argument("--loss", type=float, default=0.0, help="probability a chunk is lost (and retransmitted)")
@@ -110,7 +132,21 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if not 0.0 <= args.loss < 1.0 or args.delay_ms < 0 or args.jitter_ms < 0:
         parser.error("--loss must lie in [0, 1) and the delays must be >= 0")
-    asyncio.run(serve(args))
+    if len(args.listen) != len(args.target):
+        parser.error(f"{len(args.listen)} --listen but {len(args.target)} --target: give them in pairs")
+    cuts = []
+    for cut in args.cut or []:
+        start, _, seconds = cut.partition(":")
+        cuts.append((float(start), float(start) + float(seconds)))
+    link = Link(args.delay_ms / 1e3, args.jitter_ms / 1e3, args.loss, args.rto_ms / 1e3, cuts, args.seed)
+    stop = {signal.SIGTERM, signal.SIGINT}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stop)  # the threads inherit it; the main thread waits for it
+    servers = [forward(link, listen, target) for listen, target in zip(args.listen, args.target)]
+    print(json.dumps({"listening": args.listen, "target": args.target}), flush=True)
+    signal.sigwait(stop)
+    for server in servers:
+        server.close()
+    print(json.dumps(link.counts), flush=True)
     return 0
 
 

@@ -3,6 +3,7 @@ started in it, its own CLOCK_MONOTONIC (a time namespace with an offset), so tha
 spread over them meets what separate machines give it: other addresses, other clocks.
 
     python tools/netns_hosts.py up 2 --offsets 0 5000     # prints the hosts, as JSON
+    python tools/netns_hosts.py cut ID 1 2.0                # host1's cable out for 2 s
     python tools/netns_hosts.py down ID
 
 The hosts hang off a bridge in a switch namespace of their own: no address or route is
@@ -33,13 +34,14 @@ class Host:
     netns: str
     address: str  # on the hosts' private subnet
     monotonic_offset_s: int = 0  # its CLOCK_MONOTONIC is this far ahead of the machine's
+    switch_port: str = ""  # its cable's end at the switch
 
     def command(self, argv: list[str]) -> list[str]:
         """`argv` run on this host: in its network namespace and, with an offset, a new time
         namespace whose CLOCK_MONOTONIC is `monotonic_offset_s` ahead."""
         inner = list(argv)
         if self.monotonic_offset_s:
-            inner = ["unshare", "--fork", "--time", f"--monotonic={self.monotonic_offset_s}", "--", *inner]
+            inner = ["unshare", "--fork", "--kill-child=SIGTERM", "--time", f"--monotonic={self.monotonic_offset_s}", "--", *inner]
         return ["ip", "netns", "exec", self.netns, *inner]
 
 
@@ -72,9 +74,9 @@ class Hosts:
             _ip("link", "add", "br0", "type", "bridge", ns=hosts.switch)
             _ip("link", "set", "br0", "up", ns=hosts.switch)
             for i, offset in enumerate(offsets_s):
-                host = Host(f"host{i}", f"rth{i}-{hosts.run_id}", f"{subnet}.{i + 1}", int(offset))
-                subprocess.run(["ip", "netns", "add", host.netns], check=True, capture_output=True)
                 port = f"p{i}-{hosts.run_id}"
+                host = Host(f"host{i}", f"rth{i}-{hosts.run_id}", f"{subnet}.{i + 1}", int(offset), port)
+                subprocess.run(["ip", "netns", "add", host.netns], check=True, capture_output=True)
                 # Made inside the host's namespace, one end moved to the switch: nothing in ours.
                 _ip("link", "add", "eth0", "type", "veth", "peer", "name", port, ns=host.netns)
                 _ip("link", "set", port, "netns", hosts.switch, ns=host.netns)
@@ -88,6 +90,12 @@ class Hosts:
             hosts.remove()
             raise
         return hosts
+
+    def set_link(self, host: Host, up: bool) -> None:
+        """Plug or pull the host's cable at the switch: while it is down, nothing reaches the
+        host or leaves it, and its own interface stays up (as when a cable is cut further
+        on: TCP sees silence, not an error)."""
+        _ip("link", "set", host.switch_port, "up" if up else "down", ns=self.switch)
 
     def remove(self) -> None:
         for name in [h.netns for h in self.hosts] + [self.switch]:
@@ -123,6 +131,10 @@ def main(argv=None) -> int:
                     help="each host's CLOCK_MONOTONIC offset in seconds (default: 0, 1000, 2000, ...)")
     down = sub.add_parser("down", help="remove the hosts of ID")
     down.add_argument("id")
+    cut = sub.add_parser("cut", help="pull host I's cable at the switch for S seconds, then plug it back")
+    cut.add_argument("id")
+    cut.add_argument("index", type=int, metavar="I", help="the host's index (host0, host1, ...)")
+    cut.add_argument("seconds", type=float, metavar="S")
     args = parser.parse_args(argv)
     why = Hosts.available()
     if why:
@@ -134,6 +146,15 @@ def main(argv=None) -> int:
             print(f"netns_hosts: --offsets has {len(offsets)} values for {args.n} hosts", file=sys.stderr)
             return 2
         print(json.dumps(Hosts.make(offsets).to_dict(), indent=1))
+    elif args.what == "cut":
+        import time
+
+        hosts = Hosts(args.id, [Host(f"host{args.index}", "", "", 0, f"p{args.index}-{args.id}")])
+        hosts.set_link(hosts.hosts[0], False)
+        try:
+            time.sleep(args.seconds)
+        finally:
+            hosts.set_link(hosts.hosts[0], True)
     else:
         Hosts.existing(args.id).remove()  # its hosts, then its switch
     return 0

@@ -92,7 +92,7 @@ class Agent:
         self.work_dir = Path(work_dir)
         self.work_dir.mkdir(parents=True, exist_ok=True)
         self.tls_dir = str(Path(tls_dir).resolve()) if tls_dir else None
-        config = session_config([listen], [])
+        config = session_config([listen], [], lowlatency=False)
         if tls_dir:
             config.insert_json5("transport/link/tls", json.dumps(tls_section(tls_dir, name)))
         self.session = zenoh.open(config)

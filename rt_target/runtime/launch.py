@@ -514,6 +514,10 @@ class Launcher:
                 data = node.process.fetch(what)
                 if isinstance(data, bytes):
                     path.write_bytes(data)
+                else:
+                    self._event({"event": "not_brought_back", "node": node.name, "host": node.host, "file": path.name})
+                    print(f"rt-target run: warning: {path.name} could not be brought back from host {node.host} "
+                          f"(it stays in that agent's work directory)", file=sys.stderr)  # fmt: skip
 
     def _hosts_report(self) -> dict:
         if self.links is None:

@@ -38,7 +38,7 @@ class AgentLinks:
         self.hosts = hosts
         master = hosts.master.name
         dials = [f"{'tcp' if hosts.insecure else 'tls'}/{h.agent}" for h in hosts.agents]
-        config = session_config([], dials)
+        config = session_config([], dials, lowlatency=False)
         if tls_dir:
             config.insert_json5("transport/link/tls", json.dumps(tls_section(tls_dir, master)))
         self.session = zenoh.open(config)

@@ -73,8 +73,11 @@ def _free_loopback_port() -> int:
         return s.getsockname()[1]
 
 
-def session_config(listen: list[str], connect: list[str], auth: dict | None = None) -> zenoh.Config:
-    """`auth`: zenoh's transport.auth section (rt_target.transport.credentials), None for none (tests only)."""
+def session_config(listen: list[str], connect: list[str], auth: dict | None = None,
+                   lowlatency: bool = True) -> zenoh.Config:  # fmt: skip
+    """`auth`: zenoh's transport.auth section (rt_target.transport.credentials), None for none (tests only).
+    `lowlatency` False for a link that carries files (an agent's): zenoh's low-latency
+    transport does not fragment, so no message may outgrow one batch (64 kB)."""
     config = {
         "mode": "peer",
         "listen": {"endpoints": listen},
@@ -90,7 +93,7 @@ def session_config(listen: list[str], connect: list[str], auth: dict | None = No
         # threads) inside the loop on the first message of a few kB, a 40 ms step we
         # measured, and our messages are small.
         "transport": {
-            "unicast": {"lowlatency": True, "qos": {"enabled": False}},
+            "unicast": {"lowlatency": lowlatency, "qos": {"enabled": not lowlatency}},
             "shared_memory": {"enabled": False},
         },
     }

@@ -1,0 +1,188 @@
+"""A run over two hosts made of namespaces (tools/netns_hosts.py), 5000 s apart on
+CLOCK_MONOTONIC: the plant on one, the MPC and the DMDc on the other under `rt-target
+agent`, over mutual TLS. It equals the lockstep simulation, it finds the offset that was
+set, it rides out a cut link on the reversion mode, and it ends (naming the host) when the
+agent dies. Skipped, with the reason, where namespaces cannot be made."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from realrun import ended_well
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+from netns_hosts import Hosts  # noqa: E402
+
+SHORT = ROOT / "tests" / "scenarios" / "short.toml"
+LONGER = ROOT / "tests" / "scenarios" / "longer_control.toml"
+OFFSET_S = 5000
+pytestmark = [pytest.mark.realtime, pytest.mark.skipif(Hosts.available() is not None, reason=str(Hosts.available()))]
+
+
+def placement(path: Path, master, other, link_timeout_s: float = 5.0) -> Path:
+    path.write_text(f"""
+[hosts]
+link_timeout_s = {link_timeout_s}
+[hosts.a]
+address = "{master.address}"
+[hosts.b]
+address = "{other.address}"
+agent = "{other.address}:7447"
+[tasks.mpc]
+host = "b"
+[tasks.dmdc]
+host = "b"
+""")
+    return path
+
+
+class Agent:
+    def __init__(self, host, tls: Path, work: Path):
+        self.process = subprocess.Popen(
+            host.command([sys.executable, "-m", "rt_target.cli", "agent", "--name", "b", "--listen",
+                          f"{host.address}:7447", "--tls", str(tls), "--work", str(work)]),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+        line = self.process.stdout.readline()
+        assert '"serving": true' in line, self.process.stderr.read()
+
+    def stop(self):
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+
+
+@pytest.fixture(scope="module")
+def hosts(tmp_path_factory):
+    from rt_target.transport.tls import make_run_ca
+
+    with Hosts.make([0, OFFSET_S]) as made:
+        master, other = made.hosts
+        tls = make_run_ca(tmp_path_factory.mktemp("tls"), {"a": [master.address], "b": [other.address]})
+        yield made, master, other, tls
+
+
+def launch(master, *args, timeout=240):
+    return subprocess.run(master.command([sys.executable, "-m", "rt_target.cli", "run", *map(str, args)]),
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)  # fmt: skip
+
+
+def t0_s(out: Path, timeout_s: float = 60.0) -> float:
+    """The run's start on the master's clock (the machine's: the master has no offset)."""
+    deadline = time.monotonic() + timeout_s
+    while not (out / "start.json").exists():
+        assert time.monotonic() < deadline, "the run did not start"
+        time.sleep(0.05)
+    return json.loads((out / "start.json").read_text())["t0_ns"] / 1e9
+
+
+def test_split_over_two_hosts_the_run_equals_the_lockstep_one_and_finds_the_offset(hosts, tmp_path):
+    made, master, other, tls = hosts
+    agent = Agent(other, tls, tmp_path / "agent")
+    try:
+        out = tmp_path / "run"
+        proc = launch(master, "--scenario", SHORT, "--scenario", placement(tmp_path / "split.toml", master, other),
+                      "--tls", tls, "--out", out)  # fmt: skip
+    finally:
+        agent.stop()
+    assert ended_well(proc.returncode, out), proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    b = summary["hosts"]["hosts"]["b"]
+    assert b["nodes"] == ["mpc", "dmdc"] and b["agent"] == "ok"
+    found = b["clock_at_start"]
+    assert abs(found["offset_ns"] - OFFSET_S * 1e9) <= found["uncertainty_ns"], found
+    assert found["uncertainty_ns"] < 1e6  # within hosts.max_clock_uncertainty_us, or the run would have refused
+    for node in ("mpc", "dmdc"):  # brought back from the other host
+        assert (out / f"{node}.npz").stat().st_size > 0
+    if summary["control"]["missing_commands"] == 0 and summary["transfers"]["mpc"]["missing_samples"] == 0:
+        assert summary["bit_identical"] and summary["lockstep_match"] == 0, summary["first_differing_tick"]
+    # The recording has the other host's timing in master time: its releases lie within the run.
+    from rt_target.recording.reader import read_recording
+
+    _, messages = read_recording(out / "run.mcap")
+    first = {task: messages[f"/{task}/timing"][0] for task in ("plant", "mpc")}
+    assert abs(first["mpc"].data["release_ns"] - first["plant"].data["release_ns"]) < 20e6  # ms apart, not 5000 s
+    assert abs(first["mpc"].log_time_ns - first["plant"].log_time_ns) < 20e6
+
+
+def test_a_link_cut_for_two_seconds_in_the_control_phase_reverts_and_the_run_finishes(hosts, tmp_path):
+    made, master, other, tls = hosts
+    agent = Agent(other, tls, tmp_path / "agent")
+    out = tmp_path / "run"
+    try:
+        run = subprocess.Popen(master.command([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT),
+                                               "--scenario", str(LONGER), "--scenario",
+                                               str(placement(tmp_path / "split.toml", master, other)),
+                                               "--tls", str(tls), "--out", str(out)]),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+        start = t0_s(out)
+        time.sleep(max(0.0, start + 6.0 - time.monotonic()))  # 6 s: in the control phase (4-12 s)
+        made.set_link(other, False)
+        time.sleep(2.0)
+        made.set_link(other, True)
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        made.set_link(other, True)
+        agent.stop()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failure"] is None, summary["failure"]
+    assert run.returncode in (0, 3), stderr[-3000:]
+    control = summary["control"]
+    assert control["reversions"], control  # the plant flew on the classical law meanwhile
+    assert 6.0 <= control["reversions"][0]["t_s"] <= 8.5
+    assert control["departure"] is None  # within its limits
+    assert control["missing_commands"] > 100  # 2 s of 100 Hz commands, and the link's return
+    events = [e for e in summary["events"] if e.get("event") == "start"]
+    assert events, "the launcher's events are in the summary"
+    from rt_target.recording.reader import read_recording
+
+    kinds = {m.data["kind"] for m in read_recording(out / "run.mcap")[1].get("/events", [])}
+    assert "reversion" in kinds, kinds
+
+
+def test_a_dead_agent_ends_the_run_naming_its_host(hosts, tmp_path):
+    made, master, other, tls = hosts
+    agent = Agent(other, tls, tmp_path / "agent")
+    out = tmp_path / "run"
+    try:
+        run = subprocess.Popen(master.command([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT),
+                                               "--scenario", str(placement(tmp_path / "split.toml", master, other, 2.0)),
+                                               "--tls", str(tls), "--out", str(out)]),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+        time.sleep(max(0.0, t0_s(out) + 2.0 - time.monotonic()))
+        agent.process.send_signal(signal.SIGKILL)  # the agent, and with it its nodes (they die with it)
+        began = time.monotonic()
+        stdout, stderr = run.communicate(timeout=60)
+        took = time.monotonic() - began
+    finally:
+        agent.stop()
+    assert run.returncode not in (0, 3)
+    summary = json.loads((out / "summary.json").read_text())
+    assert "host b" in summary["failure"], summary["failure"]
+    assert took < 20.0  # the link timeout (2 s) and the stop, not a hang
+    assert any(e.get("event") == "node_failed" and e.get("host") == "b" for e in summary["events"])
+
+
+def test_an_agent_does_not_answer_a_launcher_of_another_ca(hosts, tmp_path):
+    from rt_target.transport.tls import make_run_ca
+
+    made, master, other, tls = hosts
+    foreign = make_run_ca(tmp_path / "foreign", {"a": [master.address], "b": [other.address]})
+    agent = Agent(other, tls, tmp_path / "agent")
+    try:
+        proc = launch(master, "--scenario", SHORT, "--scenario", placement(tmp_path / "split.toml", master, other),
+                      "--tls", foreign, "--out", tmp_path / "run", timeout=60)  # fmt: skip
+    finally:
+        agent.stop()
+    assert proc.returncode == 1
+    assert "host b: no agent answers" in proc.stderr, proc.stderr
+    assert not list((tmp_path / "agent").glob("*/run.json"))  # nothing was started there
