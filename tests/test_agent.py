@@ -18,7 +18,7 @@ from realrun import ended_well
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
-from netns_hosts import Hosts  # noqa: E402
+from netns_hosts import Hosts, stop  # noqa: E402
 
 SHORT = ROOT / "tests" / "scenarios" / "short.toml"
 LONGER = ROOT / "tests" / "scenarios" / "longer_control.toml"
@@ -45,20 +45,15 @@ host = "b"
 
 class Agent:
     def __init__(self, host, tls: Path, work: Path):
-        self.process = subprocess.Popen(
-            host.command([sys.executable, "-m", "rt_target.cli", "agent", "--name", "b", "--listen",
-                          f"{host.address}:7447", "--tls", str(tls), "--work", str(work)]),
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+        self.process = host.popen([sys.executable, "-m", "rt_target.cli", "agent", "--name", "b", "--listen",
+                                   f"{host.address}:7447", "--tls", str(tls), "--work", str(work)],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
         line = self.process.stdout.readline()
         assert '"serving": true' in line, self.process.stderr.read()
 
     def stop(self):
         if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(15)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
+            stop(self.process)
 
 
 @pytest.fixture(scope="module")
@@ -101,8 +96,11 @@ def test_split_over_two_hosts_the_run_equals_the_lockstep_one_and_finds_the_offs
     found = b["clock_at_start"]
     assert abs(found["offset_ns"] - OFFSET_S * 1e9) <= found["uncertainty_ns"], found
     assert found["uncertainty_ns"] < 1e6  # within hosts.max_clock_uncertainty_us, or the run would have refused
-    for node in ("mpc", "dmdc"):  # brought back from the other host
-        assert (out / f"{node}.npz").stat().st_size > 0
+    import numpy as np
+
+    for node in ("mpc", "dmdc"):  # brought back from the other host, its stamps in master time
+        with np.load(out / f"{node}.npz") as theirs, np.load(out / "plant.npz") as ours:
+            assert abs(int(theirs["timing_release_ns"][0]) - int(ours["timing_release_ns"][0])) < 200e6
     if summary["control"]["missing_commands"] == 0 and summary["transfers"]["mpc"]["missing_samples"] == 0:
         assert summary["bit_identical"] and summary["lockstep_match"] == 0, summary["first_differing_tick"]
     # The recording has the other host's timing in master time: its releases lie within the run.
@@ -159,7 +157,7 @@ def test_a_dead_agent_ends_the_run_naming_its_host(hosts, tmp_path):
                                                "--tls", str(tls), "--out", str(out)]),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
         time.sleep(max(0.0, t0_s(out) + 2.0 - time.monotonic()))
-        agent.process.send_signal(signal.SIGKILL)  # the agent, and with it its nodes (they die with it)
+        os.killpg(agent.process.pid, signal.SIGKILL)  # the agent, and with it its nodes (they die with it)
         began = time.monotonic()
         stdout, stderr = run.communicate(timeout=60)
         took = time.monotonic() - began

@@ -44,6 +44,27 @@ class Host:
             inner = ["unshare", "--fork", "--kill-child=SIGTERM", "--time", f"--monotonic={self.monotonic_offset_s}", "--", *inner]
         return ["ip", "netns", "exec", self.netns, *inner]
 
+    def popen(self, argv: list[str], **kwargs) -> subprocess.Popen:
+        """`argv` started on this host in a process group of its own, for `stop`: unshare's
+        waiting parent ignores SIGTERM, so the signal must reach the whole group."""
+        return subprocess.Popen(self.command(argv), start_new_session=True, **kwargs)
+
+
+def stop(process: subprocess.Popen, timeout_s: float = 15.0) -> int | None:
+    """SIGTERM to a `Host.popen` process's group; SIGKILL after `timeout_s`."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(process.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            return process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            continue
+    return process.poll()
+
 
 @dataclass
 class Hosts:

@@ -14,19 +14,18 @@ def layers_of(path) -> list:
 
 
 def bundle(path) -> list[dict]:
-    """[{"builtin": name}] or [{"name", "text", "modules": {relative path: text}}], layer by layer."""
+    """[{"name", "text", "builtin", "modules": {relative path: text}}], layer by layer (a
+    built-in layer goes by its name)."""
     out = []
     for layer in layers_of(path):
-        if isinstance(layer, str) and layer in builtin_scenarios() and not Path(layer).exists():
-            out.append({"builtin": layer})
-            continue
+        builtin = isinstance(layer, str) and layer in builtin_scenarios() and not Path(layer).exists()
         source, text = scenario_layer_text(layer)
         modules = {}
-        for module in file_factories(tomllib.loads(text)):
+        for module in [] if builtin else file_factories(tomllib.loads(text)):
             file = Path(str(layer)).resolve().parent / module
             if file.is_file() and ".." not in Path(module).parts:
                 modules[module] = file.read_text()
-        out.append({"name": Path(source).name, "text": text, "modules": modules})
+        out.append({"name": Path(source).name, "text": text, "builtin": builtin, "modules": modules})
     return out
 
 
@@ -34,8 +33,8 @@ def unpack(layers: list[dict], directory: Path) -> list[str] | None:
     """Write a bundle under `directory`; the scenario path to load (None: the default)."""
     paths = []
     for i, layer in enumerate(layers):
-        if "builtin" in layer:
-            paths.append(layer["builtin"])
+        if layer.get("builtin"):
+            paths.append(layer["name"])
             continue
         d = Path(directory) / f"layer{i + 1}"
         d.mkdir(parents=True, exist_ok=True)

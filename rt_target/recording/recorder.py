@@ -299,25 +299,16 @@ _KINDS = {"record": KIND_RECORD, "event": KIND_EVENT, **SIGNAL_KINDS}
 
 
 def scenario_attachments(path) -> dict[str, str]:
-    """The default scenario and every layer laid over it, so the file tells what ran."""
-    from rt_target.config.scenario import scenario_layer_text, default_scenario_text
+    """The default scenario and every layer laid over it, so the file tells what ran; and a
+    layer's own task modules, so that a replay elsewhere re-runs the same code."""
+    from rt_target.config.bundle import bundle
+    from rt_target.config.scenario import default_scenario_text
 
-    import tomllib
-
-    from rt_target.config.scenario import file_factories
-
-    layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
     texts = {"default.toml": default_scenario_text()}
-    for i, layer in enumerate(layers):
-        source, text = scenario_layer_text(layer)
-        texts[f"layer{i + 1}-{Path(source).name}"] = text
-        # A task of one's own is part of what ran: its module goes with the recording, so that
-        # a replay elsewhere re-runs the same code.
-        if Path(str(layer)).is_file():
-            for module in file_factories(tomllib.loads(text)):
-                file = Path(str(layer)).resolve().parent / module
-                if file.is_file() and ".." not in Path(module).parts:
-                    texts[f"{TASK_FILE_PREFIX}{module}"] = file.read_text()
+    for i, layer in enumerate(bundle(path)):
+        texts[f"layer{i + 1}-{layer['name']}"] = layer["text"]
+        for module, text in layer["modules"].items():
+            texts[f"{TASK_FILE_PREFIX}{module}"] = text
     return texts
 
 

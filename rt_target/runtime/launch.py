@@ -35,7 +35,7 @@ from rt_target.transport import credentials
 from rt_target.core.errors import RunError
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.spawn import child_env, node_command
-from rt_target.runtime.node import LAUNCHER_PID_ENV
+from rt_target.runtime.node import LAUNCHER_PID_ENV, to_master_time
 from rt_target.runtime.realtime import available_cpus
 from rt_target.runtime.run_config import (CLOCK_IO_OFFSET_US, CLOCK_IO_PRIORITY_ABOVE, IO_THREAD_PRIORITY, RECORDER,
                                           RELEASE_PHASE_US, NodeSettings, RunConfig, clock_io_name, make_private_dir,
@@ -514,6 +514,8 @@ class Launcher:
                 data = node.process.fetch(what)
                 if isinstance(data, bytes):
                     path.write_bytes(data)
+                    if what == "npz" and data:
+                        to_master_time(path, self.config.to_master_ns(node.name))
                 else:
                     self._event({"event": "not_brought_back", "node": node.name, "host": node.host, "file": path.name})
                     print(f"rt-target run: warning: {path.name} could not be brought back from host {node.host} "

@@ -251,6 +251,21 @@ class NodeRuntime:
             self.launcher_gone = True
 
 
+def to_master_time(path: Path, shift_ns: int) -> None:
+    """A node's .npz from another host, its loop's stamps moved into master time (what was
+    never stamped, a skipped step's 0, stays 0)."""
+    from rt_target.runtime.loop import TIMES
+
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    for name in TIMES:
+        key = f"timing_{name}"
+        if key in arrays:
+            stamps = arrays[key]
+            arrays[key] = np.where(stamps != 0, stamps + shift_ns, 0).astype(stamps.dtype)
+    save_arrays(path, arrays)
+
+
 def save_arrays(path: Path, arrays: dict) -> None:
     """np.savez through a temporary file: a full disk leaves no torn .npz behind."""
     replace_atomically(path, lambda f: np.savez(f, **arrays))

@@ -106,7 +106,12 @@ def open_session(node: str, endpoints: Endpoints, credentials, tls: dict | None 
     """The session of `node`, authenticated as it with the run's credentials; `tls`: zenoh's
     transport.link.tls section for links to other hosts (rt_target.transport.tls)."""
     auth = credentials.zenoh_auth(node)
-    config = session_config(endpoints.listen_for(node), endpoints.connect_for(node), auth)
+    # A link to another host can stall (a cut cable). Zenoh's low-latency transport writes
+    # from the caller's thread, so a put blocks once the socket's buffer is full, and the
+    # loop with it (the plant's I/O process did, 1 s into a cut). The default transport
+    # queues, and drops what does not fit. Every session of a run must agree on it.
+    config = session_config(endpoints.listen_for(node), endpoints.connect_for(node), auth,
+                            lowlatency=not endpoints.public)  # fmt: skip
     if tls is not None:
         config.insert_json5("transport/link/tls", json.dumps(tls))
     return zenoh.open(config)

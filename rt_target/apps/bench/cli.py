@@ -56,6 +56,22 @@ def _check_out(path: str | None) -> Path | None:
     return out
 
 
+# A section another tool writes into the same file (tools/hosts_bench.py: runs across hosts,
+# which need root and namespaces), kept as it is when the bench rewrites the rest.
+KEPT = ("<!-- across-hosts:", "<!-- /across-hosts -->")
+
+
+def _with_kept_sections(text: str, out: Path) -> str:
+    old = out.read_text() if out.exists() else ""
+    begin, end = KEPT
+    if begin not in old or end not in old:
+        return text
+    start = old.index(begin)
+    section = old[start : old.index(end, start) + len(end)] + "\n"
+    head, notes, tail = text.partition("## Notes")
+    return head + section + "\n" + notes + tail if notes else text + "\n" + section
+
+
 def cmd_bench(args) -> int:
     from rt_target.apps.bench import BenchError, report
     from rt_target.apps.bench.suite import run_suite
@@ -72,7 +88,7 @@ def cmd_bench(args) -> int:
     progress.done()
     text = report.markdown(results)
     if out is not None:
-        out.write_text(text)
+        out.write_text(_with_kept_sections(text, out))
     if args.json:
         print(json.dumps(results, indent=2))
     elif out is not None:
