@@ -66,9 +66,17 @@ def hosts(tmp_path_factory):
         yield made, master, other, tls
 
 
+def run_command(master, *args) -> list[str]:
+    return master.command([sys.executable, "-m", "rt_target.cli", "run", *map(str, args)])
+
+
 def launch(master, *args, timeout=240):
-    return subprocess.run(master.command([sys.executable, "-m", "rt_target.cli", "run", *map(str, args)]),
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)  # fmt: skip
+    return subprocess.run(run_command(master, *args), capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def start(master, *args) -> subprocess.Popen:
+    return subprocess.Popen(run_command(master, *args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT)  # fmt: skip
 
 
 def t0_s(out: Path, timeout_s: float = 60.0) -> float:
@@ -117,13 +125,9 @@ def test_a_link_cut_for_two_seconds_in_the_control_phase_reverts_and_the_run_fin
     agent = Agent(other, tls, tmp_path / "agent")
     out = tmp_path / "run"
     try:
-        run = subprocess.Popen(master.command([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT),
-                                               "--scenario", str(LONGER), "--scenario",
-                                               str(placement(tmp_path / "split.toml", master, other)),
-                                               "--tls", str(tls), "--out", str(out)]),
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
-        start = t0_s(out)
-        time.sleep(max(0.0, start + 6.0 - time.monotonic()))  # 6 s: in the control phase (4-12 s)
+        run = start(master, "--scenario", SHORT, "--scenario", LONGER, "--scenario",
+                    placement(tmp_path / "split.toml", master, other), "--tls", tls, "--out", out)  # fmt: skip
+        time.sleep(max(0.0, t0_s(out) + 6.0 - time.monotonic()))  # 6 s: in the control phase (4-12 s)
         made.set_link(other, False)
         time.sleep(2.0)
         made.set_link(other, True)
@@ -152,10 +156,8 @@ def test_a_dead_agent_ends_the_run_naming_its_host(hosts, tmp_path):
     agent = Agent(other, tls, tmp_path / "agent")
     out = tmp_path / "run"
     try:
-        run = subprocess.Popen(master.command([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT),
-                                               "--scenario", str(placement(tmp_path / "split.toml", master, other, 2.0)),
-                                               "--tls", str(tls), "--out", str(out)]),
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+        run = start(master, "--scenario", SHORT, "--scenario", placement(tmp_path / "split.toml", master, other, 2.0),
+                    "--tls", tls, "--out", out)  # fmt: skip
         time.sleep(max(0.0, t0_s(out) + 2.0 - time.monotonic()))
         os.killpg(agent.process.pid, signal.SIGKILL)  # the agent, and with it its nodes (they die with it)
         began = time.monotonic()
