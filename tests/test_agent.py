@@ -100,7 +100,7 @@ def test_split_over_two_hosts_the_run_equals_the_lockstep_one_and_finds_the_offs
     assert ended_well(proc.returncode, out), proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     b = summary["hosts"]["hosts"]["b"]
-    assert b["nodes"] == ["mpc", "dmdc"] and b["agent"] == "ok"
+    assert b["nodes"] == ["mpc", "dmdc"] and b["agent"] == "ok" and isinstance(b["time_sync"], str)
     found = b["clock_at_start"]
     assert abs(found["offset_ns"] - OFFSET_S * 1e9) <= found["uncertainty_ns"], found
     assert found["uncertainty_ns"] < 1e6  # within hosts.max_clock_uncertainty_us, or the run would have refused

@@ -46,6 +46,7 @@ SHORT = ROOT.parent / "tests" / "scenarios" / "short.toml"
 LONGER = ROOT.parent / "tests" / "scenarios" / "longer_control.toml"  # over SHORT: 8 s of control
 PORTS = {"a": 7450, "b": 7460}
 AGENT_PORT = 7447
+TLS_ROUND_TRIPS, TLS_REPEATS = 300, 3
 
 
 def placement_text(a, b, reach: str | None = None) -> str:
@@ -139,7 +140,7 @@ def figures(result: dict, scenario) -> dict:
     }  # fmt: skip
 
 
-def markdown(rows: dict, mode: str) -> str:
+def markdown(rows: dict, mode: str, tls_cost: dict | None = None) -> str:
     def num(v, fmt="{:.0f}"):
         return "—" if v is None else fmt.format(v)
 
@@ -166,6 +167,12 @@ def markdown(rows: dict, mode: str) -> str:
         failure = f" FAILED: {r['failure']}" if r["failure"] else ""
         lines.append(f"| {name}{failure} | {num(d.get('p50'))} / {num(d.get('p99'))} / {num(d.get('max'))} | "
                      f"{r['missing_commands']} of {r['commands_due']} | {revs} | {lock} | {table} | {offset} |")  # fmt: skip
+    if tls_cost:
+        lines += ["", f"What TLS costs a message between host0 and host1 (zenoh round trips of the clock exchange, "
+                      f"in the clear and on mutual TLS, {TLS_REPEATS} x {TLS_ROUND_TRIPS} each, interleaved): "
+                      f"{tls_cost['tls_cost_us']:+.0f} us a message; median round trip {tls_cost['tcp']['median_us']:.0f} us "
+                      f"in the clear, {tls_cost['tls']['median_us']:.0f} us on TLS (quickest {tls_cost['tcp']['best_us']:.0f} "
+                      f"and {tls_cost['tls']['best_us']:.0f} us)."]  # fmt: skip
     lines += ["", SECTION_END]
     return "\n".join(lines) + "\n"
 
@@ -234,12 +241,16 @@ def main(argv=None) -> int:
                 rows[name] = figures(result, scenario)
         finally:
             stop(agent)
-    section = markdown(rows, "--quick " if args.quick else "")
+        print("hosts_bench: what TLS costs a message between the hosts ...", file=sys.stderr, flush=True)
+        from link_cost import compare
+
+        tls_cost = compare(tls, TLS_ROUND_TRIPS, TLS_REPEATS, between=(a, b), names=("a", "b"))
+    section = markdown(rows, "--quick " if args.quick else "", tls_cost)
     print(section)
     if args.out:
         write_section(Path(args.out), section)
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2, default=str) + "\n")
+        Path(args.json).write_text(json.dumps({"runs": rows, "tls_cost": tls_cost}, indent=2, default=str) + "\n")
     failed = [name for name, r in rows.items() if r["failure"]]
     if failed:
         print(f"hosts_bench: {len(failed)} run(s) failed: {', '.join(failed)}", file=sys.stderr)

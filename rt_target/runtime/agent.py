@@ -42,8 +42,8 @@ from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.launch import ProgressWatch
 from rt_target.runtime.node import LAUNCHER_PID_ENV
 from rt_target.runtime.run_config import NodeSettings, RunConfig, make_private_dir
-from rt_target.runtime.spawn import child_env, code_fingerprint, node_command
-from rt_target.transport.clock_sync import ClockServer
+from rt_target.runtime.spawn import child_env, code_fingerprint, json_lines, node_command
+from rt_target.transport.clock_sync import ClockServer, time_sync_service
 from rt_target.transport.sessions import session_config
 from rt_target.transport.tls import tls_section
 
@@ -124,7 +124,7 @@ class Agent:
         return str(query.key_expr).split("/")[3]
 
     def _on_hello(self, query) -> None:
-        self._reply(query, {"host": self.name, "fingerprint": self.fingerprint})
+        self._reply(query, {"host": self.name, "fingerprint": self.fingerprint, "time_sync": time_sync_service()})
 
     def _on_launch(self, query) -> None:
         try:
@@ -178,14 +178,7 @@ class Agent:
 
     @staticmethod
     def _read_lines(node: HostedNode) -> None:
-        for line in node.process.stdout:
-            line = line.strip()
-            if not line.startswith("{"):
-                continue
-            try:
-                message = json.loads(line)
-            except json.JSONDecodeError:
-                continue
+        for message in json_lines(node.process.stdout):
             if "ready" in message:
                 node.ready = message
             elif "done" in message:

@@ -32,9 +32,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rt_target.transport import credentials
+from rt_target.transport.clock_sync import time_sync_service
 from rt_target.core.errors import RunError
 from rt_target.runtime.heartbeat import Heartbeat
-from rt_target.runtime.spawn import child_env, node_command
+from rt_target.runtime.spawn import child_env, json_lines, node_command
 from rt_target.runtime.node import LAUNCHER_PID_ENV, to_master_time
 from rt_target.runtime.realtime import available_cpus
 from rt_target.runtime.run_config import (CLOCK_IO_OFFSET_US, CLOCK_IO_PRIORITY_ABOVE, IO_THREAD_PRIORITY, RECORDER,
@@ -313,13 +314,8 @@ class Launcher:
 
     @staticmethod
     def _read_lines(node: NodeProcess) -> None:
-        for line in node.process.stdout:
-            line = line.strip()
-            if line.startswith("{"):
-                try:
-                    node.lines.put(json.loads(line))
-                except json.JSONDecodeError:
-                    pass
+        for message in json_lines(node.process.stdout):
+            node.lines.put(message)
 
     def _take_messages(self, node: NodeProcess) -> None:
         node.pump()
@@ -529,7 +525,9 @@ class Launcher:
         report = {}
         for host in hosts.entries:
             nodes = [n for n, h in self.config.node_hosts.items() if h == host.name]
-            entry = {"role": "master" if host.agent is None else "agent", "address": host.address, "nodes": nodes}
+            entry = {"role": "master" if host.agent is None else "agent", "address": host.address, "nodes": nodes,
+                     "time_sync": time_sync_service() if host.agent is None else
+                     self.links.hello.get(host.name, {}).get("time_sync", "unknown")}  # fmt: skip
             if host.name in self.clocks:
                 entry["clock_at_start"] = self.clocks[host.name].to_dict()
                 if host.name in over_run:

@@ -48,14 +48,16 @@ class AgentLinks:
         self._subscribers = []
         self._alive = None
         self._stop = threading.Event()
+        self.hello: dict[str, dict] = {}
         deadline = time.monotonic() + link_timeout_s
         for host in hosts.agents:
-            while not self.query(host.name, "hello", None, timeout_s=0.5, quiet=True):
+            while not (answer := self.query(host.name, "hello", None, timeout_s=0.5, quiet=True)):
                 if time.monotonic() > deadline:
                     self.close()
                     raise AgentError(f"host {host.name}: no agent answers at {dials[hosts.agents.index(host)]} "
                                      f"after {link_timeout_s:.0f} s (is `rt-target agent --name {host.name}` running "
                                      "there, with a certificate of the same CA?)")  # fmt: skip
+            self.hello[host.name] = answer if isinstance(answer, dict) else {}
 
     def query(self, host: str, what: str, payload, run_id: str | None = None, timeout_s: float = QUERY_TIMEOUT_S,
               quiet: bool = False):  # fmt: skip

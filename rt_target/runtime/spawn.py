@@ -23,6 +23,19 @@ def child_env(**extra: str) -> dict[str, str]:
 PACKAGES = ("rt_target", "plant_node", "mpc_node", "dmdc_node")
 
 
+def json_lines(stream):
+    """The JSON objects a node prints on its stdout, one a line; anything else is skipped."""
+    import json
+
+    for line in stream:
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                yield json.loads(line)
+            except json.JSONDecodeError:
+                continue
+
+
 def node_command(config_path: str, name: str, role: str) -> list[str]:
     """The command that runs one node of a run (the recorder, or a runtime node)."""
     import sys

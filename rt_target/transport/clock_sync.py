@@ -99,6 +99,25 @@ def estimate(samples, windows: int = 4) -> ClockEstimate:
     )
 
 
+SYNC_DAEMONS = ("ptp4l", "phc2sys", "chronyd", "ntpd", "systemd-timesyn")  # /proc/*/comm is cut at 15 characters
+
+
+def time_sync_service() -> str:
+    """Which clock synchronisation runs on this host (PTP, chrony, ntpd, timesyncd), or
+    "none found". It steers CLOCK_MONOTONIC's rate, and so how little two hosts drift."""
+    from pathlib import Path
+
+    found = set()
+    for comm in Path("/proc").glob("[0-9]*/comm"):
+        try:
+            name = comm.read_text().strip()
+        except OSError:
+            continue
+        if name in SYNC_DAEMONS:
+            found.add(name)
+    return ", ".join(sorted(found)) or "none found"
+
+
 class ClockServer:
     """The master's side: answers every ping on `key`/ping with its stamps on `key`/pong."""
 
