@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import sys
 import time
@@ -151,12 +152,23 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
     for warning in launcher.warnings:
         print(f"rt-target {launcher.command}: {warning}", file=sys.stderr)
     clock_cpu = launcher.config.nodes[launcher.config.clock].cpu
-    baseline = {}
-    if cyclictest_s and clock_cpu is not None and not signals.received:
+    baseline, not_run = {}, None
+    if cyclictest_s:
+        import shutil
+
+        if clock_cpu is None:
+            not_run = "the clock task is not pinned to a CPU (--no-realtime, or its CPU is not offered here)"
+        elif shutil.which("cyclictest") is None:
+            not_run = "cyclictest is not installed (apt-get install rt-tests, or make rt-tools)"
+        if not_run:
+            print(f"rt-target {launcher.command}: --cyclictest {cyclictest_s:g}: not run: {not_run}", file=sys.stderr)
+    if cyclictest_s and not not_run and not signals.received:
         from rt_target.witness.cyclictest import run_cyclictest
 
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {clock_cpu} (before)", file=sys.stderr)
         baseline["before"] = run_cyclictest(clock_cpu, cyclictest_s)
+        if not baseline["before"].get("available"):
+            print(f"rt-target {launcher.command}: cyclictest failed: {baseline['before'].get('reason')}", file=sys.stderr)
     signals.attach(launcher)
     witnesses = {}
     try:
@@ -179,12 +191,12 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
         print(f"rt-target {launcher.command}: error: {result.failure}", file=sys.stderr)
     for line in report.realtime_lines(result.realtime):
         print(f"rt-target {launcher.command}: {line}", file=sys.stderr)
-    if "before" in baseline and not signals.received:
+    if baseline.get("before", {}).get("available") and not signals.received:
         print(f"rt-target: cyclictest for {cyclictest_s:g} s on CPU {clock_cpu} (after)", file=sys.stderr)
         baseline["after"] = run_cyclictest(clock_cpu, cyclictest_s)
     summary = build_summary(result, compare=compare, should_stop=lambda: signals.received is not None)
-    if baseline:
-        summary["cyclictest"] = {"cpu": clock_cpu, **baseline}
+    if baseline or not_run:
+        summary["cyclictest"] = {"cpu": clock_cpu, **baseline, **({"not_run": not_run} if not_run else {})}
     problem = write_summary(Path(result.config.run_dir), summary)
     lost = storage_losses(summary)
     if problem or lost:
@@ -213,7 +225,25 @@ def _exit_code(result, summary: dict, written: bool, signals: StopSignals) -> in
     return 1 if any(code != 0 for name, code in result.exit_codes.items() if name != "recorder") else 0
 
 
+def run_duration(text: str | None) -> float | None:
+    """--duration of a run: seconds (checked against the scenario by the launcher), or with a
+    unit as soak takes it (90s, 2m, 1h)."""
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        pass
+    from rt_target.apps.soak import parse_duration
+
+    try:
+        return parse_duration(text)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_run(args) -> int:
+    args.duration = run_duration(args.duration)
     if args.out:
         _output_dir(args.out)
     status = report.StatusLine(sys.stderr)
@@ -235,23 +265,33 @@ def cmd_soak(args) -> int:
     if args.max_misses < 0:
         raise UsageError(f"--max-misses {args.max_misses}: must be >= 0")
     out = Path(args.out) if args.out else Path("runs") / f"soak-{time.strftime('%Y%m%d-%H%M%S')}"
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     args.out = str(out)
     try:
         layers = soak.write_soak_scenario(args.scenario, duration_s, out)
-    except ValueError as exc:
+    except ValueError as exc:  # a bad scenario leaves nothing behind
+        if made:
+            shutil.rmtree(out, ignore_errors=True)
         raise UsageError(str(exc)) from None
     load, load_command = None, None
     if args.load:
         try:
             load, load_command = soak.start_load(duration_s)
         except FileNotFoundError as exc:
+            if made:
+                shutil.rmtree(out, ignore_errors=True)
             raise UsageError(str(exc)) from None
         print(f"rt-target soak: load: {load_command}", file=sys.stderr)
     status = report.StatusLine(sys.stderr)
     with StopSignals() as signals:
         try:
-            launcher = _make_launcher(args, scenario=layers, duration_s=duration_s, status=status)
+            try:
+                launcher = _make_launcher(args, scenario=layers, duration_s=duration_s, status=status)
+            except (UsageError, ScenarioError, RunError):
+                if made:
+                    shutil.rmtree(out, ignore_errors=True)
+                raise
             launcher.command = "soak"
             result, summary, written = _execute(launcher, status, args.cyclictest, signals, compare=False,
                                                 beside=args.beside)  # fmt: skip
@@ -323,11 +363,26 @@ def cmd_certs(args) -> int:
     return 0
 
 
+class _Version(argparse.Action):
+    """--version: made only when asked for (it runs git and reads package metadata)."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from rt_target.reports.provenance import one_line
+
+        print(one_line())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rt-target",
         description="Open real-time target for data-driven flight control (DMDc + MPC).",
     )
+    parser.add_argument("--version", action=_Version,
+                        help="the version, commit, Python, kernel and library versions, and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("model", help="the continuous linearisation at trim (eq 4.30)")
@@ -344,7 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="the real-time run: the scenario's tasks (by default the aircraft, MPC and DMDc) as pinned "
                                    "processes over zenoh")
     add_scenario_arguments(p)
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: the whole scenario)")
+    p.add_argument("--duration", metavar="D", help="stop after D: seconds, or 90s, 2m, 1h as soak takes it "
+                                                   "(default: the whole scenario)")
     p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<time>-<id>)")
     p.add_argument("--transport", choices=("unix", "tcp"), default="unix",
                    help="zenoh links: unix-domain sockets (default) or TCP on 127.0.0.1")
@@ -400,7 +456,29 @@ def build_parser() -> argparse.ArgumentParser:
     add_recording_commands(sub)
     add_study_command(sub)
     add_bench_command(sub)
+    helps = {action.dest: action.help for action in sub._choices_actions}
+    for name, command in sub.choices.items():  # each command's --help: what it does, and examples
+        command.description = command.description or (helps.get(name) or "").rstrip(".") + "."
+        if name in EXAMPLES:
+            command.epilog = "examples:\n" + "\n".join(f"  {line}" for line in EXAMPLES[name])
+            command.formatter_class = argparse.RawDescriptionHelpFormatter
     return parser
+
+
+EXAMPLES = {
+    "model": ["rt-target model", "rt-target model --json"],
+    "sim": ["rt-target sim", "rt-target sim --controller classic --noise medium --seed 7",
+            "rt-target sim --scenario my-scenario.toml --json"],
+    "run": ["rt-target run", "rt-target run --duration 2m --live", "rt-target run --beside --cyclictest 30",
+            "rt-target run --scenario two-hosts.toml --tls rt-target-tls   # across machines (docs/hosts.md)"],
+    "agent": ["rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls"],
+    "certs": ["rt-target certs a=192.168.1.10 b=192.168.1.11", "rt-target certs --out tls a=10.0.0.1 b=10.0.0.2,10.0.0.3"],
+    "soak": ["rt-target soak --duration 30m --beside", "rt-target soak --duration 2h --load --max-misses 10"],
+    "tet": ["rt-target tet runs/RUN/run.mcap"],
+    "replay": ["rt-target replay runs/RUN/run.mcap", "rt-target replay runs/RUN/run.mcap --rerun-node TASK"],
+    "study": ["rt-target study", "rt-target study --seeds 20 --out docs/study"],
+    "bench": ["rt-target bench --quick", "rt-target bench --out BENCHMARKS.md"],
+}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -116,3 +116,19 @@ def test_a_recorder_killed_with_sigkill_leaves_a_readable_file_and_the_run_flies
     with np.load(out / "plant.npz") as plant:
         ticks_at_kill = int(np.count_nonzero(plant["timing_end_ns"] < killed_ns))
     assert ticks_at_kill - 1000 <= len(ticks) <= ticks_at_kill + 50
+
+
+def test_the_recording_and_the_summary_say_what_ran_and_where(recorded_run):
+    import platform
+
+    import rt_target.reports.provenance as provenance
+
+    out, summary = recorded_run
+    rec, _ = read_recording(out / "run.mcap")
+    meta = rec.metadata["provenance"]
+    assert meta["rt_target"] == provenance.version() and meta["kernel"] == platform.release()
+    assert json.loads(meta["packages"])["numpy"] == np.__version__
+    assert summary["provenance"]["python"] == platform.python_version()
+    assert summary["provenance"]["packages"]["eclipse-zenoh"]
+    with open(out / "run.mcap", "rb") as f:  # a foreign reader sees who wrote it
+        assert make_reader(f).get_header().library == f"rt-target {provenance.version()}"

@@ -51,6 +51,20 @@ DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this lo
 CLOCK_ROWS_AT_ONCE = 50
 
 
+def provenance_version() -> str:
+    from rt_target.reports.provenance import version
+
+    return version()
+
+
+def provenance_metadata() -> dict[str, str]:
+    """What ran and where, as MCAP metadata (string to string; the packages as JSON)."""
+    from rt_target.reports.provenance import provenance
+
+    p = provenance()
+    return {k: json.dumps(v) if isinstance(v, dict) else str(v) for k, v in p.items()}
+
+
 TIME_COLUMNS = ("release_ns", "wake_ns", "start_ns", "end_ns")  # CLOCK_MONOTONIC stamps of a record
 
 
@@ -64,7 +78,7 @@ class McapRecording:
         self.path = path
         self._file = open(path, "wb")
         self.writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library="rt-target")
+        self.writer.start(profile="", library=f"rt-target {provenance_version()}")
         schema_ids = {
             name: self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
             for name, schema in {**schemas.SCHEMAS, **extra_schemas}.items()
@@ -74,6 +88,7 @@ class McapRecording:
         }
         self.counts = dict.fromkeys(channels, 0)
         self.writer.add_metadata("run", metadata)
+        self.writer.add_metadata("provenance", provenance_metadata())
         now = time.time_ns()
         for name, text in attachments.items():
             self.writer.add_attachment(now, now, name, "text/plain", text.encode())

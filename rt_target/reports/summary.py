@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_target.reports.provenance import provenance
+
 from rt_target.reports.control_verdict import control_verdict
 from rt_target.core.json_files import dumps, write_atomic
 from rt_target.runtime.loop import timing_stats
@@ -138,6 +140,7 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
         "interrupted": result.interrupted,
         "stopped_in": getattr(result, "phase_stopped", None),
         "failure": result.failure,
+        "provenance": provenance(),
         "wall_s": result.wall_s,
         "tasks": {},
         "transfers": result.nodes,

@@ -287,7 +287,7 @@ def run_table(summary: dict) -> str:
     if io and (clock_io := summary.get(io)) is not None:
         sent = clock_io["sent_after_tick_us"]
         lines.append(
-            f"  {clock} I/O (CPU {summary['cores'].get(io, '-')}): {clock_io['steps']} steps put the {clock}'s "
+            f"  {clock} I/O ({_cpu(summary['cores'].get(io))}): {clock_io['steps']} steps put the {clock}'s "
             f"samples and frames {_us(sent, 'p50')} / {_us(sent, 'p99')} / {_us(sent, 'max')} us (p50/p99/max) "
             f"after their tick's release; TET p99 {_us(clock_io['tet_us'], 'p99')} us"
         )
@@ -301,6 +301,8 @@ def run_table(summary: dict) -> str:
                 f"{'':>9}{'':>7}{'':>7}{lat['p50']:>13.0f}{lat['p99']:>7.0f}{lat['max']:>7.0f}{'':>14}"
                 f"{str(ct['later_than_period']) + ' (' + str(ct.get('late_episodes', '?')) + ')':>15}   cyclictest {when} the run"
             )
+    if (summary.get("cyclictest") or {}).get("not_run"):
+        lines.append(f"  cyclictest: not run ({summary['cyclictest']['not_run']})")
     for node, problem in (summary.get("unreadable_logs") or {}).items():
         lines.append(f"  {node}: {problem}")
     lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
@@ -337,8 +339,18 @@ def run_table(summary: dict) -> str:
                      f"({verdict})")  # fmt: skip
     lines += ["", "  misses: steps not finished by their next release; late wake-ups: steps woken more than a",
               "  period after their release, as cyclictest counts them; episodes: runs of consecutive steps",
-              "", f"  files: {summary['run_dir']} (summary.json, run.json, <node>.npz, <node>.log)"]
+              "", f"  files: {summary['run_dir']} ({run_files(summary)})"]
     return "\n".join(lines)
+
+
+def run_files(summary: dict) -> str:
+    """What a run directory holds: the recording too when there is one."""
+    recorded = ["run.mcap"] if summary.get("recording") else []
+    return ", ".join(["summary.json", "run.json", *recorded, "<node>.npz", "<node>.log"])
+
+
+def _cpu(cpu) -> str:
+    return "unpinned" if cpu is None else f"CPU {cpu}"
 
 
 def transfer_lines(summary: dict, clock: str | None) -> list[str]:
