@@ -117,6 +117,8 @@ _BLUE, _ORANGE, _RED, _GREY = [31, 119, 180], [255, 127, 14], [214, 39, 40], [15
 LIVE_SERIES = {
     "outputs/p": ("roll rate p vs p_com (deg/s)", ["p (deg/s)", "p measured", "p_com"], [_BLUE, _GREY, _RED]),
     "outputs/beta": ("sideslip beta vs beta_com (deg)", ["beta (deg)", "beta measured", "beta_com"], [_BLUE, _GREY, _RED]),
+    "outputs/phi": ("bank angle phi (deg)", ["phi (deg)", "phi measured"], [_BLUE, _GREY]),
+    "outputs/r": ("yaw rate r (deg/s)", ["r (deg/s)", "r measured"], [_BLUE, _GREY]),
     "actuators/da": ("aileron: command vs deflection (deg)", ["da command (deg)", "da deflection"], [_RED, _BLUE]),
     "actuators/dr": ("rudder: command vs deflection (deg)", ["dr command (deg)", "dr deflection"], [_RED, _BLUE]),
 }  # fmt: skip
@@ -128,6 +130,8 @@ def live_values(rows: dict) -> dict[str, np.ndarray]:
     return {
         "outputs/p": np.column_stack([s[:, 1], m[:, 1], r[:, 0]]) * _DEG,
         "outputs/beta": np.column_stack([s[:, 0], m[:, 0], r[:, 1]]) * _DEG,
+        "outputs/phi": np.column_stack([s[:, 3], m[:, 3]]) * _DEG,
+        "outputs/r": np.column_stack([s[:, 2], m[:, 2]]) * _DEG,
         "actuators/da": np.column_stack([c[:, 0], s[:, 4]]) * _DEG,
         "actuators/dr": np.column_stack([c[:, 1], s[:, 6]]) * _DEG,
     }

@@ -133,6 +133,9 @@ def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
     assert np.allclose(misses, [0.201])
     layout2.timing("mpc", np.arange(4), [0, 10, 20, 30], [1, 11, 21, 31], [2, 12, 22, 32], [True, False, True, True])
     assert np.allclose(np.concatenate([t for t, _ in layout2._buffers["timing/mpc/misses"]]), [0.01])  # the skipped step
+    response = np.concatenate([v for _, v in layout2._buffers["timing/mpc/response"]])
+    assert response.shape == (3, 1) and np.allclose(response, 0.002)  # end - release of the steps that ran
+    assert "timing/plant/response" not in layout2._buffers  # the clock task's: its TET peaks
     verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
     assert verify.returncode == 0, verify.stderr
 
@@ -147,3 +150,21 @@ def test_auto_mode_serves_without_a_display(monkeypatch):
     assert live.has_display()
     with pytest.raises(ValueError, match="must be one of auto, spawn, serve"):
         live.start_viewer("browser")
+
+
+def test_the_view_shows_bank_angle_and_yaw_rate_and_each_tasks_response_time():
+    from plant_node.tick_messages import LIVE_SERIES, live_values
+
+    assert {"outputs/phi", "outputs/r"} <= set(LIVE_SERIES)
+    n = 3
+    rows = {"state": np.tile(np.r_[0.01, 0.1, 0.2, 0.3, np.zeros(12)], (n, 1)), "measurement": np.zeros((n, 6)),
+            "command": np.zeros((n, 2)), "reference": np.zeros((n, 2))}  # fmt: skip
+    values = live_values(rows)
+    assert np.allclose(values["outputs/phi"][:, 0], np.degrees(0.3)) and np.allclose(values["outputs/r"][:, 0], np.degrees(0.2))
+
+
+def test_events_read_as_text_with_short_figures_not_python_dicts():
+    from rt_target.recording.live import _readable
+
+    assert _readable(0.30000000000000004) == "0.3"
+    assert _readable({"eig": [0.12345678901, -1.5], "ok": True}) == '{"eig": [0.1235, -1.5], "ok": true}'

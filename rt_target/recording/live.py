@@ -8,13 +8,17 @@ starts the viewer (a native one, or a web viewer served on loopback) and owns it
 Entities (timeline `sim_time`: tick x the clock task's period, so live, replayed and
 lockstep runs line up):
   the clock task's signals      what its class's `live_series` names (the plant: outputs/p,
-                                outputs/beta with their references, actuators/da and /dr)
+                                outputs/beta with their references, outputs/phi (bank),
+                                outputs/r (yaw rate), actuators/da and /dr)
   timing/<task>/tet             TET per step (us) and the task's period, for every task of the
                                 graph; the clock task's as the largest TET of each 10 ticks
                                 (so no spike is hidden)
+  timing/<task>/response        end - release per step (us), what decides a miss (every task
+                                but the clock task, whose TET peaks show it)
   timing/<task>/misses          a point at each deadline miss (at its TET) or skipped step
   phase                         training / validation / control, as state changes
   events                        misses, fallbacks, models, gaps, launcher events, as a text log
+                                (figures to 4 significant digits, tables as JSON)
 The clock task's signals are decimated to every 10th tick (100 Hz for the 1 kHz plant: the
 actuators' fastest mode, ~12 Hz, and the outputs are well resolved).
 """
@@ -22,6 +26,7 @@ actuators' fastest mode, ~12 Hz, and the outputs are well resolved).
 from __future__ import annotations
 
 import ctypes
+import json
 import os
 import signal
 import socket
@@ -44,11 +49,30 @@ DEG = 180.0 / np.pi
 _WARN_KINDS = {"qp_fallback", "gap", "node_failed", "killed", "dropped_message", "identification_refused",
                "stop_requested", "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
 _WARN_PREFIXES = ("missing_", "late_")  # an input that did not come, or came late
-_BLUE, _RED = [31, 119, 180], [214, 39, 40]
+_BLUE, _RED, _ORANGE = [31, 119, 180], [214, 39, 40], [255, 127, 14]
 
 
 def _warns(kind: str) -> bool:
     return kind in _WARN_KINDS or kind.startswith(_WARN_PREFIXES) or kind.endswith("_late")
+
+
+def _readable(value) -> str:
+    """An event's detail as a person reads it: 4 significant digits, tables as JSON."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (dict, list, tuple)):
+        return json.dumps(_rounded(value), default=str)
+    return str(value)
+
+
+def _rounded(o):
+    if isinstance(o, float):
+        return float(f"{o:.4g}")
+    if isinstance(o, dict):
+        return {k: _rounded(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_rounded(v) for v in o]
+    return o
 
 
 class LiveViewError(RuntimeError):
@@ -93,6 +117,8 @@ class RerunLayout:
         for task in self.tasks:
             label = f"TET, max per {CLOCK_DECIMATION} ticks (us)" if task == self.clock else "TET (us)"
             rec.log(f"timing/{task}/tet", rr.SeriesLines(names=[label, "period"], colors=[_BLUE, _RED]), static=True)
+            rec.log(f"timing/{task}/response", rr.SeriesLines(names=["response: end - release (us)"], colors=[_ORANGE],
+                                                              widths=[1.0]), static=True)  # fmt: skip
             marker = rr.SeriesPoints(names=["deadline miss"], colors=[_RED], markers=["cross"], marker_sizes=[4.0])
             rec.log(f"timing/{task}/misses", marker, static=True)
 
@@ -103,7 +129,8 @@ class RerunLayout:
         series = [rrb.TimeSeriesView(origin=entity, name=title)
                   for entity, (title, _n, _c) in getattr(clock_cls, "live_series", {}).items()]  # fmt: skip
         rows = [rrb.Horizontal(*series[i:i + 2]) for i in range(0, len(series), 2)]
-        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET {t} (us), period in red") for t in tasks]
+        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red")
+                     for t in tasks]  # fmt: skip
         return rrb.Blueprint(
             rrb.Vertical(
                 *rows,
@@ -160,6 +187,9 @@ class RerunLayout:
             t_s, tet = self._clock_windows(steps[ran], tet_us[ran])
         else:
             t_s, tet = steps[ran] * step_s, tet_us[ran]
+            # What decides a miss: the step's end against its release (the clock task's
+            # would be 1000 points a second; its TET peaks above show it).
+            self._add(f"timing/{task}/response", t_s, ((end_ns[ran] - release_ns[ran]) / 1e3)[:, None])
         self._add(f"timing/{task}/tet", t_s, np.column_stack([tet, np.full(tet.size, period_us)]))
 
     def _clock_windows(self, ticks: np.ndarray, tet_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +230,8 @@ class RerunLayout:
             t_s = tick * self.dt_s
         elif t_s is None:
             t_s = self.last_sim_s
-        detail = ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("node", "kind", "tick", "t_s", "event"))
+        detail = ", ".join(f"{k}={_readable(v)}" for k, v in event.items()
+                           if k not in ("node", "kind", "tick", "t_s", "event"))  # fmt: skip
         text = f"{node}: {kind}" + (f" ({detail})" if detail else "") + (f" at tick {tick}" if tick >= 0 else "")
         self._texts.append((t_s, text, "WARN" if _warns(kind) else "INFO"))
 
