@@ -231,6 +231,19 @@ class PlantTask:
     def live_values(rows: dict) -> dict:
         return live_values(rows)
 
+    @staticmethod
+    def live_pose(tick_s: float):
+        """The 3-D view's poses from its rows, and its airframe (plant_node/flight_path.py)."""
+        from plant_node.flight_path import LivePose
+
+        return LivePose(tick_s)
+
+    @staticmethod
+    def live_airframe() -> list:
+        from plant_node.flight_path import airframe
+
+        return airframe()
+
     def realtime_ticker(self, columns, n_ticks: int):
         """The real-time plant's ticks, writing into `columns` (plant_node/realtime.py)."""
         from plant_node.realtime import PlantTicker

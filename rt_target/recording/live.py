@@ -41,6 +41,8 @@ from rt_target.core.flight import PHASE_NAMES
 
 FLUSH_S = 0.1  # send what has been gathered at most this often
 CLOCK_DECIMATION = 10  # clock ticks per logged sample
+TRAIL_EVERY, TRAIL_POINTS = 10, 20_000  # the trail: every 10th sample (10 Hz), the last 33 min of flight
+VELOCITY_ARROW_M = 15.0  # the air velocity's arrow in the 3-D view, a fuselage and a bit long
 MODES = ("auto", "spawn", "serve")
 START_TIMEOUT_S = 15.0
 STOP_TIMEOUT_S = 3.0
@@ -96,6 +98,11 @@ class RerunLayout:
         self.clock = clock
         self.series = getattr(clock_cls, "live_series", {})
         self.values_of = getattr(clock_cls, "live_values", None)
+        pose = getattr(clock_cls, "live_pose", None)  # a 3-D view of the clock task's (the aircraft)
+        self.pose = pose(dt_s) if pose is not None else None
+        self.airframe = clock_cls.live_airframe() if pose is not None else []
+        self._poses: list[tuple[np.ndarray, dict]] = []
+        self._trail: list = []
         self.tasks = list(periods_ns)
         self._buffers: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._texts: list[tuple[float, str, str]] = []
@@ -112,6 +119,9 @@ class RerunLayout:
     # ---------------------------------------------------------- static parts
     def _static(self) -> None:
         rr, rec = self.rr, self.rec
+        if self.pose is not None:
+            rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # north, east, down
+            rec.log("world/aircraft/airframe", rr.LineStrips3D(self.airframe, colors=[_BLUE], radii=[0.15]), static=True)
         for entity, (_title, names, colors) in self.series.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
         for task in self.tasks:
@@ -131,6 +141,9 @@ class RerunLayout:
         rows = [rrb.Horizontal(*series[i:i + 2]) for i in range(0, len(series), 2)]
         tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red")
                      for t in tasks]  # fmt: skip
+        if hasattr(clock_cls, "live_pose"):  # the camera rides with the aircraft: its frame is the view's origin
+            aircraft = rrb.Spatial3DView(origin="world/aircraft", contents=["/world/**"], name="aircraft and its trail")
+            rows = [rrb.Horizontal(aircraft, rrb.Vertical(*rows[:2]), column_shares=[1, 2]), *rows[2:]]
         return rrb.Blueprint(
             rrb.Vertical(
                 *rows,
@@ -162,8 +175,11 @@ class RerunLayout:
         keep = ticks % CLOCK_DECIMATION == 0
         if self.values_of is not None and keep.any():
             t_s = ticks[keep] * self.dt_s
-            for entity, values in self.values_of({k: np.asarray(v)[keep] for k, v in rows.items()}).items():
+            kept = {k: np.asarray(v)[keep] for k, v in rows.items()}
+            for entity, values in self.values_of(kept).items():
                 self._add(entity, t_s, values)
+            if self.pose is not None:
+                self._poses.append((t_s, self.pose.update(kept)))
         self.last_sim_s = max(self.last_sim_s, float(ticks[-1]) * self.dt_s)
 
     def timing(self, task: str, steps, release_ns, start_ns, end_ns, ran=None) -> None:
@@ -259,6 +275,8 @@ class RerunLayout:
             rr.send_columns("events", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
                             columns=rr.TextLog.columns(text=list(text), level=list(level)), recording=rec)  # fmt: skip
             self._texts.clear()
+        if self._poses:
+            self._send_poses()
         if self._phases:
             t, names = zip(*self._phases)
             rr.send_columns("phase", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
@@ -267,6 +285,28 @@ class RerunLayout:
         self._last_flush = time.monotonic()
         self.flush_count += 1
         self.flush_cpu_s += time.thread_time() - cpu0
+
+    def _send_poses(self) -> None:
+        """The aircraft's pose (its frame moves: the airframe and the velocity arrow with
+        it), the air velocity against the body axes (the sideslip), and the trail."""
+        rr, rec = self.rr, self.rec
+        t_s = np.concatenate([t for t, _ in self._poses])
+        pose = {k: np.concatenate([p[k] for _, p in self._poses]) for k in self._poses[0][1]}
+        time = [rr.TimeColumn("sim_time", duration=t_s)]
+        rr.send_columns("world/aircraft", indexes=time,
+                        columns=rr.Transform3D.columns(translation=pose["position"], quaternion=pose["quaternion"]),
+                        recording=rec)  # fmt: skip
+        rr.send_columns("world/aircraft/velocity", indexes=time,
+                        columns=rr.Arrows3D.columns(vectors=pose["velocity_body"] * VELOCITY_ARROW_M).partition(
+                            [1] * t_s.size), recording=rec)  # fmt: skip
+        # The trail so far, as one strip at the latest time (latest-at shows the path up
+        # to the time looked at), TRAIL_EVERY samples apart, the last TRAIL_POINTS of them.
+        self._trail.extend(pose["position"][:: TRAIL_EVERY].tolist())
+        del self._trail[:-TRAIL_POINTS]
+        rr.send_columns("world/trail", indexes=[rr.TimeColumn("sim_time", duration=[float(t_s[-1])])],
+                        columns=rr.LineStrips3D.columns(strips=[np.asarray(self._trail)]).partition([1]),
+                        recording=rec)  # fmt: skip
+        self._poses.clear()
 
     def finish(self) -> None:
         """Send the last partial TET window of the clock task and everything still buffered."""
