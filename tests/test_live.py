@@ -168,3 +168,25 @@ def test_events_read_as_text_with_short_figures_not_python_dicts():
 
     assert _readable(0.30000000000000004) == "0.3"
     assert _readable({"eig": [0.12345678901, -1.5], "ok": True}) == '{"eig": [0.1235, -1.5], "ok": true}'
+
+
+def test_each_published_model_shows_its_eigenvalues_beside_the_true_ones(tmp_path):
+    import rerun as rr
+
+    from plant_node.linearize import true_discrete_model
+    from plant_node.task import PlantTask
+    from rt_target.recording.live import RerunLayout, continuous_eigenvalues
+
+    rec = rr.RecordingStream("rt_target_test", recording_id="models")
+    rec.save(str(tmp_path / "models.rrd"))
+    layout = RerunLayout(rec, 0.001, {"plant": 1_000_000}, "plant", PlantTask)
+    model = true_discrete_model(0.1)
+    layout.model(3000, model.A, 0.1)
+    t, points = layout._models[0]
+    truth = continuous_eigenvalues(PlantTask.linearization().A)
+    key = lambda a: sorted(map(tuple, np.round(a, 9)))  # noqa: E731
+    assert t == pytest.approx(3.0) and key(points) == key(truth)  # the true model, mapped back: the true eigenvalues
+    layout.flush(force=True)
+    assert layout._models == []
+    rec.flush()
+    RerunLayout.blueprint(["plant"], PlantTask)  # the views build

@@ -17,6 +17,9 @@ lockstep runs line up):
                                 but the clock task, whose TET peaks show it)
   timing/<task>/misses          a point at each deadline miss (at its TET) or skipped step
   phase                         training / validation / control, as state changes
+  world/aircraft, world/trail   the 3-D view, where the clock task's class has `live_pose`
+  model/discovered, model/truth each published model's eigenvalues (continuous, 1/s) against
+                                the clock task's `linearization`
   events                        misses, fallbacks, models, gaps, launcher events, as a text log
                                 (figures to 4 significant digits, tables as JSON)
 The clock task's signals are decimated to every 10th tick (100 Hz for the 1 kHz plant: the
@@ -51,7 +54,7 @@ DEG = 180.0 / np.pi
 _WARN_KINDS = {"qp_fallback", "gap", "node_failed", "killed", "dropped_message", "identification_refused",
                "stop_requested", "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
 _WARN_PREFIXES = ("missing_", "late_")  # an input that did not come, or came late
-_BLUE, _RED, _ORANGE = [31, 119, 180], [214, 39, 40], [255, 127, 14]
+_BLUE, _RED, _ORANGE, _GREY = [31, 119, 180], [214, 39, 40], [255, 127, 14], [150, 150, 150]
 
 
 def _warns(kind: str) -> bool:
@@ -77,6 +80,15 @@ def _rounded(o):
     return o
 
 
+def continuous_eigenvalues(A, dt_s: float = 0.0) -> np.ndarray:
+    """(n, 2) real and imaginary parts (1/s) of a continuous A's eigenvalues, or of a
+    discrete A's (dt_s > 0) mapped back by ln(z) / dt."""
+    eig = np.linalg.eigvals(np.asarray(A, dtype=float)).astype(complex)
+    if dt_s > 0:
+        eig = np.log(eig) / dt_s
+    return np.column_stack([eig.real, eig.imag])
+
+
 class LiveViewError(RuntimeError):
     """The viewer could not be started; the message says why."""
 
@@ -98,6 +110,8 @@ class RerunLayout:
         self.clock = clock
         self.series = getattr(clock_cls, "live_series", {})
         self.values_of = getattr(clock_cls, "live_values", None)
+        self.clock_cls = clock_cls
+        self._models: list[tuple[float, np.ndarray]] = []
         pose = getattr(clock_cls, "live_pose", None)  # a 3-D view of the clock task's (the aircraft)
         self.pose = pose(dt_s) if pose is not None else None
         self.airframe = clock_cls.live_airframe() if pose is not None else []
@@ -119,6 +133,10 @@ class RerunLayout:
     # ---------------------------------------------------------- static parts
     def _static(self) -> None:
         rr, rec = self.rr, self.rec
+        truth = getattr(self.clock_cls, "linearization", None)
+        if truth is not None:  # the eigenvalues a discovered model is judged against
+            rec.log("model/truth", rr.Points2D(continuous_eigenvalues(truth().A), colors=[_GREY], radii=[0.03],
+                                               labels=["true"] * truth().A.shape[0]), static=True)  # fmt: skip
         if self.pose is not None:
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # north, east, down
             rec.log("world/aircraft/airframe", rr.LineStrips3D(self.airframe, colors=[_BLUE], radii=[0.15]), static=True)
@@ -139,17 +157,21 @@ class RerunLayout:
         series = [rrb.TimeSeriesView(origin=entity, name=title)
                   for entity, (title, _n, _c) in getattr(clock_cls, "live_series", {}).items()]  # fmt: skip
         rows = [rrb.Horizontal(*series[i:i + 2]) for i in range(0, len(series), 2)]
-        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red")
-                     for t in tasks]  # fmt: skip
         if hasattr(clock_cls, "live_pose"):  # the camera rides with the aircraft: its frame is the view's origin
             aircraft = rrb.Spatial3DView(origin="world/aircraft", contents=["/world/**"], name="aircraft and its trail")
             rows = [rrb.Horizontal(aircraft, rrb.Vertical(*rows[:2]), column_shares=[1, 2]), *rows[2:]]
+        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red")
+                     for t in tasks]  # fmt: skip
+        bottom = [rrb.StateTimelineView(origin="phase", name="phase"), rrb.TextLogView(origin="events", name="events")]
+        shares = [1, 2]
+        if hasattr(clock_cls, "linearization"):
+            bottom.append(rrb.Spatial2DView(origin="model", name="eigenvalues (1/s): discovered (blue), true (grey)"))
+            shares.append(1)
         return rrb.Blueprint(
             rrb.Vertical(
                 *rows,
                 rrb.Horizontal(*tet_views),
-                rrb.Horizontal(rrb.StateTimelineView(origin="phase", name="phase"),
-                               rrb.TextLogView(origin="events", name="events"), column_shares=[1, 2]),
+                rrb.Horizontal(*bottom, column_shares=shares),
                 row_shares=[3] * (len(rows) + 1) + [2],
             ),
             collapse_panels=True,
@@ -235,6 +257,11 @@ class RerunLayout:
             self._clock_tet_window = None
         return np.array(out_t), np.array(out_v)
 
+    def model(self, effective_tick: int, A_d, dt_s: float) -> None:
+        """A published model: its eigenvalues in the continuous plane, from when it acts."""
+        if dt_s > 0:
+            self._models.append((effective_tick * self.dt_s, continuous_eigenvalues(np.asarray(A_d, dtype=float), dt_s)))
+
     def event(self, event: dict, t_s: float | None = None) -> None:
         """An event; placed at its tick, else at `t_s`, else at the latest simulated time seen."""
         kind = str(event.get("kind", event.get("event", "note")))
@@ -277,6 +304,12 @@ class RerunLayout:
             self._texts.clear()
         if self._poses:
             self._send_poses()
+        if self._models:
+            t, points = zip(*self._models)
+            rr.send_columns("model/discovered", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
+                            columns=rr.Points2D.columns(positions=np.concatenate(points)).partition(
+                                [len(p) for p in points]), recording=rec)  # fmt: skip
+            self._models.clear()
         if self._phases:
             t, names = zip(*self._phases)
             rr.send_columns("phase", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
@@ -549,6 +582,9 @@ class LiveView:
 
     def on_event(self, event: dict) -> None:
         self.layout.event(event)
+
+    def on_model(self, effective_tick: int, A_d, dt_s: float) -> None:
+        self.layout.model(effective_tick, A_d, dt_s)
 
     def flush(self) -> None:
         self.layout.flush()

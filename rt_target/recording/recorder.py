@@ -255,6 +255,8 @@ class Recorder:
                        self.epoch(header.sender_time_ns + self.to_master_ns.get(task, 0)))  # fmt: skip
         elif signal == "model":
             self.write(f"/{task}/model", self.tick_time(header.tick), schemas.model_message(message))
+            if self.live is not None:
+                self.live.on_model(message.effective_tick, message.model.A, message.model.dt_s)
 
     def on_rows(self, node: str, rows: dict) -> None:
         """Consecutive steps of one node's records, from a batch or from the clock task's columns."""

@@ -110,6 +110,15 @@ class Player:
                 self.layout.timing(task, steps[a:b], release[a:b], log.start_ns[a:b], log.end_ns[a:b], log.ran[a:b])
 
             self.streams.append(_Stream(release + offset, send_timing))
+        models = sorted((m for topic, ms in loaded.topics.items() if topic.endswith("/model") for m in ms),
+                        key=lambda m: m.log_time_ns)  # fmt: skip
+        if models:
+
+            def send_models(a, b, models=models):
+                for m in models[a:b]:
+                    self.layout.model(int(m.data["effective_tick"]), m.data["A_d"], float(m.data["dt_s"]))
+
+            self.streams.append(_Stream(np.array([m.log_time_ns for m in models], dtype=np.int64), send_models))
         events = sorted(loaded.topics.get("/events", []), key=lambda m: m.log_time_ns)
         if events:
 
