@@ -14,30 +14,33 @@ import json
 import numpy as np
 
 from rt_target.core.flight import PHASE_NAMES
+from rt_target.core.json_schema import field, obj
 
-_NUM = {"type": "number"}
-_INT = {"type": "integer"}
-_BOOL = {"type": "boolean"}
 _TF = ("false", "true")
+_RAD, _RAD_S = "rad", "rad/s"
 
 
-def _object(properties: dict) -> dict:
-    return {"type": "object", "properties": properties, "required": list(properties)}
-
-
-def _numbers(*names) -> dict:
-    return _object({n: _NUM for n in names})
+def _angles(what: str, **names) -> dict:
+    return obj({n: field("number", f"{text} ({what})", unit) for n, (text, unit) in names.items()})
 
 
 SCHEMA_NAME = "rt_target.PlantTick"
-SCHEMA = _object({
-    "tick": _INT, "t_s": _NUM, "phase": {"type": "string", "enum": list(PHASE_NAMES)},
-    "state": _numbers("beta", "p", "r", "phi"),
-    "deflection": _numbers("da", "da_rate", "dr", "dr_rate"),
-    "measurement": _numbers("beta", "p", "r", "phi", "da", "dr"),
-    "command": _object({"da": _NUM, "dr": _NUM, "from_mpc": _BOOL}),
-    "reference": _numbers("p_com", "beta_com"),
-})  # fmt: skip
+SCHEMA = obj({
+    "tick": field("integer", "the plant's tick, from 0 at the run's start"),
+    "t_s": field("number", "simulated time: tick x the tick period", "s"),
+    "phase": {**field("string", "the flight phase"), "enum": list(PHASE_NAMES)},
+    "state": _angles("true", beta=("sideslip", _RAD), p=("roll rate", _RAD_S), r=("yaw rate", _RAD_S),
+                     phi=("bank angle", _RAD)),
+    "deflection": _angles("true", da=("aileron deflection", _RAD), da_rate=("aileron rate", _RAD_S),
+                          dr=("rudder deflection", _RAD), dr_rate=("rudder rate", _RAD_S)),
+    "measurement": _angles("measured, noise included", beta=("sideslip", _RAD), p=("roll rate", _RAD_S),
+                           r=("yaw rate", _RAD_S), phi=("bank angle", _RAD), da=("aileron", _RAD), dr=("rudder", _RAD)),
+    "command": obj({"da": field("number", "aileron command in effect", _RAD),
+                    "dr": field("number", "rudder command in effect", _RAD),
+                    "from_mpc": field("boolean", "the controller's command was flown (not the classical law's)")}),
+    "reference": obj({"p_com": field("number", "roll-rate command", _RAD_S),
+                      "beta_com": field("number", "sideslip command", _RAD)}),
+}, description="One tick of the aircraft: true state, surfaces, measurements, command, references")  # fmt: skip
 
 _PLANT = (
     '{"tick":%d,"t_s":%.3f,"phase":"%s",'

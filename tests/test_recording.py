@@ -52,15 +52,42 @@ def conforms(value, schema) -> bool:
 
 
 def test_every_message_decodes_with_only_mcap_and_its_stored_schema(recorded_run):
+    import jsonschema
+
     out, _ = recorded_run
-    counts = {}
+    counts, validators = {}, {}
     with open(out / "run.mcap", "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
             data = json.loads(message.data)
             assert conforms(data, json.loads(schema.data)), (channel.topic, data)
+            if schema.id not in validators:  # jsonschema's own validator, the schema itself checked first
+                stored = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(stored)
+                validators[schema.id] = jsonschema.Draft202012Validator(stored)
+            validators[schema.id].validate(data)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts["/plant/tick"] == 6000 and counts["/dmdc/model"] == 1
+
+
+def test_every_field_of_every_schema_says_what_it_is_and_units_where_it_has_one():
+    from plant_node.task import PlantTask
+    from rt_target.recording.schemas import SCHEMAS
+
+    def leaves(schema, path=""):
+        for name, sub in schema.get("properties", {}).items():
+            if sub.get("type") == "object" and "properties" in sub:
+                yield from leaves(sub, f"{path}{name}.")
+            else:
+                yield f"{path}{name}", sub
+
+    for name, schema in {**SCHEMAS, PlantTask.tick_schema[0]: PlantTask.tick_schema[1]}.items():
+        for path, sub in leaves(schema):
+            assert sub.get("description"), f"{name}: {path} has no description"
+            if path.endswith("_ns") or path.endswith("_us"):
+                assert sub.get("unit") == path[-2:], f"{name}: {path}"
+    plant = PlantTask.tick_schema[1]["properties"]
+    assert plant["state"]["properties"]["p"]["unit"] == "rad/s" and plant["t_s"]["unit"] == "s"
 
 
 def test_rerun_mcap_check_finds_no_issue(recorded_run):

@@ -21,41 +21,65 @@ import json
 
 import numpy as np
 
+from rt_target.core.json_schema import field, obj
 
 
-def _object(properties: dict, required=None) -> dict:
-    return {"type": "object", "properties": properties, "required": list(required or properties)}
 
-
-_NUM = {"type": "number"}
-_INT = {"type": "integer"}
-_BOOL = {"type": "boolean"}
-
-
-def _numbers(*names) -> dict:
-    return _object({n: _NUM for n in names})
-
-
+_object, _f = obj, field
+_MATRIX = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
 SCHEMAS = {
     "rt_target.TaskTiming": _object({
-        "task": {"type": "string"}, "step": _INT, "tick": _INT,
-        "release_ns": _INT, "wake_ns": _INT, "start_ns": _INT, "end_ns": _INT,
-        "latency_us": _NUM, "tet_us": _NUM, "input_wait_us": _NUM, "missed": _BOOL,
-    }),
+        "task": _f("string", "the task this step belongs to"),
+        "step": _f("integer", "the step's index, from 0 at the run's start"),
+        "tick": _f("integer", "the clock task's tick the step was released at"),
+        "release_ns": _f("integer", "when the step was due to start (CLOCK_MONOTONIC of the launcher's host)", "ns"),
+        "wake_ns": _f("integer", "when its thread woke", "ns"),
+        "start_ns": _f("integer", "when its work started (after waiting for its input)", "ns"),
+        "end_ns": _f("integer", "when its work ended", "ns"),
+        "latency_us": _f("number", "release latency: wake - release", "us"),
+        "tet_us": _f("number", "task execution time: end - start", "us"),
+        "input_wait_us": _f("number", "waiting for the trigger input: start - wake", "us"),
+        "missed": _f("boolean", "the step ended after its next release (a deadline miss)"),
+    }, description="One step of a task on its fixed-rate loop"),
     "rt_target.MpcCommand": _object({
-        "step": _INT, "read_tick": _INT, "effective_tick": _INT, "da": _NUM, "dr": _NUM,
-        "fallback": _BOOL,
-    }),
+        "step": _f("integer", "the controller's step that computed it"),
+        "read_tick": _f("integer", "the clock task's tick whose sample it read"),
+        "effective_tick": _f("integer", "the tick from which it is flown"),
+        "da": _f("number", "aileron command", "rad"),
+        "dr": _f("number", "rudder command", "rad"),
+        "fallback": _f("boolean", "computed by the fallback law (the QP failed)"),
+    }, description="A surface command from the controller"),
     "rt_target.Model": _object({
-        "step": _INT, "effective_tick": _INT, "dt_s": _NUM,
-        "A_d": {"type": "array", "items": {"type": "array", "items": _NUM}},
-        "B_d": {"type": "array", "items": {"type": "array", "items": _NUM}},
-        "report": {"type": "object"},
-    }),
-    "rt_target.Event": _object(
-        {"node": {"type": "string"}, "kind": {"type": "string"}, "tick": _INT, "t_s": _NUM},
-    ),
+        "step": _f("integer", "the identifier's step that published it"),
+        "effective_tick": _f("integer", "the tick from which the controller uses it"),
+        "dt_s": _f("number", "the model's sample period", "s"),
+        "A_d": {**_MATRIX, "description": "discrete state matrix, states beta p r phi"},
+        "B_d": {**_MATRIX, "description": "discrete input matrix, inputs da dr"},
+        "report": {"type": "object", "description": "the identifier's figures of this model (mode errors, fit)"},
+    }, description="A linear model the identifier published"),
+    "rt_target.Event": _object({
+        "node": _f("string", "who reported it: a task, the recorder or the launcher"),
+        "kind": _f("string", "what happened (docs/recording.md lists them)"),
+        "tick": _f("integer", "the clock task's tick it happened at; -1 for none"),
+        "t_s": _f("number", "when: the tick's simulated time, or the run time of a launcher event", "s"),
+        "step": _f("integer", "the step of the task it concerns"),
+        "source_step": _f("integer", "the step of the task that produced the input concerned"),
+        "effective_tick": _f("integer", "the tick an output acts from"),
+        "due_tick": _f("integer", "the tick an input was due at"),
+        "phase": _f("string", "the flight phase entered: training, validation or control"),
+        "why": _f("string", "the reason, in words"),
+        "reason": _f("string", "the reason, in words (launcher events)"),
+        "detail": _f("string", "more, in words"),
+        "exit_status": _f("integer", "a node's exit status (negative: killed by that signal)"),
+        "host": _f("string", "the host of the node concerned, in a run across hosts"),
+        "t0_ns": _f("integer", "the run's start on the launcher's CLOCK_MONOTONIC", "ns"),
+        "task": _f("string", "the task whose record batches a gap concerns"),
+        "from_step": _f("integer", "the first step a gap lost"),
+        "to_step": _f("integer", "the step after the last one a gap lost"),
+        "mode_error_pct": {"type": "object", "description": "a model's eigenvalue error per mode [%]"},
+    }, required=("node", "kind", "tick", "t_s"), description="Something that happened in the run"),
 }  # fmt: skip
+
 
 def channels(clock: str, clock_schema: str, tasks: list[str], outputs: dict[str, dict[str, str]]) -> dict[str, str]:
     """topic -> schema name of a run's recording: the clock task's ticks, every task's timing
