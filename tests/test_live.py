@@ -189,4 +189,5 @@ def test_each_published_model_shows_its_eigenvalues_beside_the_true_ones(tmp_pat
     layout.flush(force=True)
     assert layout._models == []
     rec.flush()
-    RerunLayout.blueprint(["plant"], PlantTask)  # the views build
+    RerunLayout.blueprint(["plant"], PlantTask)  # the views build, framed or not
+    RerunLayout.blueprint(["plant"], PlantTask, 70.0)

@@ -151,16 +151,22 @@ class RerunLayout:
             rec.log(f"timing/{task}/misses", marker, static=True)
 
     @staticmethod
-    def blueprint(tasks, clock_cls):
+    def blueprint(tasks, clock_cls, end_s: float | None = None):
+        """The views; `end_s`: the run's length, which frames every plot's time axis (else
+        a launcher event after the flight stretches it)."""
         import rerun.blueprint as rrb
 
-        series = [rrb.TimeSeriesView(origin=entity, name=title)
+        frame = {}
+        if end_s:
+            frame = {"time_ranges": [rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
+                                                          end=rrb.TimeRangeBoundary.absolute(seconds=float(end_s)))]}
+        series = [rrb.TimeSeriesView(origin=entity, name=title, **frame)
                   for entity, (title, _n, _c) in getattr(clock_cls, "live_series", {}).items()]  # fmt: skip
         rows = [rrb.Horizontal(*series[i:i + 2]) for i in range(0, len(series), 2)]
         if hasattr(clock_cls, "live_pose"):  # the camera rides with the aircraft: its frame is the view's origin
             aircraft = rrb.Spatial3DView(origin="world/aircraft", contents=["/world/**"], name="aircraft and its trail")
             rows = [rrb.Horizontal(aircraft, rrb.Vertical(*rows[:2]), column_shares=[1, 2]), *rows[2:]]
-        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red")
+        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red", **frame)
                      for t in tasks]  # fmt: skip
         bottom = [rrb.StateTimelineView(origin="phase", name="phase"), rrb.TextLogView(origin="events", name="events")]
         shares = [1, 2]
@@ -564,7 +570,8 @@ class LiveView:
         self.periods_ns = scenario_periods(scenario, tasks)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id or run_dir.name)
         self.rec.connect_grpc(f"rerun+http://127.0.0.1:{self.viewer.grpc_port}/proxy",
-                              default_blueprint=RerunLayout.blueprint(list(self.periods_ns), clock_cls))  # fmt: skip
+                              default_blueprint=RerunLayout.blueprint(list(self.periods_ns), clock_cls,
+                                                                      scenario.phases.end_s))  # fmt: skip
         self.layout = RerunLayout(self.rec, scenario.tick_s, self.periods_ns, self.clock, clock_cls)
         self.closed = False
         self._cpu_start = time.process_time()

@@ -81,6 +81,7 @@ class Player:
         self.streams: list[_Stream] = []
         self.rows = 0
         ticks = loaded.topics.get(loaded.clock_topic or "", [])
+        self.flight_s = len(ticks) * self.dt_s if ticks else None  # what the views' time axes frame
         if ticks:
             try:
                 self.clock_cls = recorded_scenario(loaded)[0].graph.task_class(self.clock)
@@ -164,7 +165,8 @@ def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | 
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(save)))
     rec = rr.RecordingStream("rt_target", recording_id=f"replay-{loaded.run.get('run_id', 'file')}")
-    rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(list(player.periods_ns), player.clock_cls))
+    rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(list(player.periods_ns), player.clock_cls,
+                                                                  player.flight_s))  # fmt: skip
     layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls)
     player.attach(layout)
     return rec, layout, viewer, url
