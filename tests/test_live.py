@@ -125,10 +125,10 @@ def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
     layout2 = RerunLayout(rr.RecordingStream("rt_target_test", recording_id="layout2"), 0.001, periods, "plant", PlantTask)
     layout2.timing("plant", ticks, release, start, end)
     tet = np.concatenate([v for _, v in layout2._buffers["timing/plant/tet"]])
-    assert tet.shape == (n // CLOCK_DECIMATION, 2)  # 25 complete windows
+    assert tet.shape == (n // CLOCK_DECIMATION, 1)  # 25 complete windows
     layout2.timing("plant", ticks[:5] + n, release[:5], start[:5], end[:5])
     assert sum(v.shape[0] for _, v in layout2._buffers["timing/plant/tet"]) == 25  # a partial one waits
-    assert tet[3, 0] == pytest.approx(900.0) and np.all(tet[:, 1] == 1000.0)
+    assert tet[3, 0] == pytest.approx(900.0) and tet[0, 0] == pytest.approx(40.0)  # the peak of each window
     misses = np.concatenate([t for t, _ in layout2._buffers["timing/plant/misses"]])
     assert np.allclose(misses, [0.201])
     layout2.timing("mpc", np.arange(4), [0, 10, 20, 30], [1, 11, 21, 31], [2, 12, 22, 32], [True, False, True, True])

@@ -41,7 +41,7 @@ def test_replay_plays_every_recorded_row_once_in_log_time_order(recording):
 
     class Capture:
         def __init__(self):
-            self.ticks, self.steps, self.events = [], {}, []
+            self.ticks, self.steps, self.events, self.models = [], {}, [], []
 
         def clock_rows(self, rows):
             self.ticks.extend(rows["step"].tolist())
@@ -51,6 +51,9 @@ def test_replay_plays_every_recorded_row_once_in_log_time_order(recording):
 
         def event(self, event, t_s=None):
             self.events.append(event)
+
+        def model(self, effective_tick, A_d, dt_s):
+            self.models.append(effective_tick)
 
     capture = Capture()
     player.attach(capture)
@@ -62,6 +65,7 @@ def test_replay_plays_every_recorded_row_once_in_log_time_order(recording):
         n = player.timing[task].ran.size
         assert capture.steps[task] == list(range(n)), task
     assert len(capture.events) == loaded.count("/events")
+    assert capture.models == [m.data["effective_tick"] for m in loaded.topics["/dmdc/model"]]  # every model, once
 
 
 def _disturbed(result) -> bool:

@@ -10,9 +10,9 @@ lockstep runs line up):
   the clock task's signals      what its class's `live_series` names (the plant: outputs/p,
                                 outputs/beta with their references, outputs/phi (bank),
                                 outputs/r (yaw rate), actuators/da and /dr)
-  timing/<task>/tet             TET per step (us) and the task's period, for every task of the
-                                graph; the clock task's as the largest TET of each 10 ticks
-                                (so no spike is hidden)
+  timing/<task>/tet             TET per step (us), for every task of the graph; the clock
+                                task's as the largest TET of each 10 ticks (so no spike is
+                                hidden); the period is in the view's title
   timing/<task>/response        end - release per step (us), what decides a miss (every task
                                 but the clock task, whose TET peaks show it)
   timing/<task>/misses          a point at each deadline miss (at its TET) or skipped step
@@ -80,6 +80,28 @@ def _rounded(o):
     return o
 
 
+def _framed(rrb, end_s: float) -> dict:
+    """A time-series view's data and x axis, 0 to `end_s` of sim_time (the axis's range
+    where this Rerun can set it: from 0.4x; before, the data range alone)."""
+    start, end = rrb.TimeRangeBoundary.absolute(seconds=0.0), rrb.TimeRangeBoundary.absolute(seconds=float(end_s))
+    frame = {"time_ranges": [rrb.VisibleTimeRange("sim_time", start=start, end=end)]}
+    try:
+        frame["axis_x"] = rrb.TimeAxis(view_range=rrb.TimeRange(start=start, end=end))
+    except (AttributeError, TypeError):
+        pass
+    return frame
+
+
+def _chase_camera(rrb) -> dict:
+    """The 3-D view's eye behind, above and to the right of the aircraft, in its own axes
+    (forward, right, down: up is -z): the airframe fills the view as it banks and turns."""
+    try:
+        return {"eye_controls": rrb.EyeControls3D(position=[-32.0, 12.0, -10.0], look_target=[0.0, 0.0, 0.0],
+                                                  eye_up=[0.0, 0.0, -1.0])}  # fmt: skip
+    except (AttributeError, TypeError):  # an older Rerun without these controls: its own framing
+        return {}
+
+
 def continuous_eigenvalues(A, dt_s: float = 0.0) -> np.ndarray:
     """(n, 2) real and imaginary parts (1/s) of a continuous A's eigenvalues, or of a
     discrete A's (dt_s > 0) mapped back by ln(z) / dt."""
@@ -135,8 +157,8 @@ class RerunLayout:
         rr, rec = self.rr, self.rec
         truth = getattr(self.clock_cls, "linearization", None)
         if truth is not None:  # the eigenvalues a discovered model is judged against
-            rec.log("model/truth", rr.Points2D(continuous_eigenvalues(truth().A), colors=[_GREY], radii=[0.03],
-                                               labels=["true"] * truth().A.shape[0]), static=True)  # fmt: skip
+            rec.log("model/truth", rr.Points2D(continuous_eigenvalues(truth().A), colors=[_GREY], radii=[0.05]),
+                    static=True)  # fmt: skip
         if self.pose is not None:
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # north, east, down
             rec.log("world/aircraft/airframe", rr.LineStrips3D(self.airframe, colors=[_BLUE], radii=[0.15]), static=True)
@@ -144,29 +166,30 @@ class RerunLayout:
             rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
         for task in self.tasks:
             label = f"TET, max per {CLOCK_DECIMATION} ticks (us)" if task == self.clock else "TET (us)"
-            rec.log(f"timing/{task}/tet", rr.SeriesLines(names=[label, "period"], colors=[_BLUE, _RED]), static=True)
+            rec.log(f"timing/{task}/tet", rr.SeriesLines(names=[label], colors=[_BLUE]), static=True)
             rec.log(f"timing/{task}/response", rr.SeriesLines(names=["response: end - release (us)"], colors=[_ORANGE],
                                                               widths=[1.0]), static=True)  # fmt: skip
             marker = rr.SeriesPoints(names=["deadline miss"], colors=[_RED], markers=["cross"], marker_sizes=[4.0])
             rec.log(f"timing/{task}/misses", marker, static=True)
 
     @staticmethod
-    def blueprint(tasks, clock_cls, end_s: float | None = None):
+    def blueprint(tasks, clock_cls, end_s: float | None = None, periods: dict | None = None):
         """The views; `end_s`: the run's length, which frames every plot's time axis (else
         a launcher event after the flight stretches it)."""
         import rerun.blueprint as rrb
 
-        frame = {}
-        if end_s:
-            frame = {"time_ranges": [rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
-                                                          end=rrb.TimeRangeBoundary.absolute(seconds=float(end_s)))]}
+        frame = _framed(rrb, end_s) if end_s else {}
         series = [rrb.TimeSeriesView(origin=entity, name=title, **frame)
                   for entity, (title, _n, _c) in getattr(clock_cls, "live_series", {}).items()]  # fmt: skip
         rows = [rrb.Horizontal(*series[i:i + 2]) for i in range(0, len(series), 2)]
         if hasattr(clock_cls, "live_pose"):  # the camera rides with the aircraft: its frame is the view's origin
-            aircraft = rrb.Spatial3DView(origin="world/aircraft", contents=["/world/**"], name="aircraft and its trail")
+            aircraft = rrb.Spatial3DView(origin="world/aircraft", contents=["/world/**"], name="aircraft and its trail",
+                                         **_chase_camera(rrb))  # fmt: skip
             rows = [rrb.Horizontal(aircraft, rrb.Vertical(*rows[:2]), column_shares=[1, 2]), *rows[2:]]
-        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us), period in red", **frame)
+        # No period line: on an axis up to the period a 12 us TET lies on the zero line. The
+        # axis fits the TET; the title gives the period; a miss is a red cross.
+        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us); period "
+                                        f"{(periods or {}).get(t, 0) / 1e3:g} us, misses red", **frame)
                      for t in tasks]  # fmt: skip
         bottom = [rrb.StateTimelineView(origin="phase", name="phase"), rrb.TextLogView(origin="events", name="events")]
         shares = [1, 2]
@@ -234,7 +257,7 @@ class RerunLayout:
             # What decides a miss: the step's end against its release (the clock task's
             # would be 1000 points a second; its TET peaks above show it).
             self._add(f"timing/{task}/response", t_s, ((end_ns[ran] - release_ns[ran]) / 1e3)[:, None])
-        self._add(f"timing/{task}/tet", t_s, np.column_stack([tet, np.full(tet.size, period_us)]))
+        self._add(f"timing/{task}/tet", t_s, np.asarray(tet, dtype=float)[:, None])
 
     def _clock_windows(self, ticks: np.ndarray, tet_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The largest TET of each window of CLOCK_DECIMATION ticks, logged at its first tick
@@ -312,8 +335,10 @@ class RerunLayout:
             self._send_poses()
         if self._models:
             t, points = zip(*self._models)
+            positions = np.concatenate(points)
             rr.send_columns("model/discovered", indexes=[rr.TimeColumn("sim_time", duration=list(t))],
-                            columns=rr.Points2D.columns(positions=np.concatenate(points)).partition(
+                            columns=rr.Points2D.columns(positions=positions, colors=[_BLUE] * len(positions),
+                                                        radii=[0.025] * len(positions)).partition(
                                 [len(p) for p in points]), recording=rec)  # fmt: skip
             self._models.clear()
         if self._phases:
@@ -351,8 +376,7 @@ class RerunLayout:
         """Send the last partial TET window of the clock task and everything still buffered."""
         if self._clock_tet_window is not None:
             w, peak = self._clock_tet_window
-            self._add(f"timing/{self.clock}/tet", np.array([w * CLOCK_DECIMATION * self.dt_s]),
-                      np.array([[peak, self.periods_ns[self.clock] / 1e3]]))  # fmt: skip
+            self._add(f"timing/{self.clock}/tet", np.array([w * CLOCK_DECIMATION * self.dt_s]), np.array([[peak]]))
             self._clock_tet_window = None
         self.flush(force=True)
 
@@ -571,7 +595,7 @@ class LiveView:
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id or run_dir.name)
         self.rec.connect_grpc(f"rerun+http://127.0.0.1:{self.viewer.grpc_port}/proxy",
                               default_blueprint=RerunLayout.blueprint(list(self.periods_ns), clock_cls,
-                                                                      scenario.phases.end_s))  # fmt: skip
+                                                                      scenario.phases.end_s, self.periods_ns))  # fmt: skip
         self.layout = RerunLayout(self.rec, scenario.tick_s, self.periods_ns, self.clock, clock_cls)
         self.closed = False
         self._cpu_start = time.process_time()

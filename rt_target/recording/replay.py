@@ -166,7 +166,7 @@ def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | 
         sinks.append(rr.FileSink(str(save)))
     rec = rr.RecordingStream("rt_target", recording_id=f"replay-{loaded.run.get('run_id', 'file')}")
     rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(list(player.periods_ns), player.clock_cls,
-                                                                  player.flight_s))  # fmt: skip
+                                                                  player.flight_s, player.periods_ns))  # fmt: skip
     layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls)
     player.attach(layout)
     return rec, layout, viewer, url

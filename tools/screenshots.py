@@ -1,0 +1,123 @@
+"""Screenshots of what a user sees, rendered by a real browser: the live view of a run and
+a replay of its recording, in Rerun's web viewer, in headless Chromium.
+
+    python tools/screenshots.py [--out docs/images] [--scenario FILE] [--live-at S]
+
+Needs Chromium (Debian: apt-get install chromium) and Playwright's Python package to drive
+it (pip install playwright; its own browsers are not needed: it drives /usr/bin/chromium).
+WebGL runs on the CPU (SwiftShader), so the browser loads the machine while it renders: the
+live run it watches is for the picture, not for timing figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+VIEWPORT = {"width": 1800, "height": 1150}
+REPLAY_SETTLE_S = 150.0  # a 70 s recording takes the web viewer on SwiftShader two minutes to take in, here
+
+
+def screenshot(url: str, out: Path, until: float) -> None:
+    """Open `url` now, and take the picture at time.monotonic() `until` (the viewer's wasm
+    loads, connects, takes in what was sent so far and draws: tens of seconds on the CPU)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport=VIEWPORT)
+        page.goto(url)
+        time.sleep(max(0.0, until - time.monotonic()))
+        page.screenshot(path=str(out))
+        browser.close()
+
+
+def wait_for(pattern: str, stream, timeout_s: float) -> str:
+    deadline = time.monotonic() + timeout_s
+    for line in stream:
+        match = re.search(pattern, line)
+        if match:
+            return match.group(1)
+        if time.monotonic() > deadline:
+            break
+    raise SystemExit(f"screenshots: no line matching {pattern!r} within {timeout_s:.0f} s")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default=str(ROOT / "docs" / "images"), help="where the PNGs go")
+    parser.add_argument("--scenario", help="the run's scenario (default: the built-in 70 s one)")
+    parser.add_argument("--live-at", type=float, default=60.0, metavar="S", help="run time of the live picture")
+    parser.add_argument("--recording", metavar="RUN.mcap", help="only the replay picture, of this recording")
+    args = parser.parse_args(argv)
+    if shutil.which("chromium") is None:
+        print("screenshots: needs chromium (apt-get install chromium)", file=sys.stderr)
+        return 2
+    try:
+        import playwright  # noqa: F401
+    except ImportError:
+        print("screenshots: needs Playwright's Python package (pip install playwright)", file=sys.stderr)
+        return 2
+    from rt_target.recording.live import rerun_binary
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="rt-shots-"))
+    run_dir = work / "run"
+    if args.recording:
+        replay_picture(Path(args.recording), work / "replay.rrd", out / "replay.png")
+        return 0
+    command = [sys.executable, "-m", "rt_target.cli", "run", "--live", "serve", "--out", str(run_dir)]
+    if args.scenario:
+        command += ["--scenario", args.scenario]
+    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    url = wait_for(r"live view: (http\S+)", run.stderr, 120)
+    import threading
+
+    threading.Thread(target=run.stderr.read, daemon=True).start()  # keep its pipe from filling
+    while not (run_dir / "start.json").exists():
+        time.sleep(0.1)
+    t0_s = json.loads((run_dir / "start.json").read_text())["t0_ns"] / 1e9
+    screenshot(url, out / "live.png", t0_s + args.live_at)  # watching from the start, as a user would
+    run.wait(timeout=600)
+    print(f"screenshots: {out / 'live.png'} (the live view at about {args.live_at:g} s)")
+
+    replay_picture(run_dir / "run.mcap", work / "replay.rrd", out / "replay.png")
+    shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+def replay_picture(recording: Path, rrd: Path, png: Path) -> None:
+    from rt_target.recording.live import rerun_binary
+    from rt_target.transport.sessions import _free_loopback_port
+
+    subprocess.run([sys.executable, "-m", "rt_target.cli", "replay", str(recording), "--save", str(rrd),
+                    "--speed", "0"], check=True, capture_output=True, cwd=ROOT)  # fmt: skip
+
+    grpc, web = _free_loopback_port(), _free_loopback_port()
+    server = subprocess.Popen([*rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),
+                               "--web-viewer-port", str(web), str(rrd)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        time.sleep(3.0)
+        screenshot(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy", png,
+                   time.monotonic() + REPLAY_SETTLE_S)  # fmt: skip
+    finally:
+        server.terminate()
+        server.wait(10)
+    print(f"screenshots: {png} (the replay of {recording}, its whole flight)")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
