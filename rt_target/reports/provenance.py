@@ -47,14 +47,20 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def package_versions(names) -> dict[str, str | None]:
+    """Each installed distribution's version, None for one that is not installed."""
+    versions = {}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
 @lru_cache(maxsize=1)
 def provenance() -> dict:
-    packages = {}
-    for name in DEPENDENCIES:
-        try:
-            packages[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            packages[name] = None
+    packages = package_versions(DEPENDENCIES)
     return {"rt_target": version(), "commit": git_commit(), "python": platform.python_version(),
             "kernel": platform.release(), "machine": platform.machine(), "cpu": cpu_model(),
             "cpus": os.cpu_count(), "packages": packages}  # fmt: skip

@@ -6,7 +6,8 @@ import os
 import platform
 import resource
 import time
-from importlib import metadata
+
+from rt_target.reports.provenance import package_versions
 
 PACKAGES = ("numpy", "scipy", "clarabel", "eclipse-zenoh")
 BUSY_FRACTION = 0.10  # of the whole machine, in the second before a measurement: "busy"
@@ -57,12 +58,7 @@ def _hypervisor() -> str | None:
 
 
 def describe() -> dict:
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = None
+    versions = package_versions(PACKAGES)
     return {
         "cpu_model": _cpu_model(),
         "cpus": os.cpu_count(),
