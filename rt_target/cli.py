@@ -154,8 +154,6 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
     clock_cpu = launcher.config.nodes[launcher.config.clock].cpu
     baseline, not_run = {}, None
     if cyclictest_s:
-        import shutil
-
         if clock_cpu is None:
             not_run = "the clock task is not pinned to a CPU (--no-realtime, or its CPU is not offered here)"
         elif shutil.which("cyclictest") is None:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_target.reports.tables import beside_lines
-from rt_target.config.scenario import Scenario, load_scenario
+from rt_target.config.scenario import Scenario, layers_of, load_scenario
 from rt_target.runtime.realtime import dies_with_us
 
 DURATION = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*(s|m|min|h)?\s*$")
@@ -63,8 +63,7 @@ def write_soak_scenario(base_path, duration_s: float, run_dir: Path) -> list[str
     base = load_scenario(base_path)
     layer = run_dir / "soak.toml"
     layer.write_text(soak_overlay(base, duration_s))
-    layers = [] if not base_path else list(base_path) if isinstance(base_path, (list, tuple)) else [base_path]
-    return [str(p) for p in layers] + [str(layer)]
+    return [str(p) for p in layers_of(base_path)] + [str(layer)]
 
 
 def start_load(duration_s: float) -> tuple[subprocess.Popen, str]:

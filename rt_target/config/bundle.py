@@ -6,11 +6,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from rt_target.config.scenario import builtin_scenarios, file_factories, scenario_layer_text
-
-
-def layers_of(path) -> list:
-    return [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
+from rt_target.config.scenario import builtin_scenarios, file_factories, layers_of, scenario_layer_text
 
 
 def bundle(path) -> list[dict]:

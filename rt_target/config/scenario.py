@@ -127,12 +127,17 @@ def builtin_scenarios() -> list[str]:
     )  # fmt: skip
 
 
+def layers_of(path) -> list:
+    """A scenario path as its list of layers: none, one, or the list given."""
+    return [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
+
+
 def load_scenario(path=None) -> Scenario:
     """The default scenario, with a file (or a built-in scenario's name) laid over it; a
     list of them is laid on in order, each over the result of the ones before. A file
     factory in a layer's [tasks.*] is found relative to that layer's file."""
     data = tomllib.loads(default_scenario_text())
-    layers = [] if path is None else list(path) if isinstance(path, (list, tuple)) else [path]
+    layers = layers_of(path)
     for layer in layers:
         source, text = scenario_layer_text(layer)
         try:

@@ -39,6 +39,7 @@ from rt_target.runtime.run_config import RECORDER
 from rt_target.runtime.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
 from rt_target.recording.messages import TASK_FILE_PREFIX
+from rt_target.reports.provenance import provenance, version
 from rt_target.core.flight import PHASE_NAMES
 from rt_target.runtime.records import TASK_COLUMNS, clock_columns, decode_batch
 from rt_target.runtime.shared_columns import SharedColumns
@@ -51,16 +52,8 @@ DRAIN_QUIET_S = 0.3  # after "finish": stop once nothing has arrived for this lo
 CLOCK_ROWS_AT_ONCE = 50
 
 
-def provenance_version() -> str:
-    from rt_target.reports.provenance import version
-
-    return version()
-
-
 def provenance_metadata() -> dict[str, str]:
     """What ran and where, as MCAP metadata (string to string; the packages as JSON)."""
-    from rt_target.reports.provenance import provenance
-
     p = provenance()
     return {k: json.dumps(v) if isinstance(v, dict) else str(v) for k, v in p.items()}
 
@@ -78,7 +71,7 @@ class McapRecording:
         self.path = path
         self._file = open(path, "wb")
         self.writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library=f"rt-target {provenance_version()}")
+        self.writer.start(profile="", library=f"rt-target {version()}")
         schema_ids = {
             name: self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
             for name, schema in {**schemas.SCHEMAS, **extra_schemas}.items()

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import base64
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -40,20 +39,13 @@ import zenoh
 from rt_target.config.bundle import unpack
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.launch import ProgressWatch
-from rt_target.runtime.node import LAUNCHER_PID_ENV
-from rt_target.runtime.run_config import NodeSettings, RunConfig, make_private_dir
-from rt_target.runtime.spawn import child_env, code_fingerprint, json_lines, node_command
+from rt_target.runtime.run_config import NodeSettings, RunConfig, make_private_dir, write_private
+from rt_target.runtime.spawn import code_fingerprint, json_lines, spawn_node
 from rt_target.transport.clock_sync import ClockServer, time_sync_service
 from rt_target.transport.sessions import session_config
 from rt_target.transport.tls import tls_section
 
 STATUS_PERIOD_S = 0.1
-
-
-def write_private_bytes(path: Path, data: bytes) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
 
 
 def prefix(host: str) -> str:
@@ -83,7 +75,6 @@ class HostedRun:
     last_heard: float = field(default_factory=time.monotonic)
     started: bool = False
     launcher_lost: bool = False
-    seq: int = 0
 
 
 class Agent:
@@ -142,7 +133,7 @@ class Agent:
         run_dir.mkdir(parents=True, exist_ok=True)
         private_dir = make_private_dir(f"rt-{run_id}-")
         for file, data in request["credentials"].items():
-            write_private_bytes(Path(private_dir) / Path(file).name, base64.b64decode(data))
+            write_private(Path(private_dir) / Path(file).name, base64.b64decode(data))
         scenario_path = unpack(request["scenario"], run_dir / "scenario")
         theirs = request["config"]
         theirs["nodes"] = {k: NodeSettings(**v) for k, v in theirs["nodes"].items()}
@@ -168,10 +159,7 @@ class Agent:
 
     def _spawn(self, run: HostedRun, name: str) -> HostedNode:
         log_path = Path(run.config.run_dir) / f"{name}.log"
-        env = child_env(**{LAUNCHER_PID_ENV: str(os.getpid())})  # the node dies with the agent
-        process = subprocess.Popen(node_command(str(run.config_path), name, run.config.nodes[name].role),
-                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
-                                   text=True, start_new_session=True, env=env)  # fmt: skip
+        process = spawn_node(str(run.config_path), name, run.config.nodes[name].role, log_path)  # dies with the agent
         node = HostedNode(name, process, log_path)
         threading.Thread(target=self._read_lines, args=(node,), daemon=True).start()
         return node
@@ -231,9 +219,7 @@ class Agent:
             nodes[name] = {"steps": run.heartbeat.steps(index), "phase": run.heartbeat.phase(index),
                            "exit": node.process.poll(), "ready": node.ready, "done": node.done is not None,
                            "messages": node.messages, "why": node.why}  # fmt: skip
-        run.seq += 1
-        return {"seq": run.seq, "host": self.name, "clock_ns": time.monotonic_ns(), "nodes": nodes,
-                "launcher_lost": run.launcher_lost}  # fmt: skip
+        return {"host": self.name, "nodes": nodes, "launcher_lost": run.launcher_lost}
 
     def _supervise(self, run: HostedRun) -> None:
         watch = ProgressWatch(run.stall_s)

@@ -35,8 +35,8 @@ from rt_target.transport import credentials
 from rt_target.transport.clock_sync import time_sync_service
 from rt_target.core.errors import RunError
 from rt_target.runtime.heartbeat import Heartbeat
-from rt_target.runtime.spawn import child_env, json_lines, node_command
-from rt_target.runtime.node import LAUNCHER_PID_ENV, to_master_time
+from rt_target.runtime.spawn import json_lines, spawn_node
+from rt_target.runtime.node import to_master_time
 from rt_target.runtime.realtime import available_cpus
 from rt_target.runtime.run_config import (CLOCK_IO_OFFSET_US, CLOCK_IO_PRIORITY_ABOVE, IO_THREAD_PRIORITY, RECORDER,
                                           RELEASE_PHASE_US, NodeSettings, RunConfig, clock_io_name, make_private_dir,
@@ -224,7 +224,7 @@ class Launcher:
             raise RunError(f"cannot make the run directory {self.run_dir} ({exc.strerror or exc})") from None
         self.private_dir = make_private_dir(f"rt-{self.run_id}-")
         try:
-            self._reach_hosts(tls_dir, end_tick)
+            self._reach_hosts(tls_dir)
             self._prepare(scenario_path, end_tick, realtime, transport, record, live, faults or {}, tls_dir)
         except OSError as exc:
             shutil.rmtree(self.private_dir, ignore_errors=True)
@@ -246,7 +246,7 @@ class Launcher:
         self.departure: dict | None = None
         self.phase_stopped: str | None = None
 
-    def _reach_hosts(self, tls_dir: str | None, end_tick: int) -> None:
+    def _reach_hosts(self, tls_dir: str | None) -> None:
         """With tasks on other hosts: the links to their agents (TLS unless the scenario says
         insecure), and each host's clock, refused when it is known too poorly."""
         hosts = self.scenario.hosts
@@ -269,14 +269,12 @@ class Launcher:
             self.clocks = self.links.measure_clocks()
         except AgentError as exc:
             raise RunError(str(exc)) from None
-        run_ns = int(end_tick * 1e9 / self.scenario.tick_hz)
         for host, est in self.clocks.items():
             bound_us = est.uncertainty_ns / 1e3
             if bound_us > hosts.max_clock_uncertainty_us:
                 raise RunError(f"host {host}'s clock is known to +-{bound_us:.0f} us (quickest round trip "
                                f"{est.best_delay_ns / 1e3:.0f} us), more than hosts.max_clock_uncertainty_us = "
                                f"{hosts.max_clock_uncertainty_us:g}: its tasks would lose that much of their slack")  # fmt: skip
-        self.run_ns = run_ns
 
     def _prepare(self, scenario_path, end_tick: int, realtime: bool, transport: str, record: bool, live,
                  faults: dict, tls_dir: str | None = None) -> None:  # fmt: skip
@@ -301,13 +299,7 @@ class Launcher:
     # -------------------------------------------------------------- processes
     def _spawn(self, name: str) -> NodeProcess:
         log_path = self.run_dir / f"{name}.log"
-        env = child_env(**{LAUNCHER_PID_ENV: str(os.getpid())})  # the node dies with us (rt_target.runtime.node)
-        command = node_command(str(self.run_dir / "run.json"), name, self.config.nodes[name].role)
-        process = subprocess.Popen(
-            command,
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(log_path, "w"),
-            text=True, start_new_session=True, env=env,
-        )  # fmt: skip
+        process = spawn_node(str(self.run_dir / "run.json"), name, self.config.nodes[name].role, log_path)
         node = NodeProcess(name, process, log_path)
         threading.Thread(target=self._read_lines, args=(node,), daemon=True).start()
         return node
@@ -467,13 +459,12 @@ class Launcher:
         """Hand each agent the run and its nodes there; they join like the launcher's own."""
         if self.links is None:
             return
+        import base64
         from dataclasses import asdict
 
         from rt_target.config.bundle import bundle
-        from rt_target.runtime.remote import RemoteProcess
+        from rt_target.runtime.remote import AgentError, RemoteProcess  # remote -> agent -> launch: imported here
         from rt_target.runtime.spawn import code_fingerprint
-
-        import base64
 
         credentials_files = {f.name: base64.b64encode(f.read_bytes()).decode() for f in Path(self.private_dir).iterdir()
                              if f.name in (credentials.SECRET_FILE, credentials.USERS_FILE)}  # fmt: skip
@@ -486,15 +477,13 @@ class Launcher:
             request = {"run_id": self.run_id, "code": code_fingerprint(), "config": asdict(self.config),
                        "credentials": credentials_files, "scenario": bundle(self.config.scenario_path),
                        "nodes": names, "stall_s": self.stall_s, "link_timeout_s": hosts.link_timeout_s}  # fmt: skip
-            from rt_target.runtime.remote import AgentError
-
             try:
                 self.links.launch(host.name, self.run_id, request)
             except AgentError as exc:
                 self._stop_all(grace_s=2.0)
                 raise RunFailed(str(exc)) from None
             for name in names:
-                process = RemoteProcess(self.links, host.name, self.run_id, name, -1, hosts.link_timeout_s)
+                process = RemoteProcess(self.links, host.name, self.run_id, name, hosts.link_timeout_s)
                 self.nodes[name] = NodeProcess(name, process, self.run_dir / f"{name}.log", host=host.name)
         self.nodes = {n: self.nodes[n] for n in self.node_names if n in self.nodes}  # the run's node order
 

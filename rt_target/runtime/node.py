@@ -30,12 +30,12 @@ import numpy as np
 from rt_target.core.json_files import replace_atomically
 from rt_target.transport.credentials import Credentials
 from rt_target.runtime.heartbeat import Heartbeat
+from rt_target.runtime.spawn import LAUNCHER_PID_ENV
 from rt_target.runtime.realtime import RealtimeRequest, apply_realtime, available_cpus, other_cpus, pin_thread, tune_helper_threads
 from rt_target.runtime.run_config import IO_THREAD_PRIORITY, RunConfig
 from rt_target.transport.sessions import Topics, open_session
 from rt_target.transport.wire import Forged, WireError, decode, encode_event
 
-LAUNCHER_PID_ENV = "RT_TARGET_LAUNCHER_PID"  # set by the launcher for the nodes it spawns
 PR_SET_PDEATHSIG = 1
 
 

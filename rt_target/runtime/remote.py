@@ -11,13 +11,14 @@ link cut for a couple of seconds) is waited out, the plant flying on its reversi
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
 import threading
 import time
 
 import zenoh
 
 from rt_target.runtime.agent import prefix
-from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.transport.clock_sync import ClockProbe, wait_for_peer
 from rt_target.transport.sessions import session_config
 from rt_target.transport.tls import tls_section
@@ -156,18 +157,14 @@ class AgentLinks:
 class RemoteProcess:
     """A node an agent runs, as the launcher's supervision sees a process."""
 
-    def __init__(self, links: AgentLinks, host: str, run_id: str, name: str, pid: int, timeout_s: float):
-        self.links, self.host, self.run_id, self.name, self.pid = links, host, run_id, name, pid
+    def __init__(self, links: AgentLinks, host: str, run_id: str, name: str, timeout_s: float):
+        self.links, self.host, self.run_id, self.name = links, host, run_id, name
         self.timeout_s = timeout_s
         self.returncode = None
         self.lost: str | None = None  # why the launcher counts it dead
 
     def _mine(self) -> dict:
         return (self.links.status.get(self.host) or {}).get("nodes", {}).get(self.name, {})
-
-    def progress(self) -> tuple[int, int]:
-        mine = self._mine()
-        return int(mine.get("steps", 0)), int(mine.get("phase", Heartbeat.SETTING_UP))
 
     def poll(self):
         if self.returncode is not None:
@@ -195,16 +192,12 @@ class RemoteProcess:
                              timeout_s=2.0, quiet=True)  # fmt: skip
 
     def kill(self) -> None:
-        import signal
-
         self.send_signal(signal.SIGKILL)
 
     def wait(self, timeout: float | None = None):
         deadline = None if timeout is None else time.monotonic() + timeout
         while self.poll() is None:
             if deadline is not None and time.monotonic() > deadline:
-                import subprocess
-
                 raise subprocess.TimeoutExpired(self.name, timeout)
             time.sleep(0.05)
         return self.returncode

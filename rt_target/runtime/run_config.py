@@ -136,11 +136,11 @@ class RunConfig:
         return cls(**data)
 
 
-def write_private(path: str | Path, text: str) -> None:
+def write_private(path: str | Path, text: str | bytes) -> None:
     """A file only its owner can read (0600): a run's files name its private directory and
     endpoints, which are nobody else's business."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
+    with os.fdopen(fd, "wb" if isinstance(text, bytes) else "w") as f:
         f.write(text)
     os.chmod(path, 0o600)  # an existing file keeps its mode through O_CREAT
 

@@ -36,6 +36,20 @@ def json_lines(stream):
                 continue
 
 
+LAUNCHER_PID_ENV = "RT_TARGET_LAUNCHER_PID"  # set for the nodes a launcher (or an agent) spawns
+
+
+def spawn_node(config_path: str, name: str, role: str, log_path: Path):
+    """One node of a run as a process in its own session, its stdin and stdout the
+    handshake's lines, its stderr its log. It dies with this process, its parent
+    (LAUNCHER_PID_ENV: rt_target.runtime.node)."""
+    import subprocess
+
+    env = child_env(**{LAUNCHER_PID_ENV: str(os.getpid())})
+    return subprocess.Popen(node_command(config_path, name, role), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=open(log_path, "w"), text=True, start_new_session=True, env=env)  # fmt: skip
+
+
 def node_command(config_path: str, name: str, role: str) -> list[str]:
     """The command that runs one node of a run (the recorder, or a runtime node)."""
     import sys
