@@ -24,7 +24,7 @@ from plant_node.supervision import CommandSupervisor, SupervisionState
 from plant_node.metrics import control_metrics
 from plant_node.tick_messages import SCHEMA as TICK_SCHEMA
 from plant_node.tick_messages import SCHEMA_NAME as TICK_SCHEMA_NAME
-from plant_node.tick_messages import LIVE_SERIES, columns_from_ticks, live_values, tick_messages
+from plant_node.tick_messages import FOXGLOVE_PLOTS, LIVE_SERIES, columns_from_ticks, live_values, tick_messages
 from plant_node.trace import Trace, TraceBuilder
 from rt_target.core.signals import MpcSample
 from rt_target.core.task import Input, entry_of
@@ -210,6 +210,7 @@ class PlantTask:
     tick_schema = (TICK_SCHEMA_NAME, TICK_SCHEMA)  # its ticks in a recording (plant_node/tick_messages.py)
 
     live_series = LIVE_SERIES  # its signals in the live view (plant_node/tick_messages.py)
+    foxglove_plots = FOXGLOVE_PLOTS  # and in a Foxglove layout
 
     @staticmethod
     def tick_messages(rows, dt_s: float) -> list[bytes]:

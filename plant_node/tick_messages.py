@@ -138,3 +138,19 @@ def live_values(rows: dict) -> dict[str, np.ndarray]:
         "actuators/da": np.column_stack([c[:, 0], s[:, 4]]) * _DEG,
         "actuators/dr": np.column_stack([c[:, 1], s[:, 6]]) * _DEG,
     }
+
+
+# The same signals as plots of a Foxglove layout (rt_target/recording/foxglove_layout.py):
+# title -> (path within a /<plant>/tick message, label), in degrees by Foxglove's @degrees.
+FOXGLOVE_PLOTS = {
+    "roll rate p vs p_com (deg/s)": [(".state.p.@degrees", "p"), (".measurement.p.@degrees", "p measured"),
+                                     (".reference.p_com.@degrees", "p_com")],
+    "sideslip beta vs beta_com (deg)": [(".state.beta.@degrees", "beta"), (".measurement.beta.@degrees", "beta measured"),
+                                        (".reference.beta_com.@degrees", "beta_com")],
+    "bank angle phi (deg)": [(".state.phi.@degrees", "phi"), (".measurement.phi.@degrees", "phi measured")],
+    "yaw rate r (deg/s)": [(".state.r.@degrees", "r"), (".measurement.r.@degrees", "r measured")],
+    "aileron: command vs deflection (deg)": [(".command.da.@degrees", "da command"),
+                                             (".deflection.da.@degrees", "da deflection")],
+    "rudder: command vs deflection (deg)": [(".command.dr.@degrees", "dr command"),
+                                            (".deflection.dr.@degrees", "dr deflection")],
+}  # fmt: skip

@@ -474,6 +474,7 @@ EXAMPLES = {
     "soak": ["rt-target soak --duration 30m --beside", "rt-target soak --duration 2h --load --max-misses 10"],
     "tet": ["rt-target tet runs/RUN/run.mcap"],
     "replay": ["rt-target replay runs/RUN/run.mcap", "rt-target replay runs/RUN/run.mcap --rerun-node TASK"],
+    "layout": ["rt-target layout --out foxglove-layout.json", "rt-target layout --scenario my-scenario.toml --out my.json"],
     "study": ["rt-target study", "rt-target study --seeds 20 --out docs/study"],
     "bench": ["rt-target bench --quick", "rt-target bench --out BENCHMARKS.md"],
 }  # fmt: skip

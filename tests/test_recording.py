@@ -53,11 +53,18 @@ def conforms(value, schema) -> bool:
 
 def test_every_message_decodes_with_only_mcap_and_its_stored_schema(recorded_run):
     import jsonschema
+    from mcap_protobuf.decoder import DecoderFactory
 
     out, _ = recorded_run
-    counts, validators = {}, {}
+    counts, validators, decoded = {}, {}, {}
+    protobuf = DecoderFactory()  # Foxglove's channels, decoded by the mcap project's protobuf support
     with open(out / "run.mcap", "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.message_encoding == "protobuf":
+                assert channel.topic.startswith("/foxglove/") and schema.name.startswith("foxglove.")
+                decoded.setdefault(channel.topic, []).append(protobuf.decoder_for("protobuf", schema)(message.data))
+                continue
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
             data = json.loads(message.data)
             assert conforms(data, json.loads(schema.data)), (channel.topic, data)
@@ -66,8 +73,33 @@ def test_every_message_decodes_with_only_mcap_and_its_stored_schema(recorded_run
                 jsonschema.Draft202012Validator.check_schema(stored)
                 validators[schema.id] = jsonschema.Draft202012Validator(stored)
             validators[schema.id].validate(data)
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts["/plant/tick"] == 6000 and counts["/dmdc/model"] == 1
+    # Foxglove's channels: a log line per event, the pose at 100 Hz, the airframe and velocity at 10 Hz.
+    assert counts["/foxglove/log"] == counts["/events"]
+    assert any("model_published" in log.message for log in decoded["/foxglove/log"])
+    transforms = decoded["/foxglove/tf"]
+    assert (transforms[0].parent_frame_id, transforms[0].child_frame_id) == ("map", "ned")
+    assert len(transforms) == 1 + 600 and {t.child_frame_id for t in transforms[1:]} == {"aircraft"}
+    q = np.array([[t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w] for t in transforms[1:]])
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
+    north = [t.translation.x for t in transforms[1:]]
+    assert north[-1] > 100 * 5  # flown at the trim airspeed, well over 100 m/s, for 6 s
+    scenes = decoded["/foxglove/scene"]
+    assert scenes[0].entities[0].id == "airframe" and len(scenes[0].entities[0].lines) == 4
+    assert len(scenes) == 1 + 60 and {s.entities[0].id for s in scenes[1:]} == {"velocity"}
+
+
+def test_rerun_shows_the_foxglove_channels_as_a_text_log_and_a_3d_transform(recorded_run, tmp_path):
+    out, _ = recorded_run
+    rerun = Path(sys.executable).with_name("rerun")
+    rrd = tmp_path / "run.rrd"
+    subprocess.run([str(rerun), "mcap", "convert", str(out / "run.mcap"), "-o", str(rrd)], check=True,
+                   capture_output=True, timeout=300)  # fmt: skip
+    printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=300).stdout
+    chunks = [line for line in printed.splitlines() if line.startswith("Chunk(")]  # a line per chunk: entity, columns
+    assert any("/foxglove/log" in c and "TextLog:text" in c for c in chunks), printed[:3000]
+    assert any("/foxglove/tf" in c and "Transform3D:quaternion" in c and "Transform3D:translation" in c
+               for c in chunks), printed[:3000]  # fmt: skip
 
 
 def test_every_field_of_every_schema_says_what_it_is_and_units_where_it_has_one():

@@ -1,4 +1,4 @@
-"""The `tet` and `replay` subcommands of `rt-target` (wired in by rt_target.cli)."""
+"""The `tet`, `replay` and `layout` subcommands of `rt-target` (wired in by rt_target.cli)."""
 
 from __future__ import annotations
 
@@ -61,6 +61,23 @@ def cmd_replay(args) -> int:
         raise UsageError(str(exc)) from None
 
 
+def cmd_layout(args) -> int:
+    from rt_target.config.scenario import load_scenario
+    from rt_target.recording.foxglove_layout import layout
+
+    text = json.dumps(json.loads(layout(load_scenario(args.scenario))), indent=2) + "\n"
+    if args.out in (None, "-"):
+        sys.stdout.write(text)
+        return 0
+    out = Path(args.out)
+    try:
+        out.write_text(text)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    print(f"rt-target layout: wrote {out} (Foxglove: Layouts > Import from file)")
+    return 0
+
+
 def add_parsers(subparsers) -> None:
     p = subparsers.add_parser("tet", help="per-task TET and release-latency figures and histograms of a recording")
     p.add_argument("recording", metavar="RUN.mcap", help="a run's recording (whole or truncated)")
@@ -88,3 +105,11 @@ def add_parsers(subparsers) -> None:
                    help="with --rerun-node: where the re-run writes its files (default: <RUN dir>/replay-<NODE>)")
     p.add_argument("--json", action="store_true", help="with --rerun-node: print the comparison as JSON")
     p.set_defaults(func=cmd_replay)
+
+    p = subparsers.add_parser("layout", help="a Foxglove layout with the Rerun view's panels, for a scenario's "
+                                             "recordings")  # fmt: skip
+    p.add_argument("--scenario", metavar="FILE", action="append",
+                   help="scenario TOML or a built-in name (default: the built-in one); repeat it to lay several "
+                        "over the default in order")  # fmt: skip
+    p.add_argument("--out", metavar="FILE.json", help="where to write it (default: standard output)")
+    p.set_defaults(func=cmd_layout)

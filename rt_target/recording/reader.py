@@ -44,10 +44,13 @@ class Recording:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     schemas: dict[str, dict] = field(default_factory=dict)  # schema name -> JSON schema
     channel_schemas: dict[str, str] = field(default_factory=dict)  # topic -> schema name
+    views: dict[str, int] = field(default_factory=dict)  # topic -> messages, of the Foxglove views
 
 
 def iter_messages(path: str | Path, recording: Recording | None = None) -> Iterator[RecordedMessage]:
-    """Every message in file order, decoded from JSON. Fills `recording` as it goes."""
+    """Every message of the JSON channels in file order, decoded. Fills `recording` as it
+    goes; the views in Foxglove's types (/foxglove/..., protobuf, made from the JSON
+    channels) are counted in `recording.views`, not decoded."""
     path = Path(path)
     if not path.exists():
         raise RecordingError(f"{path}: no such file")
@@ -69,7 +72,8 @@ def iter_messages(path: str | Path, recording: Recording | None = None) -> Itera
                 for meta in reader.iter_metadata():
                     rec.metadata[meta.name] = dict(meta.metadata)
                 for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    yield _decode(rec, schema, channel, message)
+                    if (decoded := _decode(rec, schema, channel, message)) is not None:
+                        yield decoded
             except (McapError, ValueError, EOFError, OSError) as exc:  # a damaged chunk: its bytes do not decompress
                 if isinstance(exc, RecordingError):
                     raise
@@ -145,11 +149,17 @@ def _stream(path: Path, rec: Recording) -> Iterator[RecordedMessage]:
                 channels[record.id] = record
             elif isinstance(record, Message):
                 channel = channels.get(record.channel_id)
-                if channel is not None:
-                    yield _decode(rec, schemas.get(channel.schema_id), channel, record)
+                if channel is not None and (decoded := _decode(rec, schemas.get(channel.schema_id), channel, record)):
+                    yield decoded
 
 
-def _decode(rec: Recording, schema, channel, message) -> RecordedMessage:
+VIEW_PREFIX = "/foxglove/"
+
+
+def _decode(rec: Recording, schema, channel, message) -> RecordedMessage | None:
+    if channel.topic.startswith(VIEW_PREFIX) and channel.message_encoding != "json":
+        rec.views[channel.topic] = rec.views.get(channel.topic, 0) + 1
+        return None
     if schema is not None and schema.name not in rec.schemas:
         rec.schemas[schema.name] = json.loads(schema.data) if schema.encoding == "jsonschema" else {}
     if schema is not None:

@@ -38,6 +38,7 @@ from rt_target.runtime.node import NodeRuntime
 from rt_target.runtime.run_config import RECORDER
 from rt_target.runtime.realtime import other_cpus, pin_thread
 from rt_target.recording import schemas
+from rt_target.recording.foxglove import CHANNEL_NOTES, FoxgloveChannels
 from rt_target.recording.messages import TASK_FILE_PREFIX
 from rt_target.reports.provenance import provenance, version
 from rt_target.core.flight import PHASE_NAMES
@@ -65,9 +66,13 @@ class McapRecording:
     """The MCAP writer with our channels registered, and per-topic counts."""
 
     def __init__(self, path: Path, metadata: dict[str, str], attachments: dict[str, str],
-                 channels: dict[str, str], extra_schemas: dict[str, dict]):  # fmt: skip
+                 channels: dict[str, str], extra_schemas: dict[str, dict],
+                 binary_channels: dict[str, tuple[str, str, bytes]] | None = None,
+                 channel_notes: dict[str, str] | None = None):  # fmt: skip
         """`channels`: topic -> schema name; `extra_schemas`: the schemas beyond schemas.SCHEMAS
-        (the clock task's ticks)."""
+        (the clock task's ticks); `binary_channels`: topic -> (schema name, encoding, schema
+        data) of channels in another encoding (Foxglove's protobuf), `channel_notes` their
+        description (channel metadata)."""
         self.path = path
         self._file = open(path, "wb")
         self.writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
@@ -79,7 +84,11 @@ class McapRecording:
         self.channels = {
             topic: self.writer.register_channel(topic, "json", schema_ids[schema]) for topic, schema in channels.items()
         }
-        self.counts = dict.fromkeys(channels, 0)
+        for topic, (name, encoding, data) in (binary_channels or {}).items():
+            schema_id = self.writer.register_schema(name, encoding, data)
+            notes = {"description": (channel_notes or {}).get(topic, "")}
+            self.channels[topic] = self.writer.register_channel(topic, encoding, schema_id, notes)
+        self.counts = dict.fromkeys(self.channels, 0)
         self.writer.add_metadata("run", metadata)
         self.writer.add_metadata("provenance", provenance_metadata())
         now = time.time_ns()
@@ -166,6 +175,7 @@ class Recorder:
         self.gaps = []
         self.dropped = 0
         schema_name, schema = self.clock_cls.tick_schema
+        self.foxglove = FoxgloveChannels(self.write, self.clock_cls, self.dt_s)
         self.file = McapRecording(
             Path(config.run_dir) / "run.mcap",
             {"run_id": config.run_id, "scenario": scenario.name, "controller": scenario.controller,
@@ -174,6 +184,7 @@ class Recorder:
              "run_config": json.dumps(_config_dict(config))},
             scenario_attachments(config.scenario_path),
             schemas.channels(self.clock, schema_name, tasks, self.outputs), {schema_name: schema},
+            self.foxglove.topics, CHANNEL_NOTES,
         )  # fmt: skip
         self.writer = WriterThread(self.file)
         self.writer.start()
@@ -271,6 +282,7 @@ class Recorder:
                 self.write(topic, self.tick_time(tick), message, self.epoch(end))
             if "phase" in rows:
                 self._phase_events(node, rows)
+            self.foxglove.clock_rows(rows, self.tick_time)
         for i, message in schemas.timing_messages(node, rows, period_ns, ticks_per_step):
             self.write(f"/{node}/timing", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
         if self.live is not None:
@@ -287,6 +299,7 @@ class Recorder:
         when = self.tick_time(tick) if tick >= 0 and self.t0_ns is not None else time.time_ns()
         run_time_s = (time.monotonic_ns() - self.t0_ns) / 1e9 if self.t0_ns is not None else None
         self.write("/events", when, schemas.event_message(event, self.dt_s, run_time_s))
+        self.foxglove.event(event, when)
         if self.live is not None:
             self.live.on_event(event)
 

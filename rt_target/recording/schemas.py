@@ -38,6 +38,7 @@ SCHEMAS = {
         "end_ns": _f("integer", "when its work ended", "ns"),
         "latency_us": _f("number", "release latency: wake - release", "us"),
         "tet_us": _f("number", "task execution time: end - start", "us"),
+        "response_us": _f("number", "response time: end - release (a miss when over the period)", "us"),
         "input_wait_us": _f("number", "waiting for the trigger input: start - wake", "us"),
         "missed": _f("boolean", "the step ended after its next release (a deadline miss)"),
     }, description="One step of a task on its fixed-rate loop"),
@@ -55,6 +56,11 @@ SCHEMAS = {
         "dt_s": _f("number", "the model's sample period", "s"),
         "A_d": {**_MATRIX, "description": "discrete state matrix, states beta p r phi"},
         "B_d": {**_MATRIX, "description": "discrete input matrix, inputs da dr"},
+        "eigenvalues": _object({
+            "re": {**_f("array", "real parts of A_d's eigenvalues mapped to the continuous plane (ln z / dt_s)",
+                        "1/s"), "items": {"type": "number"}},
+            "im": {**_f("array", "their imaginary parts", "1/s"), "items": {"type": "number"}},
+        }, description="the model's eigenvalues, continuous"),
         "report": {"type": "object", "description": "the identifier's figures of this model (mode errors, fit)"},
     }, description="A linear model the identifier published"),
     "rt_target.Event": _object({
@@ -98,7 +104,7 @@ OUTPUT_SCHEMAS = {"command": "rt_target.MpcCommand", "model": "rt_target.Model"}
 
 _TIMING = (
     '{"task":"%s","step":%d,"tick":%d,"release_ns":%d,"wake_ns":%d,"start_ns":%d,"end_ns":%d,'
-    '"latency_us":%.3f,"tet_us":%.3f,"input_wait_us":%.3f,"missed":%s}'
+    '"latency_us":%.3f,"tet_us":%.3f,"response_us":%.3f,"input_wait_us":%.3f,"missed":%s}'
 )
 _COMMAND = '{"step":%d,"read_tick":%d,"effective_tick":%d,"da":%r,"dr":%r,"fallback":%s}'
 _TF = ("false", "true")
@@ -117,7 +123,7 @@ def timing_messages(task: str, rows: dict, period_ns: int, tick_of_step: int) ->
             continue
         out.append((i, (_TIMING % (
             task, step, step * tick_of_step, rel, wake, start, end, (wake - rel) / 1e3, (end - start) / 1e3,
-            (start - wake) / 1e3, _TF[end > rel + period_ns],
+            (end - rel) / 1e3, (start - wake) / 1e3, _TF[end > rel + period_ns],
         )).encode()))  # fmt: skip
     return out
 
@@ -129,9 +135,13 @@ def command_message(command, period_ticks: int) -> bytes:
 
 
 def model_message(update) -> bytes:
+    eig = np.linalg.eigvals(np.asarray(update.model.A, dtype=float)).astype(complex)
+    if update.model.dt_s > 0:
+        eig = np.log(eig) / update.model.dt_s
     return json.dumps({
         "step": update.step, "effective_tick": update.effective_tick, "dt_s": update.model.dt_s,
-        "A_d": update.model.A.tolist(), "B_d": update.model.B.tolist(), "report": update.report,
+        "A_d": update.model.A.tolist(), "B_d": update.model.B.tolist(),
+        "eigenvalues": {"re": eig.real.tolist(), "im": eig.imag.tolist()}, "report": update.report,
     }).encode()  # fmt: skip
 
 
