@@ -1,6 +1,7 @@
 """`rt-target replay`: into a Rerun file, and the real MPC re-run against a recording."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,9 +27,45 @@ def test_replay_as_fast_as_possible_writes_an_rrd_that_rerun_verifies(recording,
     verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
     assert verify.returncode == 0, verify.stderr
     stats = subprocess.run([RERUN, "rrd", "stats", str(rrd)], capture_output=True, text=True, timeout=60)
-    for entity in ("/outputs/p", "/outputs/beta", "/actuators/da", "/actuators/dr", "/timing/plant/tet",
-                   "/timing/mpc/tet", "/timing/dmdc/tet", "/phase", "/events"):  # fmt: skip
+    for entity in ("/outputs/p", "/outputs/beta", "/actuators/da", "/actuators/dr", "/timing/plant/fraction",
+                   "/timing/mpc/fraction", "/timing/dmdc/fraction", "/timing/plant/histogram/tet",
+                   "/timing/mpc/histogram/response", "/timing/dmdc/histogram/period", "/phase", "/events"):  # fmt: skip
         assert f"{entity}:" in stats.stdout, entity
+
+
+@pytest.mark.realtime
+def test_replay_tells_each_miss_ours_or_the_machines_from_the_summary_beside_the_recording(recording, tmp_path):
+    """The recording beside a summary.json that says whose its misses were (as a run with
+    `--beside` writes it): here the first episode of each task ours, every other the machine's."""
+    from test_live import _rows
+
+    from rt_target.recording.messages import all_task_timing, load
+    from rt_target.recording.replay import miss_episode_firsts
+
+    shutil.copy(recording / "run.mcap", tmp_path / "run.mcap")
+    loaded = load(tmp_path / "run.mcap")
+    firsts = {task: miss_episode_firsts(log).tolist() for task, log in all_task_timing(loaded).items()}
+    told = {task: {"miss_episodes": len(f), "machine": max(0, len(f) - 1), "ours": min(1, len(f)),
+                   "ours_first_steps": f[:1]} for task, f in firsts.items()}  # fmt: skip
+    (tmp_path / "summary.json").write_text(json.dumps({"run_id": loaded.run.get("run_id"),
+                                                       "cyclictest": {"during": {"cpus": {}, "tasks": told}}}))  # fmt: skip
+    rrd = tmp_path / "replay.rrd"
+    code, _, err = rt_target("replay", tmp_path / "run.mcap", "--speed", "max", "--save", rrd)
+    assert code == 0 and "unattributed" not in err, err
+    rows, static = _rows(rrd)
+    for task, f in firsts.items():
+        assert static[f"timing/{task}/misses_ours"]["SeriesPoints:names"] == ["deadline miss: ours"]
+        assert f"timing/{task}/misses" not in static
+        ours = [t for t, _ in rows.get(f"timing/{task}/misses_ours", [])]
+        machine = [t for t, _ in rows.get(f"timing/{task}/misses_machine", [])]
+        if not f:  # no miss in this task: nothing marked, either way
+            assert not ours and not machine
+            continue
+        period_s = all_task_timing(loaded)[task].period_ns / 1e9
+        assert ours[0] == pytest.approx(f[0] * period_s)  # the first episode, ours
+        assert len(machine) >= len(f) - 1 and all(t > ours[-1] for t in machine)  # every later one, the machine's
+    texts = [r["TextLog:text"][0] for _, r in rows["events"]]
+    assert sum("misses_attributed" in text for text in texts) == len(firsts)
 
 
 @pytest.mark.realtime

@@ -6,16 +6,24 @@ per batch instead of ~34 us per logged value (docs/recording.md). `LiveView`
 starts the viewer (a native one, or a web viewer served on loopback) and owns its process.
 
 Entities (timeline `sim_time`: tick x the clock task's period, so live, replayed and
-lockstep runs line up):
+lockstep runs line up). Timing is drawn as a fraction of the task's period, on a log10
+axis (this Rerun's plots have no log scale, so the values are log10 of the fraction):
+the period is 0, a step that ended above it missed its deadline.
   the clock task's signals      what its class's `live_series` names (the plant: outputs/p,
                                 outputs/beta with their references, outputs/phi (bank),
                                 outputs/r (yaw rate), actuators/da and /dr)
-  timing/<task>/tet             TET per step (us), for every task of the graph; the clock
-                                task's as the largest TET of each 10 ticks (so no spike is
-                                hidden); the period is in the view's title
-  timing/<task>/response        end - release per step (us), what decides a miss (every task
-                                but the clock task, whose TET peaks show it)
-  timing/<task>/misses          a point at each deadline miss (at its TET) or skipped step
+  timing/<task>/fraction        per step, for every task of the graph: log10(TET / period),
+                                log10((end - release) / period) (what decides a miss), and
+                                the period (0) as a line; the clock task's as the largest
+                                of each 10 ticks (so no spike is hidden)
+  timing/<task>/misses          a cross at each deadline miss (at its response) or skipped
+                                step (on the period line), whose it was not known
+  timing/<task>/misses_ours,    the same, told apart when the layout is given the run's
+  timing/<task>/misses_machine  attribution (replay of a run with cyclictest beside it)
+  timing/<task>/histogram/tet,  the steps so far by log10(TET / period) and by
+    .../response, .../period    log10(response / period), in bins a fifth of a decade
+                                wide, height log10(1 + steps), every HIST_EVERY_S; a bar
+                                at 0 marks the period
   phase                         training / validation / control, as state changes
   world/aircraft, world/trail   the 3-D view, where the clock task's class has `live_pose`
   model/discovered, model/truth each published model's eigenvalues (continuous, 1/s) against
@@ -55,6 +63,27 @@ _WARN_KINDS = {"qp_fallback", "gap", "node_failed", "killed", "dropped_message",
                "stop_requested", "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
 _WARN_PREFIXES = ("missing_", "late_")  # an input that did not come, or came late
 _BLUE, _RED, _ORANGE, _GREY = [31, 119, 180], [214, 39, 40], [255, 127, 14], [150, 150, 150]
+_GREEN = [44, 160, 44]
+
+# Timing as a fraction of the task's period, on a log10 axis: "how close to the deadline"
+# reads the same for a 1 ms and a 100 ms task, and a 12 us TET stays off the zero line of
+# an axis that must also reach the period. A fraction under FRACTION_FLOOR (a TET of 0)
+# is drawn at log10(FRACTION_FLOOR).
+FRACTION_FLOOR = 1e-5
+# The histograms' bins over log10(fraction), HIST_PER_DECADE to a decade from 1e-4 to 100
+# periods (values outside count in the end bins). A bin is (low, high], so a step that
+# ends exactly at its deadline (not a miss) counts below the period, and every bin above
+# it holds misses only.
+HIST_DECADES, HIST_PER_DECADE = (-4, 2), 5
+HIST_EDGES = np.arange(HIST_DECADES[0] * HIST_PER_DECADE, HIST_DECADES[1] * HIST_PER_DECADE + 1) / HIST_PER_DECADE
+HIST_BINS = HIST_EDGES.size - 1
+HIST_CENTRES = (HIST_EDGES[:-1] + HIST_EDGES[1:]) / 2
+_HIST_BAR = 0.45 / HIST_PER_DECADE  # a TET bar and a response bar side by side in each bin
+_PERIOD_BAR = 0.06 / HIST_PER_DECADE  # the period's marker, in the gap between the bins either side of it
+# A task's histograms are sent once per HIST_EVERY_S of simulated time (and at the end): one
+# costs ~0.7 ms to send (this Rerun encodes a tensor in Python), ten times a second for three
+# tasks would triple the view's cost. Their styling and bins are sent once, static.
+HIST_EVERY_S = 1.0
 
 
 def _warns(kind: str) -> bool:
@@ -78,6 +107,17 @@ def _rounded(o):
     if isinstance(o, (list, tuple)):
         return [_rounded(v) for v in o]
     return o
+
+
+def log_fraction(fraction) -> np.ndarray:
+    """log10 of a fraction of the period, floored at FRACTION_FLOOR."""
+    return np.log10(np.maximum(np.asarray(fraction, dtype=float), FRACTION_FLOOR))
+
+
+def histogram_bins(fraction) -> np.ndarray:
+    """Each fraction's bin: k for (HIST_EDGES[k], HIST_EDGES[k + 1]] of its log10."""
+    k = np.ceil((log_fraction(fraction) - HIST_DECADES[0]) * HIST_PER_DECADE).astype(np.int64) - 1
+    return np.clip(k, 0, HIST_BINS - 1)
 
 
 def _framed(rrb, end_s: float) -> dict:
@@ -120,9 +160,13 @@ class RerunLayout:
     """Buffers per-step signals and sends them to a Rerun recording stream in batches.
 
     `clock`: the clock task's name; `clock_cls`: its class (its `live_series` and
-    `live_values`); `periods_ns`: task -> period, in the order the views show them."""
+    `live_values`); `periods_ns`: task -> period, in the order the views show them;
+    `attribution`: task -> the first steps of its miss episodes that were ours, every other
+    episode of that task the machine's (known after a run with cyclictest beside it; a
+    task not in it has its misses marked as misses)."""
 
-    def __init__(self, rec, dt_s: float, periods_ns: dict[str, int], clock: str, clock_cls):
+    def __init__(self, rec, dt_s: float, periods_ns: dict[str, int], clock: str, clock_cls,
+                 attribution: dict | None = None):  # fmt: skip
         import rerun as rr
 
         self.rr = rr
@@ -144,7 +188,13 @@ class RerunLayout:
         self._texts: list[tuple[float, str, str]] = []
         self._phases: list[tuple[float, str]] = []
         self._last_phase = None
-        self._clock_tet_window: tuple[int, float] | None = None  # (window start tick, max TET so far)
+        self._clock_window: tuple[int, np.ndarray] | None = None  # (window, its largest fractions so far)
+        self.attribution = {task: np.unique(np.asarray(list(firsts), dtype=np.int64))
+                            for task, firsts in (attribution or {}).items()}  # fmt: skip
+        self._episodes: dict[str, tuple[int, int]] = {}  # task -> (first, last step) of its latest miss episode
+        self._hist: dict[str, np.ndarray] = {}  # task -> (2, HIST_BINS) steps so far: by TET, by response
+        self._hist_due: dict[str, float] = {}  # task -> the time of its latest step not yet sent
+        self._hist_sent: dict[str, tuple[float, float]] = {}  # task -> (when last sent, the period marker's height)
         self.last_sim_s = 0.0
         self._last_flush = time.monotonic()
         self.flush_count = 0
@@ -165,17 +215,38 @@ class RerunLayout:
         for entity, (_title, names, colors) in self.series.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
         for task in self.tasks:
-            label = f"TET, max per {CLOCK_DECIMATION} ticks (us)" if task == self.clock else "TET (us)"
-            rec.log(f"timing/{task}/tet", rr.SeriesLines(names=[label], colors=[_BLUE]), static=True)
-            rec.log(f"timing/{task}/response", rr.SeriesLines(names=["response: end - release (us)"], colors=[_ORANGE],
-                                                              widths=[1.0]), static=True)  # fmt: skip
-            marker = rr.SeriesPoints(names=["deadline miss"], colors=[_RED], markers=["cross"], marker_sizes=[4.0])
-            rec.log(f"timing/{task}/misses", marker, static=True)
+            # One entity of three series, so one send a flush: TET, response, and the period (0).
+            peak = f", max per {CLOCK_DECIMATION} ticks" if task == self.clock else ""
+            names = [f"log10(TET / period){peak}", f"log10((end - release) / period){peak}", "period"]
+            rec.log(f"timing/{task}/fraction", rr.SeriesLines(names=names, colors=[_BLUE, _ORANGE, _GREEN],
+                                                              widths=[1.5, 1.0, 1.5]), static=True)  # fmt: skip
+            misses = {"misses": ("deadline miss", _RED)}
+            if task in self.attribution:
+                misses = {"misses_ours": ("deadline miss: ours", _RED),
+                          "misses_machine": ("deadline miss: the machine's (cyclictest stalled)", _GREY)}  # fmt: skip
+            for entity, (name, color) in misses.items():
+                marker = rr.SeriesPoints(names=[name], colors=[color], markers=["cross"], marker_sizes=[4.0])
+                rec.log(f"timing/{task}/{entity}", marker, static=True)
+            for name, abscissa, width, color in (("tet", HIST_CENTRES - _HIST_BAR / 2, _HIST_BAR, _BLUE),
+                                                 ("response", HIST_CENTRES + _HIST_BAR / 2, _HIST_BAR, _ORANGE),
+                                                 ("period", np.zeros(1), _PERIOD_BAR, _GREEN)):  # fmt: skip
+                rec.log(f"timing/{task}/histogram/{name}", self._bar_style(abscissa, width, color), static=True)
+
+    def _bar_style(self, abscissa: np.ndarray, width: float, color) -> list:
+        """A bar chart's bins and colour, all but its values (BarChart() wants values)."""
+        rr, bar = self.rr, self.rr.BarChart
+        return [rr.components.TensorDataBatch(rr.TensorData(array=np.asarray(abscissa, dtype=float)))
+                .described(bar.descriptor_abscissa()),
+                rr.components.LengthBatch(np.full(abscissa.size, width, dtype=np.float32))
+                .described(bar.descriptor_widths()),
+                rr.components.ColorBatch([color]).described(bar.descriptor_color())]  # fmt: skip
 
     @staticmethod
-    def blueprint(tasks, clock_cls, end_s: float | None = None, periods: dict | None = None):
+    def blueprint(tasks, clock_cls, end_s: float | None = None, periods: dict | None = None,
+                  attributed: bool = False):  # fmt: skip
         """The views; `end_s`: the run's length, which frames every plot's time axis (else
-        a launcher event after the flight stretches it)."""
+        a launcher event after the flight stretches it); `attributed`: the misses are told
+        the machine's or ours."""
         import rerun.blueprint as rrb
 
         frame = _framed(rrb, end_s) if end_s else {}
@@ -186,11 +257,16 @@ class RerunLayout:
             aircraft = rrb.Spatial3DView(origin="world/aircraft", contents=["/world/**"], name="aircraft and its trail",
                                          **_chase_camera(rrb))  # fmt: skip
             rows = [rrb.Horizontal(aircraft, rrb.Vertical(*rows[:2]), column_shares=[1, 2]), *rows[2:]]
-        # No period line: on an axis up to the period a 12 us TET lies on the zero line. The
-        # axis fits the TET; the title gives the period; a miss is a red cross.
-        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", name=f"TET and response {t} (us); period "
-                                        f"{(periods or {}).get(t, 0) / 1e3:g} us, misses red", **frame)
+        misses = "misses: ours red, the machine's grey" if attributed else "misses red"
+        tet_views = [rrb.TimeSeriesView(origin=f"timing/{t}", contents=["$origin/**", "- $origin/histogram/**"],
+                                        name=f"{t}: log10 of TET (blue), response (orange) / period "
+                                             f"({(periods or {}).get(t, 0) / 1e3:g} us, at 0, green); {misses}",
+                                        **frame)
                      for t in tasks]  # fmt: skip
+        histograms = [rrb.BarChartView(origin=f"timing/{t}/histogram",
+                                       name=f"{t}: steps so far by log10 of TET (blue), response (orange) / "
+                                            "period, 5 bins a decade; period at 0 (green); height log10(1 + steps)")
+                      for t in tasks]  # fmt: skip
         bottom = [rrb.StateTimelineView(origin="phase", name="phase"), rrb.TextLogView(origin="events", name="events")]
         shares = [1, 2]
         if hasattr(clock_cls, "linearization"):
@@ -200,8 +276,9 @@ class RerunLayout:
             rrb.Vertical(
                 *rows,
                 rrb.Horizontal(*tet_views),
+                rrb.Horizontal(*histograms),
                 rrb.Horizontal(*bottom, column_shares=shares),
-                row_shares=[3] * (len(rows) + 1) + [2],
+                row_shares=[3] * (len(rows) + 1) + [2, 2],
             ),
             collapse_panels=True,
         )  # fmt: skip
@@ -243,48 +320,72 @@ class RerunLayout:
         period_ns = self.periods_ns[task]
         ran = np.ones(steps.size, dtype=bool) if ran is None else np.asarray(ran, dtype=bool)
         release_ns, start_ns, end_ns = (np.asarray(a, dtype=np.int64) for a in (release_ns, start_ns, end_ns))
-        tet_us = (end_ns - start_ns) / 1e3
         step_s = period_ns / 1e9
-        period_us = period_ns / 1e3
-        missed = (end_ns > release_ns + period_ns) & ran
-        if missed.any() or (~ran).any():
-            bad = missed | ~ran
-            self._add(f"timing/{task}/misses", steps[bad] * step_s, np.where(ran[bad], tet_us[bad], period_us)[:, None])
-        if task == self.clock:
-            t_s, tet = self._clock_windows(steps[ran], tet_us[ran])
+        # Fractions of the period: the TET, and the response (end - release), what decides a miss.
+        fractions = np.column_stack([end_ns - start_ns, end_ns - release_ns]) / period_ns
+        bad = ~ran | (end_ns > release_ns + period_ns)
+        if bad.any():  # where the step ended; a skipped one on the period line
+            self._misses(task, steps[bad], np.where(ran[bad], log_fraction(fractions[bad, 1]), 0.0), step_s)
+        done = fractions[ran]
+        if done.size:
+            counts = self._hist.setdefault(task, np.zeros((2, HIST_BINS), dtype=np.int64))
+            for row, column in zip(counts, done.T):
+                row += np.bincount(histogram_bins(column), minlength=HIST_BINS)
+            self._hist_due[task] = float(steps[-1]) * step_s
+        if task == self.clock:  # 1000 points a second: the largest of each window, so no spike is hidden
+            self._add_timing(task, *self._clock_windows(steps[ran], done))
         else:
-            t_s, tet = steps[ran] * step_s, tet_us[ran]
-            # What decides a miss: the step's end against its release (the clock task's
-            # would be 1000 points a second; its TET peaks above show it).
-            self._add(f"timing/{task}/response", t_s, ((end_ns[ran] - release_ns[ran]) / 1e3)[:, None])
-        self._add(f"timing/{task}/tet", t_s, np.asarray(tet, dtype=float)[:, None])
+            self._add_timing(task, steps[ran] * step_s, done)
 
-    def _clock_windows(self, ticks: np.ndarray, tet_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The largest TET of each window of CLOCK_DECIMATION ticks, logged at its first tick
-        once the window is complete (a window a batch ends inside waits for the next batch)."""
-        out_t, out_v = [], []
+    def _add_timing(self, task: str, t_s: np.ndarray, fractions: np.ndarray) -> None:
+        """Rows of (TET, response) fractions: log10 of each, and the period's 0 beside them."""
+        if t_s.size:
+            self._add(f"timing/{task}/fraction", t_s, np.column_stack([log_fraction(fractions), np.zeros(t_s.size)]))
+
+    def _misses(self, task: str, steps: np.ndarray, y: np.ndarray, step_s: float) -> None:
+        """Missed steps, in order, at `y`; told ours or the machine's by the first step of
+        their episode (consecutive missed steps, across batches) where the task's misses
+        are attributed."""
+        t_s = steps * step_s
+        ours = self.attribution.get(task)
+        if ours is None:
+            self._add(f"timing/{task}/misses", t_s, y[:, None])
+            return
+        new = np.ones(steps.size, dtype=bool)
+        new[1:] = np.diff(steps) != 1
+        latest = self._episodes.get(task)
+        if latest is not None and steps[0] == latest[1] + 1:
+            new[0] = False  # the episode of the previous batch goes on
+        starts = np.maximum.accumulate(np.where(new, np.arange(steps.size), 0))
+        firsts = steps[starts]
+        if not new[0]:
+            firsts[starts == 0] = latest[0]
+        self._episodes[task] = (int(firsts[-1]), int(steps[-1]))
+        mine = np.isin(firsts, ours)
+        self._add(f"timing/{task}/misses_ours", t_s[mine], y[mine, None])
+        self._add(f"timing/{task}/misses_machine", t_s[~mine], y[~mine, None])
+
+    def _clock_windows(self, ticks: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The largest of each column of `values` over each window of CLOCK_DECIMATION ticks,
+        at the window's first tick once the window is complete (a window a batch ends
+        inside waits for the next batch)."""
         if ticks.size == 0:
-            return np.zeros(0), np.zeros(0)
+            return np.zeros(0), np.zeros((0, values.shape[1]))
         windows = ticks // CLOCK_DECIMATION
-        bounds = np.flatnonzero(np.diff(windows)) + 1
-        starts = np.concatenate([[0], bounds])
-        ends = np.concatenate([bounds, [ticks.size]])
-        for a, b in zip(starts.tolist(), ends.tolist()):
-            w, peak = int(windows[a]), float(tet_us[a:b].max())
-            if self._clock_tet_window is not None:
-                pw, pmax = self._clock_tet_window
-                if pw == w:
-                    peak = max(peak, pmax)
-                else:
-                    out_t.append(pw * CLOCK_DECIMATION * self.dt_s)
-                    out_v.append(pmax)
-            self._clock_tet_window = (w, peak)
+        starts = np.flatnonzero(np.r_[True, np.diff(windows) != 0])
+        w, peaks = windows[starts], np.maximum.reduceat(values, starts, axis=0)
+        if self._clock_window is not None:
+            pending, peak = self._clock_window
+            if pending == w[0]:
+                peaks[0] = np.maximum(peaks[0], peak)
+            else:
+                w, peaks = np.r_[pending, w], np.vstack([peak, peaks])
         if ticks[-1] % CLOCK_DECIMATION == CLOCK_DECIMATION - 1:  # the last window is complete
-            w, peak = self._clock_tet_window
-            out_t.append(w * CLOCK_DECIMATION * self.dt_s)
-            out_v.append(peak)
-            self._clock_tet_window = None
-        return np.array(out_t), np.array(out_v)
+            self._clock_window = None
+        else:
+            self._clock_window = (int(w[-1]), peaks[-1])
+            w, peaks = w[:-1], peaks[:-1]
+        return w * CLOCK_DECIMATION * self.dt_s, peaks
 
     def model(self, effective_tick: int, A_d, dt_s: float) -> None:
         """A published model: its eigenvalues in the continuous plane, from when it acts."""
@@ -311,8 +412,9 @@ class RerunLayout:
     def due(self) -> bool:
         return time.monotonic() - self._last_flush >= FLUSH_S
 
-    def flush(self, force: bool = False) -> None:
-        """Send everything gathered, if FLUSH_S has passed since the last send (or `force`)."""
+    def flush(self, force: bool = False, final: bool = False) -> None:
+        """Send everything gathered, if FLUSH_S has passed since the last send (or `force`);
+        the histograms every HIST_EVERY_S of simulated time (or when `final`)."""
         if not force and not self.due():
             return
         cpu0 = time.thread_time()
@@ -333,6 +435,8 @@ class RerunLayout:
             self._texts.clear()
         if self._poses:
             self._send_poses()
+        if self._hist_due:
+            self._send_histograms(final)
         if self._models:
             t, points = zip(*self._models)
             positions = np.concatenate(points)
@@ -349,6 +453,28 @@ class RerunLayout:
         self._last_flush = time.monotonic()
         self.flush_count += 1
         self.flush_cpu_s += time.thread_time() - cpu0
+
+    def _send_histograms(self, final: bool) -> None:
+        """Each task's steps so far by TET and by response, at the time of its latest step
+        (scrubbing back shows the histogram as it was then), and the period's marker as
+        tall as the next power of ten of the tallest bin (so it is sent again only then)."""
+        rr = self.rr
+        for task, t_s in list(self._hist_due.items()):
+            sent_s, marker = self._hist_sent.get(task, (-np.inf, 0.0))
+            if not final and t_s - sent_s < HIST_EVERY_S - self.dt_s / 2:  # half a tick: float rounding
+                continue
+            heights = np.log10(1.0 + self._hist[task])
+            tall = float(max(1.0, np.ceil(heights.max())))
+            rows = [("tet", heights[0]), ("response", heights[1])] + ([("period", [tall])] if tall != marker else [])
+            for name, values in rows:
+                values = rr.TensorData(array=np.asarray(values, dtype=float))
+                rr.send_columns(f"timing/{task}/histogram/{name}", indexes=[rr.TimeColumn("sim_time", duration=[t_s])],
+                                columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(),
+                                                            rr.components.TensorDataBatch(values))],
+                                recording=self.rec)  # fmt: skip
+            self.samples_sent += heights.size
+            self._hist_sent[task] = (t_s, tall)
+            del self._hist_due[task]
 
     def _send_poses(self) -> None:
         """The aircraft's pose (its frame moves: the airframe and the velocity arrow with
@@ -373,12 +499,12 @@ class RerunLayout:
         self._poses.clear()
 
     def finish(self) -> None:
-        """Send the last partial TET window of the clock task and everything still buffered."""
-        if self._clock_tet_window is not None:
-            w, peak = self._clock_tet_window
-            self._add(f"timing/{self.clock}/tet", np.array([w * CLOCK_DECIMATION * self.dt_s]), np.array([[peak]]))
-            self._clock_tet_window = None
-        self.flush(force=True)
+        """Send the clock task's last partial timing window and everything still buffered."""
+        if self._clock_window is not None:
+            w, peak = self._clock_window
+            self._add_timing(self.clock, np.array([w * CLOCK_DECIMATION * self.dt_s]), peak[None, :])
+            self._clock_window = None
+        self.flush(force=True, final=True)
 
 
 def scenario_periods(scenario, tasks=None) -> dict[str, int]:

@@ -1,7 +1,9 @@
 """`rt-target replay RUN.mcap`: play a recording back into Rerun, or re-run a node against it.
 
 Playback sends the recorded signals through the live view's layout (`RerunLayout`), in
-log-time order, at the original pace, X times faster, or as fast as possible.
+log-time order, at the original pace, X times faster, or as fast as possible. Beside the
+summary.json of a run with cyclictest beside its tasks (`--beside`), each miss episode is
+marked the machine's or ours, as that run's summary told them.
 `--rerun-node NAME` starts the real node process of that task of the recording
 (`python -m rt_target.runtime --node NAME`), plays what it read from the recording over
 zenoh (its samples or frames rebuilt from the clock task's recorded ticks, each model at
@@ -12,7 +14,6 @@ recorded ones bit for bit (a controller's commands, an identifier's models).
 from __future__ import annotations
 
 import json
-import os
 import queue
 import secrets
 import shutil
@@ -36,6 +37,7 @@ START_MARGIN_NS = 300_000_000
 DRAIN_QUIET_S = 0.5  # after the node is done: collect commands until none came for this long
 SAMPLE_LEAD_STEPS = 10  # the re-run node's inputs are sent this many of its periods early
 MAX_SPEED_CHUNK_NS = 5_000_000_000  # as fast as possible: send 5 s of recording at a time
+SUMMARY = "summary.json"  # the run's summary, beside its run.mcap: whose each miss was, after `--beside`
 
 
 class ReplayUsageError(ValueError):
@@ -80,6 +82,7 @@ class Player:
         self.layout: RerunLayout | None = None
         self.streams: list[_Stream] = []
         self.rows = 0
+        self.attribution, self.attribution_events = miss_attribution(loaded, self.timing)
         ticks = loaded.topics.get(loaded.clock_topic or "", [])
         self.flight_s = len(ticks) * self.dt_s if ticks else None  # what the views' time axes frame
         if ticks:
@@ -152,6 +155,61 @@ class Player:
         return (self.last_ns - self.first_ns) / 1e9
 
 
+def miss_episode_firsts(log) -> np.ndarray:
+    """The first step of each miss episode (consecutive missed or skipped steps) of a
+    task's timing log, with misses counted as the attribution after the run counts them."""
+    release = log.release_ns
+    if log.ran.any():  # a skipped step logs no release: releases are t0 + k * period
+        first = int(np.argmax(log.ran))
+        release = log.release_ns[first] + (np.arange(log.ran.size) - first) * log.period_ns
+    missed = np.flatnonzero(~log.ran | (log.end_ns > release + log.period_ns))
+    return missed[np.r_[True, np.diff(missed) > 1]] if missed.size else missed
+
+
+def miss_attribution(loaded: Loaded, timing: dict) -> tuple[dict[str, list[int]], list[dict]]:
+    """(task -> the first steps of its miss episodes that were ours, events saying so) from
+    the summary.json beside the recording, written after a run with cyclictest beside its
+    tasks. A task is left out, with a warning, when the recording's miss episodes are not
+    the ones attributed (a gap in the recording, a summary of another run, a list cut
+    short): its misses are then shown unattributed."""
+    path = Path(loaded.path).parent / SUMMARY
+    if not path.is_file():
+        return {}, []
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        print(f"rt-target replay: warning: {path}: unreadable ({exc}); misses shown unattributed", file=sys.stderr)
+        return {}, []
+    if not isinstance(summary, dict):
+        return {}, []
+    told = (((summary.get("cyclictest") or {}).get("during") or {}).get("tasks")) or {}
+    if not told:
+        return {}, []
+    run_id = loaded.run.get("run_id")
+    if run_id and summary.get("run_id") and summary["run_id"] != run_id:
+        print(f"rt-target replay: warning: {path} is run {summary['run_id']}'s, the recording run {run_id}'s; "
+              "misses shown unattributed", file=sys.stderr)  # fmt: skip
+        return {}, []
+    attribution, events = {}, []
+    for task, a in told.items():
+        if task not in timing:
+            continue
+        firsts = set(miss_episode_firsts(timing[task]).tolist())
+        ours = [int(step) for step in a.get("ours_first_steps", [])]
+        why = None
+        if len(ours) < int(a.get("ours", 0)):
+            why = f"{SUMMARY} lists {len(ours)} of its {a['ours']} episodes of ours"
+        elif len(firsts) != int(a.get("miss_episodes", -1)) or not set(ours) <= firsts:
+            why = f"the recording has {len(firsts)} miss episodes, {SUMMARY} attributes {a.get('miss_episodes')}"
+        if why:
+            print(f"rt-target replay: warning: {task}: {why}; its misses are shown unattributed", file=sys.stderr)
+            continue
+        attribution[task] = ours
+        events.append({"node": task, "kind": "misses_attributed", "episodes": len(firsts),
+                       "machine": len(firsts) - len(ours), "ours": len(ours), "from": f"{SUMMARY}, cyclictest beside"})  # fmt: skip
+    return attribution, events
+
+
 def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | None, log_dir: Path):
     """(recording stream, layout, viewer process or None, URL or None)."""
     import rerun as rr
@@ -166,8 +224,11 @@ def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | 
         sinks.append(rr.FileSink(str(save)))
     rec = rr.RecordingStream("rt_target", recording_id=f"replay-{loaded.run.get('run_id', 'file')}")
     rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(list(player.periods_ns), player.clock_cls,
-                                                                  player.flight_s, player.periods_ns))  # fmt: skip
-    layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls)
+                                                                  player.flight_s, player.periods_ns,
+                                                                  attributed=bool(player.attribution)))  # fmt: skip
+    layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls, player.attribution)
+    for event in player.attribution_events:  # whose the misses were, said from the start of the flight
+        layout.event(event, 0.0)
     player.attach(layout)
     return rec, layout, viewer, url
 
@@ -329,15 +390,15 @@ class TaskRerun:
         task's "latest" inputs, sorted by tick."""
         out = []
         events = self.loaded.events()
-        for name, (source, signal) in self.latest.items():
-            if signal != "model":
-                raise ReplayUsageError(f"--rerun-node {self.node}: its input {name} ({signal}s) cannot be replayed "
+        for name, (source, kind) in self.latest.items():  # kind: the input's signal
+            if kind != "model":
+                raise ReplayUsageError(f"--rerun-node {self.node}: its input {name} ({kind}s) cannot be replayed "
                                        "from a recording; only models can")  # fmt: skip
             applied = {int(e["source_step"]): int(e["tick"]) for e in events
                        if e.get("node") == self.node and e.get("kind") == f"{name}_applied" and "source_step" in e}  # fmt: skip
-            for m in self.loaded.topics.get(f"/{source}/{signal}", []):
+            for m in self.loaded.topics.get(f"/{source}/{kind}", []):
                 effective = applied.get(int(m.data["step"]), int(m.data["effective_tick"]))
-                out.append((effective, source, signal, _recorded_update(m.data, effective)))
+                out.append((effective, source, kind, _recorded_update(m.data, effective)))
         return sorted(out, key=lambda x: x[0])
 
     def _config(self):
@@ -668,9 +729,11 @@ def run_replay(args) -> int:
             if player is not None:
                 started = time.monotonic()
 
-                def on_step():
+                def play_along():
                     player.advance_to(player.first_ns + (time.monotonic() - started) * 1e9)
                     player.layout.flush()
+
+                on_step = play_along
 
             comparison = rerun.run(on_step, status if sys.stderr.isatty() else None)
             status("")
