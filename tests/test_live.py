@@ -173,7 +173,7 @@ def test_the_view_shows_bank_angle_and_yaw_rate_and_each_tasks_response_time():
 
 
 def test_events_read_as_text_with_short_figures_not_python_dicts():
-    from rt_target.recording.live import _readable
+    from rt_target.recording.event_text import readable as _readable
 
     assert _readable(0.30000000000000004) == "0.3"
     assert _readable({"eig": [0.12345678901, -1.5], "ok": True}) == '{"eig": [0.1235, -1.5], "ok": true}'

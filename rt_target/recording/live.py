@@ -37,7 +37,6 @@ actuators' fastest mode, ~12 Hz, and the outputs are well resolved).
 from __future__ import annotations
 
 import ctypes
-import json
 import os
 import signal
 import socket
@@ -49,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_target.core.flight import PHASE_NAMES
+from rt_target.recording.event_text import event_kind, event_line, warns
 
 FLUSH_S = 0.1  # send what has been gathered at most this often
 CLOCK_DECIMATION = 10  # clock ticks per logged sample
@@ -59,9 +59,6 @@ START_TIMEOUT_S = 15.0
 STOP_TIMEOUT_S = 3.0
 DEG = 180.0 / np.pi
 
-_WARN_KINDS = {"qp_fallback", "gap", "node_failed", "killed", "dropped_message", "identification_refused",
-               "stop_requested", "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
-_WARN_PREFIXES = ("missing_", "late_")  # an input that did not come, or came late
 _BLUE, _RED, _ORANGE, _GREY = [31, 119, 180], [214, 39, 40], [255, 127, 14], [150, 150, 150]
 _GREEN = [44, 160, 44]
 
@@ -84,29 +81,6 @@ _PERIOD_BAR = 0.06 / HIST_PER_DECADE  # the period's marker, in the gap between 
 # costs ~0.7 ms to send (this Rerun encodes a tensor in Python), ten times a second for three
 # tasks would triple the view's cost. Their styling and bins are sent once, static.
 HIST_EVERY_S = 1.0
-
-
-def _warns(kind: str) -> bool:
-    return kind in _WARN_KINDS or kind.startswith(_WARN_PREFIXES) or kind.endswith("_late")
-
-
-def _readable(value) -> str:
-    """An event's detail as a person reads it: 4 significant digits, tables as JSON."""
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, (dict, list, tuple)):
-        return json.dumps(_rounded(value), default=str)
-    return str(value)
-
-
-def _rounded(o):
-    if isinstance(o, float):
-        return float(f"{o:.4g}")
-    if isinstance(o, dict):
-        return {k: _rounded(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_rounded(v) for v in o]
-    return o
 
 
 def log_fraction(fraction) -> np.ndarray:
@@ -394,19 +368,15 @@ class RerunLayout:
 
     def event(self, event: dict, t_s: float | None = None) -> None:
         """An event; placed at its tick, else at `t_s`, else at the latest simulated time seen."""
-        kind = str(event.get("kind", event.get("event", "note")))
+        kind = event_kind(event)
         if kind == "phase":
             return  # shown in the phase view, from the clock task's own phase column
-        node = event.get("node", "launcher")
         tick = int(event.get("tick", -1))
         if tick >= 0:
             t_s = tick * self.dt_s
         elif t_s is None:
             t_s = self.last_sim_s
-        detail = ", ".join(f"{k}={_readable(v)}" for k, v in event.items()
-                           if k not in ("node", "kind", "tick", "t_s", "event"))  # fmt: skip
-        text = f"{node}: {kind}" + (f" ({detail})" if detail else "") + (f" at tick {tick}" if tick >= 0 else "")
-        self._texts.append((t_s, text, "WARN" if _warns(kind) else "INFO"))
+        self._texts.append((t_s, event_line(event), "WARN" if warns(kind) else "INFO"))
 
     # ---------------------------------------------------------- output
     def due(self) -> bool:

@@ -6,6 +6,8 @@ Wired into `rt_target.cli` by `add_parser(subparsers)`. User mistakes raise
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
 import sys
 import time
@@ -32,6 +34,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML laid over the default (default: the built-in one)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="W",
                    help=f"worker processes (default: the {os.cpu_count()} cores)")
+    p.add_argument("--cluster", metavar="ADDRESS",
+                   help="run the work units on the Dask scheduler at ADDRESS (tcp://HOST:PORT) instead of a local "
+                        "process pool; every worker needs this rt-target installed (pip install 'rt-target[cluster]')")
     p.set_defaults(func=cmd_study)
 
 
@@ -66,10 +71,18 @@ def cmd_study(args) -> int:
         raise UsageError(f"--out {out}: exists and is not a directory")
     plan = plan_from_args(args)
     units = len(plan.units())
-    print(f"rt-target study: {units} units ({len(plan.seeds)} seeds x {len(plan.noises)} noise cases, "
-          f"{len(plan.methods)} MPC methods and the classic law; margins on {plan.margin_seeds or 'no'} noisy seed(s)) "
-          f"on {plan.workers} workers", file=sys.stderr)  # fmt: skip
-    raw = run_plan(plan)
+    with contextlib.ExitStack() as stack:
+        executor, where = None, f"{plan.workers} worker processes"
+        if args.cluster:
+            from rt_target.apps.study.cluster import cluster_executor
+
+            executor, threads = stack.enter_context(cluster_executor(args.cluster))
+            plan = dataclasses.replace(plan, workers=threads)
+            where = f"the Dask cluster at {args.cluster} ({threads} worker threads)"
+        print(f"rt-target study: {units} units ({len(plan.seeds)} seeds x {len(plan.noises)} noise cases, "
+              f"{len(plan.methods)} MPC methods and the classic law; margins on {plan.margin_seeds or 'no'} noisy "
+              f"seed(s)) on {where}", file=sys.stderr)  # fmt: skip
+        raw = run_plan(plan, executor=executor)
     cases = study_cases(raw)
     files = write_study(out, plan, raw, cases)
     print(f"study written in {raw['wall_s'] / 60:.1f} min: {files['markdown']}, {files['json']}, "

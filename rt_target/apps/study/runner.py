@@ -8,6 +8,7 @@ costs) goes to stderr.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -112,15 +113,16 @@ def _mmss(s: float) -> str:
     return "?" if s != s else f"{int(s // 60)}m{int(s % 60):02d}s"
 
 
-def run_plan(plan: StudyPlan, progress: ProgressLine | None = None) -> dict:
-    """Every unit of the plan; returns {"seeds": [run_seed results], "margins": {unit: result},
-    "unit_wall_s": {...}, "wall_s"}."""
+def run_plan(plan: StudyPlan, progress: ProgressLine | None = None, executor=None) -> dict:
+    """Every unit of the plan, on a process pool of plan.workers, or on `executor` (a
+    concurrent.futures executor: a Dask cluster's, rt_target/apps/study/cluster.py); returns
+    {"seeds": [run_seed results], "margins": {unit: result}, "unit_wall_s": {...}, "wall_s"}."""
     units = plan.units()
     progress = progress or ProgressLine(units)
     figure_seed = plan.seeds[0]
     started = time.perf_counter()
     out = {"seeds": [], "margins": {}, "unit_wall_s": {}}
-    with ProcessPoolExecutor(max_workers=max(1, plan.workers)) as pool:
+    with contextlib.nullcontext(executor) if executor is not None else ProcessPoolExecutor(max(1, plan.workers)) as pool:
         futures = [pool.submit(run_unit, plan.scenario, u, plan.methods, figure_seed) for u in units]
         for future in as_completed(futures):
             unit, result, wall_s = future.result()

@@ -1,0 +1,128 @@
+"""The choice behind `rt-target study --cluster`, measured: Dask distributed against Ray
+and the local process pool, on this machine, on the same work.
+
+    python tools/cluster_bench.py [--workers 2] [--seeds 2]
+
+For each engine, with `--workers` local worker processes: the time to bring the cluster
+up, the round trip of 200 empty tasks (the per-unit overhead), and a small study (the clean
+and medium cases, `--seeds` seeds, no margins: the same units `rt-target study` runs),
+its wall time and whether its results equal the process pool's bit for bit (wall-clock
+figures left out: they are how long each unit took). Needs
+`pip install distributed ray` (Ray is measured, not a dependency).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pickle
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from rt_target.apps.study.cluster import without_timing  # noqa: E402
+from rt_target.apps.study.runner import ProgressLine, StudyPlan, run_plan  # noqa: E402
+
+
+def _nothing(i):
+    return i
+
+
+class _Quiet:
+    def write(self, _):
+        pass
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return False
+
+
+def _empty_round_trip(executor, n: int = 200) -> float:
+    started = time.perf_counter()
+    assert sorted(f.result() for f in as_completed([executor.submit(_nothing, i) for i in range(n)])) == list(range(n))
+    return (time.perf_counter() - started) / n
+
+
+class _RayExecutor:
+    """Ray's tasks as concurrent.futures futures (ObjectRef.future())."""
+
+    def __init__(self, ray):
+        self.ray = ray
+        self.remote = {}
+
+    def submit(self, fn, *args):
+        if fn not in self.remote:
+            self.remote[fn] = self.ray.remote(fn)
+        return self.remote[fn].remote(*args).future()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _study(plan, executor):
+    units = plan.units()
+    raw = run_plan(plan, ProgressLine(units, stream=_Quiet()), executor=executor)
+    return raw["wall_s"], pickle.dumps(without_timing(raw["seeds"]))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    parser.add_argument("--seeds", type=int, default=2, help="seeds of the small study (default 2)")
+    args = parser.parse_args(argv)
+    plan = StudyPlan(None, tuple(range(1, args.seeds + 1)), ("clean", "medium"), margin_seeds=0, margin_cases=(),
+                     workers=args.workers)  # fmt: skip
+    rows = {}
+
+    started = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        pool.submit(_nothing, 0).result()
+        up = time.perf_counter() - started
+        trip = _empty_round_trip(pool)
+    wall, reference = _study(plan, None)
+    rows["process pool"] = (up, trip, wall, True)
+
+    from distributed import Client, LocalCluster
+
+    started = time.perf_counter()
+    with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:  # fmt: skip
+        up = time.perf_counter() - started
+        with client.get_executor(pure=False) as executor:
+            trip = _empty_round_trip(executor)
+            wall, result = _study(plan, executor)
+    rows["Dask distributed"] = (up, trip, wall, result == reference)
+
+    import ray
+
+    started = time.perf_counter()
+    ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})  # fmt: skip
+    try:
+        executor = _RayExecutor(ray)
+        executor.submit(_nothing, 0).result()
+        up = time.perf_counter() - started
+        trip = _empty_round_trip(executor)
+        wall, result = _study(plan, executor)
+        rows["Ray"] = (up, trip, wall, result == reference)
+    finally:
+        ray.shutdown()
+
+    print(f"{args.workers} local workers; small study: clean and medium, {args.seeds} seed(s), no margins "
+          f"({len(plan.units())} units)")  # fmt: skip
+    print(f"{'engine':<18}{'start s':>9}{'empty task ms':>15}{'study s':>9}  same results as the pool")
+    for name, (up, trip, wall, same) in rows.items():
+        print(f"{name:<18}{up:>9.2f}{trip * 1e3:>15.2f}{wall:>9.1f}  {'yes' if same else 'NO'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
