@@ -2,6 +2,7 @@
 and the local process pool, on this machine, on the same work.
 
     python tools/cluster_bench.py [--workers 2] [--seeds 2]
+    python tools/cluster_bench.py --scaling 1 2 4 [--seeds 4]
 
 For each engine, with `--workers` local worker processes: the time to bring the cluster
 up, the round trip of 200 empty tasks (the per-unit overhead), and a small study (the clean
@@ -9,6 +10,9 @@ and medium cases, `--seeds` seeds, no margins: the same units `rt-target study` 
 its wall time and whether its results equal the process pool's bit for bit (wall-clock
 figures left out: they are how long each unit took). Needs
 `pip install distributed ray` (Ray is measured, not a dependency).
+
+--scaling W ...: the small study (medium noise only, every seed one unit) on a local Dask
+cluster of W worker processes each, its wall time and speed-up against one worker.
 """
 
 from __future__ import annotations
@@ -77,7 +81,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     parser.add_argument("--seeds", type=int, default=2, help="seeds of the small study (default 2)")
+    parser.add_argument("--scaling", type=int, nargs="+", metavar="W", help="Dask worker counts to compare instead")
     args = parser.parse_args(argv)
+    if args.scaling:
+        return scaling(args.scaling, args.seeds)
     plan = StudyPlan(None, tuple(range(1, args.seeds + 1)), ("clean", "medium"), margin_seeds=0, margin_cases=(),
                      workers=args.workers)  # fmt: skip
     rows = {}
@@ -121,6 +128,25 @@ def main(argv=None) -> int:
     print(f"{'engine':<18}{'start s':>9}{'empty task ms':>15}{'study s':>9}  same results as the pool")
     for name, (up, trip, wall, same) in rows.items():
         print(f"{name:<18}{up:>9.2f}{trip * 1e3:>15.2f}{wall:>9.1f}  {'yes' if same else 'NO'}")
+    return 0
+
+
+def scaling(worker_counts: list[int], seeds: int) -> int:
+    import os
+
+    from distributed import Client, LocalCluster
+
+    plan = StudyPlan(None, tuple(range(1, seeds + 1)), ("medium",), margin_seeds=0, margin_cases=())
+    walls = {}
+    for workers in worker_counts:
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                Client(cluster) as client, client.get_executor(pure=False) as executor:  # fmt: skip
+            walls[workers], _ = _study(plan, executor)
+    print(f"Dask, local worker processes on {os.cpu_count()} cores; study: medium noise, {seeds} seeds, no margins "
+          f"({len(plan.units())} units)")  # fmt: skip
+    print(f"{'workers':>8}{'wall s':>9}{'speed-up':>10}")
+    for workers, wall in walls.items():
+        print(f"{workers:>8}{wall:>9.1f}{walls[worker_counts[0]] / wall:>9.2f}x")
     return 0
 
 

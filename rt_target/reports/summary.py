@@ -51,8 +51,7 @@ def task_timing(arrays: dict) -> dict:
 
 def clock_io_timing(arrays: dict, offset_us: int) -> dict:
     """The clock task's I/O process's steps, and how long after the release of their tick
-    each one's messages were out (the readers' offsets say when they are needed: the MPC
-    reads its sample 1 ms after, the DMDc its frame 2 ms after)."""
+    each one's messages were out (what a reader released with its tick waits for)."""
     ran = arrays["timing_ran"].astype(bool)
     sent_us = (arrays["timing_end_ns"][ran] - arrays["timing_release_ns"][ran]) / 1e3 + offset_us
     sent = {"p50": None, "p99": None, "max": None}

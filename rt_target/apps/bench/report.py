@@ -553,12 +553,12 @@ def _transport(results: dict) -> list[str]:
                      sp(s["one_way_us"]["max"]), str(s["lost"]), num(s["sender_put_us_p50"])])  # fmt: skip
     r = results["realtime"]["summary"]
     offset = r.get("mpc_offset_us")
-    offset_text = f"{num(offset / 1e3)} ms" if offset else "its offset"
+    offset_text = (f"by design: the MPC is released {num(offset / 1e3)} ms after its tick" if offset else
+                   "negative: the MPC is released with its tick, before the sample is out, and waits for it")
     names = {
-        "sample_sent_to_mpc_release": f"sample sent → MPC release (by design: the MPC starts {offset_text} after "
-                                      "its release tick, so that the sample is there; docs/rate-transitions.md)",
+        "sample_sent_to_mpc_release": f"sample sent → MPC release ({offset_text}; docs/rate-transitions.md)",
         "mpc_release_latency": "MPC release → wake-up (release latency)",
-        "mpc_input_wait": "MPC wake-up → work start (taking the sample from its subscriber)",
+        "mpc_input_wait": "MPC wake-up → work start (waiting for the sample, and taking it from its subscriber)",
         "mpc_work_to_command_in_slot": "MPC work start → the command in the plant's slot (model updates due, the "
                                        "step with its QP, the put, the transit to the plant's I/O process)",
         "mpc_tet": "of which the MPC's TET (the above, and its records, but not the transit)",
