@@ -56,20 +56,22 @@ def _check_out(path: str | None) -> Path | None:
     return out
 
 
-# A section another tool writes into the same file (tools/hosts_bench.py: runs across hosts,
-# which need root and namespaces), kept as it is when the bench rewrites the rest.
-KEPT = ("<!-- across-hosts:", "<!-- /across-hosts -->")
+# Sections other tools write into the same file, kept as they are when the bench rewrites
+# the rest: tools/hosts_bench.py (runs across hosts, which need root and namespaces) and
+# tools/rate_headroom.py (minutes of real runs per rate).
+KEPT = (("<!-- across-hosts:", "<!-- /across-hosts -->"), ("<!-- rate-headroom:", "<!-- /rate-headroom -->"))
 
 
 def _with_kept_sections(text: str, out: Path) -> str:
     old = out.read_text() if out.exists() else ""
-    begin, end = KEPT
-    if begin not in old or end not in old:
-        return text
-    start = old.index(begin)
-    section = old[start : old.index(end, start) + len(end)] + "\n"
-    head, notes, tail = text.partition("## Notes")
-    return head + section + "\n" + notes + tail if notes else text + "\n" + section
+    for begin, end in KEPT:
+        if begin not in old or end not in old:
+            continue
+        start = old.index(begin)
+        section = old[start : old.index(end, start) + len(end)] + "\n"
+        head, notes, tail = text.partition("## Notes")
+        text = head + section + "\n" + notes + tail if notes else text + "\n" + section
+    return text
 
 
 def cmd_bench(args) -> int:
