@@ -732,6 +732,54 @@ def _notes(results: dict) -> list[str]:
     return (["## Notes", ""] + [f"- {n}" for n in notes]) if notes else []
 
 
+def _peers(results: dict) -> list[str]:
+    """The same problems solved by others, in the same run (rt_target/apps/bench/peers.py)."""
+    peers = results.get("peers")
+    if not peers:
+        return []
+    lines = ["## Peers: the same problems solved by others, in the same run", ""]
+    qp = peers.get("qp")
+    if qp:
+        names = {"clarabel": "Clarabel (the reference)", "daqp": "DAQP (dual active set, warm-started)",
+                 "osqp": "OSQP (ADMM, tight tolerance)"}  # fmt: skip
+        rows = []
+        for name, r in qp["solvers"].items():
+            if "error" in r:
+                rows.append([names.get(name, name), r["error"], "", "", ""])
+                continue
+            rows.append([names.get(name, name), num(r["median"]), num(r["p99"]), num(r["max_first_move_diff"]),
+                         num(r["max_objective_diff"])])  # fmt: skip
+        lines += [f"The MPC's QP ({qp['variables']} variables, {qp['inequalities']} inequalities), "
+                  f"{qp['problems']} QPs of a clean default run, each solved by each solver from the same data "
+                  "(CPU time per solve, µs; differences against Clarabel's solution):", "",
+                  *_table(["solver", "median", "p99", "first move max abs diff (rad)", "objective max rel diff"],
+                          rows), ""]  # fmt: skip
+    d = peers.get("dmdc")
+    if d:
+        names = {"ours": "dmdc_node's Dmdc", "pydmd": "PyDMD's DMDc (full rank)", "numpy_lstsq": "numpy least squares"}
+        rows = [[names[k], *(["n/a", "n/a", d[k]["error"]] if "error" in d[k] else
+                             [num(d[k]["median"]), num(d[k]["p99"]), f"{d[k]['max_abs_diff']:.1e}"])]
+                for k in names if k in d]  # fmt: skip
+        lines += [f"DMDc fit on the same snapshots ({d['states']} states, 2 inputs, {d['snapshots']} snapshots; "
+                  "µs per fit; largest difference of A and B from ours):", "",
+                  *_table(["fit", "median", "p99", "max abs diff"], rows), ""]  # fmt: skip
+    floor = peers.get("transport_floor")
+    if floor:
+        zen = results.get("transport", {}).get("sizes", {})
+        rows = []
+        for size in ("sample", "frame"):
+            if size in floor and size in zen:
+                z, f = zen[size]["one_way_us"], floor[size]
+                rows.append([f"{'MPC sample' if size == 'sample' else 'DMDc frame'} ({floor[size]['bytes']} B)",
+                             sp(z["p50"]), num(f["p50"]), sp(z["p99"]), num(f["p99"])])  # fmt: skip
+        note = "" if floor.get("realtime") else " (the floor at normal priority: no root)"
+        lines += ["Transport: our zenoh link against a raw AF_UNIX datagram between two processes (the floor: the "
+                  "same bytes at the same rate, the receiver blocking on recv, the same CPUs and priorities)"
+                  f"{note}; one-way µs:", "",
+                  *_table(["message", "zenoh p50", "AF_UNIX p50", "zenoh p99", "AF_UNIX p99"], rows), ""]  # fmt: skip
+    return lines
+
+
 def markdown(results: dict) -> str:
     s = results["suite"]
     mode = "--quick " if s["quick"] else ""
@@ -762,6 +810,7 @@ def markdown(results: dict) -> str:
         "",
         *_checks(results),
         "",
+        *_peers(results),
         *_notes(results),
     ]
     return "\n".join(lines).rstrip() + "\n"

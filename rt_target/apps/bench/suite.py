@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import rt_target.runtime.realtime  # noqa: F401  (reads the process's CPUs at import, before anything else runs)
-from rt_target.apps.bench import checks, dmdc, machine, mpc, plant, realtime, transport
+from rt_target.apps.bench import checks, dmdc, machine, mpc, peers, plant, realtime, transport
 from rt_target.apps.bench.timing import single_blas_thread
 
 
@@ -60,6 +60,9 @@ def run_suite(quick: bool = False, progress=None, keep_runs: Path | None = None)
     with machine.OtherWork() as other:
         results["transport"] = transport.run(profile.repeats, profile.transport_messages, progress=progress)
     results["other_work"]["transport"] = other.result
+    progress.section("the transport's floor: a raw AF_UNIX datagram between two processes")
+    results["peers"] = {"transport_floor": peers.unix_datagram_floor(transport.message_bytes(),
+                                                                     count=profile.transport_messages)}  # fmt: skip
     if profile.cyclictest_s:
         progress.section(f"cyclictest for {profile.cyclictest_s:g} s on the plant's CPU: this machine's wake-up floor")
         results["cyclictest"] = realtime.cyclictest_baseline(profile.cyclictest_s)
@@ -80,6 +83,9 @@ def run_suite(quick: bool = False, progress=None, keep_runs: Path | None = None)
             gc.collect()
             progress.section("DMDc: discovery time against snapshots and states, and the task's discovery step")
             results["dmdc"] = dmdc.run(profile.repeats, profile.dmdc_budget_s, progress=progress)
+            gc.collect()
+            progress.section("peers: PyDMD's DMDc and numpy least squares on the same snapshots")
+            results["peers"]["dmdc"] = peers.dmdc_peers(profile.dmdc_budget_s)
             gc.collect()
             progress.section("plant step and the lockstep scenario")
             results["plant"] = plant.run(profile.repeats, profile.plant_ticks, progress=progress)
