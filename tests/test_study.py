@@ -5,10 +5,13 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
+from matplotlib.transforms import Bbox
+from PIL import Image
 
 from rt_target.cli import UsageError
-from rt_target.apps.study import margin_runs
+from rt_target.apps.study import figures, margin_runs, report
 from rt_target.apps.study.cli import add_parser
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
@@ -23,7 +26,13 @@ def study_main(argv):
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory, monkeypatch_module):
+def study_inputs():
+    """What the study handed to `report.write_study`: the raw per-seed results and the cases."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory, monkeypatch_module, study_inputs):
     # Margins: one step each way, no bisection (a resolution of the whole step) and a 3 s
     # judged tail, so the test stays short (the search itself is tested in
     # tests/test_margins.py); forked workers inherit this.
@@ -33,6 +42,13 @@ def study(tmp_path_factory, monkeypatch_module):
     monkeypatch_module.setattr(margin_runs, "DELAY_STEPS_MS", (400,))
     monkeypatch_module.setattr(margin_runs, "DELAY_RESOLUTION_TICKS", 400)
     monkeypatch_module.setattr(margin_runs, "TAIL_S", 4.0)
+    write_study = report.write_study
+
+    def keep_inputs(out, plan, raw, cases):
+        study_inputs.update(raw=raw, cases=cases)
+        return write_study(out, plan, raw, cases)
+
+    monkeypatch_module.setattr(report, "write_study", keep_inputs)
     out = tmp_path_factory.mktemp("study")
     code = study_main(["study", "--scenario", str(SHORT), "--seeds", "2", "--out", str(out), "--margin-seeds", "1",
                        "--noise", "clean", "high", "--methods", "robust", "adaptive"])  # fmt: skip
@@ -84,6 +100,53 @@ def test_the_report_shows_the_thesis_beside_ours_and_its_figures_exist(study):
     for name in images:
         assert (out / name).stat().st_size > 1000
     assert set(doc["study"]["figures"]) == set(images)
+
+
+def _points(line) -> np.ndarray:
+    """A line's data points and points along its segments, in display coordinates."""
+    xy = line.get_transform().transform(np.asarray(line.get_xydata(), dtype=float))
+    if len(xy) > 1 and line.get_linestyle() not in ("None", "none", "", " "):
+        steps = np.linspace(0.0, 1.0, 9)[:, None, None]
+        xy = (xy[:-1] + steps * (xy[1:] - xy[:-1])).reshape(-1, 2)
+    return xy[np.isfinite(xy).all(axis=1)]
+
+
+def _legibility_faults(name: str, fig) -> list[str]:
+    """Legends under 8 pt, and legends over a plotted line's points inside an axes."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    faults = [] if legends else [f"{name}: no legend"]
+    for legend in legends:
+        texts = legend.get_texts() + ([legend.get_title()] if legend.get_title().get_text() else [])
+        faults += [f"{name}: legend text {t.get_text()!r} at {t.get_fontsize()} pt" for t in texts if t.get_fontsize() < 8]
+        box = legend.get_window_extent(renderer)
+        for ax in fig.axes:
+            inside = Bbox.intersection(box, ax.get_window_extent(renderer))
+            if inside is None:
+                continue
+            for line in ax.get_lines():
+                x, y = _points(line).T
+                if np.any((x > inside.x0) & (x < inside.x1) & (y > inside.y0) & (y < inside.y1)):
+                    faults.append(f"{name}: a legend covers the line {line.get_label()!r} of {ax.get_title()!r}")
+    return faults
+
+
+def test_every_figure_is_legible(study, study_inputs):
+    out, doc = study
+    raw, cases = study_inputs["raw"], study_inputs["cases"]
+    noises, methods = doc["study"]["noises"], list(doc["study"]["methods"])
+    drawn = {name: fig for name, fig in figures.study_figures(raw, cases, noises, methods) if fig is not None}
+    assert list(drawn) == doc["study"]["figures"]
+    for name, fig in drawn.items():
+        with Image.open(out / name) as png:
+            dpi, width_px = png.info["dpi"][0], png.size[0]  # pHYs, and the pixels against the figure's inches
+        assert dpi >= 100 and width_px / fig.get_figwidth() >= 99.5, (name, dpi, width_px)
+    # The report draws fits and eigenvalues for thesis/default/iv, none of which this study runs: draw its own.
+    drawn |= {f"fits_{n}.png (robust, adaptive)": figures.fits(raw, n, ("robust", "adaptive")) for n in noises}
+    drawn["eigenvalues.png (robust, adaptive)"] = figures.eigenvalues(raw, noises, ("robust", "adaptive"))
+    assert all(fig is not None for fig in drawn.values())
+    assert [f for name, fig in drawn.items() for f in _legibility_faults(name, fig)] == []
 
 
 @pytest.mark.parametrize(

@@ -1,30 +1,40 @@
 """The study's PNG figures, each the counterpart of a thesis figure, with means and spreads
-over the noise seeds (a line for the mean, a band for +-1 std).
+over the noise seeds (a line for the mean, a band for ±1 std).
 
-Every function takes the raw per-seed results (`runner.run_plan`) and writes one file,
-returning its name, or None when the study holds nothing to draw for it.
+Each figure function takes the raw per-seed results (`runner.run_plan`) and returns a
+matplotlib Figure, or None when the study holds nothing to draw for it; `study_figures`
+yields every figure with its file name and `write_figures` saves them. Legends sit outside
+the axes, so they never hide a curve, and every shading, limit line and unusual tick is
+named in a legend entry or an axis label.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from rt_target.core import thesis
+from rt_target.core.modes import MODES
+from rt_target.apps.study.cases import case_key, method
+from rt_target.apps.study.thesis_printed import EIGENVALUES, TRUE_EIGENVALUES, thesis_element_errors
 
-from rt_target.core import thesis  # noqa: E402
-from rt_target.apps.study.cases import case_key, method  # noqa: E402
-from rt_target.apps.study.thesis_printed import EIGENVALUES, TRUE_EIGENVALUES, thesis_element_errors  # noqa: E402
-
-DPI = 72
+DPI = 150
+LEGEND_PT = 9
 COLORS = {"classic": "tab:gray", "thesis": "tab:purple", "default": "tab:blue", "iv": "tab:olive",
           "robust": "tab:red", "adaptive": "tab:orange"}  # fmt: skip
+NOISE_COLORS = {"clean": "tab:blue", "medium": "tab:orange", "high": "tab:red"}
 CONTROL_LINES = (("classic", None), ("mpc", "default"), ("mpc", "robust"))
 STATES = ("beta", "p", "r", "phi")
 UNITS = {"beta": "deg", "p": "deg/s", "r": "deg/s", "phi": "deg"}
+SURFACES = {"da": "aileron", "dr": "rudder"}
+MODE_NAMES = {"dutch_roll": "Dutch roll", "roll": "roll", "spiral": "spiral"}
+MODE_MARKERS = {"dutch_roll": "o", "roll": "s", "spiral": "^"}
+PHASE_COLORS = {"training": "tab:blue", "validation": "tab:orange", "control": "tab:green"}
 
 
 def _label(controller: str, method_key: str | None) -> str:
@@ -33,6 +43,39 @@ def _label(controller: str, method_key: str | None) -> str:
 
 def _color(controller: str, method_key: str | None) -> str:
     return COLORS["classic" if controller == "classic" else method_key]
+
+
+def _figure(figsize, nrows=1, ncols=1, **kwargs):
+    """A Figure on its own Agg canvas (no pyplot state), laid out so that legends outside
+    the axes get their room."""
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
+def _legend(fig, axes, extra=(), where="outside right upper", **kwargs) -> None:
+    """One legend for the figure, outside the axes: every labelled artist of `axes` (one
+    entry per label) and the `extra` proxy handles."""
+    entries: dict[str, object] = {}
+    for ax in np.ravel(axes):
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            entries.setdefault(label, handle)
+    for handle in extra:
+        entries.setdefault(handle.get_label(), handle)
+    fig.legend(list(entries.values()), list(entries), loc=where, fontsize=LEGEND_PT, **kwargs)
+
+
+def _beside(ax, handles=None) -> None:
+    """The axes' own legend, right of it, top-aligned."""
+    kwargs = {} if handles is None else {"handles": handles}
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=LEGEND_PT, **kwargs)
+
+
+def _band_note(n_seeds: int) -> list:
+    """The legend entry that says what a line's shading is (drawn only with several seeds)."""
+    if n_seeds < 2:
+        return []
+    return [Patch(color="0.5", alpha=0.25, lw=0, label=f"shading around a line: ±1 std over {n_seeds} seeds")]
 
 
 def _stack(raw: dict, noise: str, key: str, pick) -> np.ndarray | None:
@@ -49,15 +92,13 @@ def _band(ax, t, stack, color, label, lw=1.0):
         ax.fill_between(t, mean - std, mean + std, color=color, alpha=0.25, lw=0)
 
 
-def _save(fig, out: Path, name: str) -> str:
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=DPI)
-    plt.close(fig)
-    return name
-
-
 def _seeds(raw: dict, noise: str) -> int:
     return sum(1 for s in raw["seeds"] if s["noise"] == noise)
+
+
+def _facts(raw: dict) -> dict:
+    """The phase ends and surface limits of the flight (the same for every seed)."""
+    return raw["seeds"][0]
 
 
 def _control_bands(raw: dict, noise: str, axes, names, **style) -> bool:
@@ -76,24 +117,23 @@ def _control_bands(raw: dict, noise: str, axes, names, **style) -> bool:
     return drawn
 
 
-def control_response(raw: dict, noise: str, out: Path) -> str | None:
+def control_response(raw: dict, noise: str) -> Figure | None:
     """Figures 5.17, 5.22, 5.26: the control phase's p, beta and phi for both controllers."""
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    fig, axes = _figure((10, 7), 3, 1, sharex=True)
     if not _control_bands(raw, noise, axes, ("p", "beta", "phi")):
-        plt.close(fig)
         return None
     first = next(s for s in raw["seeds"] if s["noise"] == noise)
     any_case = next(iter(first["cases"].values()))["series"]
-    axes[0].plot(any_case["t_s"], any_case["p_com"], "k--", lw=0.8, label="p_com")
-    axes[1].axhspan(-thesis_beta_limit(), thesis_beta_limit(), color="tab:green", alpha=0.12, label="|beta| <= 2 deg")
+    axes[0].plot(any_case["t_s"], any_case["p_com"], "k--", lw=0.8, label="p_com: roll-rate command")
+    limit = thesis_beta_limit()
+    axes[1].axhspan(-limit, limit, color="tab:green", alpha=0.12, label=f"green shading: |beta| <= {limit:g} deg (Table 5.6)")
     for ax, name in zip(axes, ("p", "beta", "phi")):
         ax.set_ylabel(f"{name} [{UNITS[name]}]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=2)
-    axes[1].legend(fontsize=7, loc="lower right")
     axes[-1].set_xlabel("t [s]")
-    axes[0].set_title(f"Control phase, {noise} data: mean and +-1 std over {_seeds(raw, noise)} seed(s)")
-    return _save(fig, out, f"control_{noise}.png")
+    axes[0].set_title(f"Control phase, {noise} data: mean and ±1 std over {_seeds(raw, noise)} seed(s)")
+    _legend(fig, axes, _band_note(_seeds(raw, noise)))
+    return fig
 
 
 def thesis_beta_limit() -> float:
@@ -102,59 +142,73 @@ def thesis_beta_limit() -> float:
     return REQUIREMENTS["beta_max_deg_max"]
 
 
-def actuators(raw: dict, noise: str, out: Path) -> str | None:
-    """Figures 5.18-5.19, 5.23-5.24, 5.27-5.28: deflections and rates in the control phase."""
-    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+def actuators(raw: dict, noise: str) -> Figure | None:
+    """Figures 5.18-5.19, 5.23-5.24, 5.27-5.28: deflections and rates in the control phase,
+    with each surface's deflection and rate limits."""
+    fig, axes = _figure((10, 8.5), 4, 1, sharex=True)
     if not _control_bands(raw, noise, axes, ("da", "dr", "da_rate", "dr_rate"), lw=0.7):
-        plt.close(fig)
         return None
-    for ax, name, unit in zip(axes, ("da", "dr", "da rate", "dr rate"), ("deg", "deg", "deg/s", "deg/s")):
-        ax.set_ylabel(f"{name} [{unit}]")
+    limits = _facts(raw)["surface_limits"]
+    rows = (("da", "deflection_deg", "deg", ""), ("dr", "deflection_deg", "deg", ""),
+            ("da", "rate_dps", "deg/s", " rate"), ("dr", "rate_dps", "deg/s", " rate"))  # fmt: skip
+    for i, (ax, (surface, key, unit, what)) in enumerate(zip(axes, rows)):
+        value = limits[surface][key]
+        ax.axhline(value, color="k", ls="--", lw=0.8, label=f"{SURFACES[surface]}{what} limit ±{value:g} {unit}")
+        ax.axhline(-value, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(f"{surface}{what} [{unit}]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+        handles, _ = ax.get_legend_handles_labels()
+        _beside(ax, handles + _band_note(_seeds(raw, noise)) if i == 0 else handles[-1:])
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(f"Actuator activity, control phase, {noise} data ({_seeds(raw, noise)} seed(s))")
-    return _save(fig, out, f"actuators_{noise}.png")
+    return fig
 
 
-def fits(raw: dict, noise: str, out: Path, methods=("thesis", "default", "iv")) -> str | None:
+def fits(raw: dict, noise: str, methods=("thesis", "default", "iv")) -> Figure | None:
     """Figures 5.4, 5.8, 5.11: the discovered model's free run over training and validation."""
-    fig, axes = plt.subplots(4, 2, figsize=(10, 8), sharex="col")
+    fig, axes = _figure((11, 8.5), 4, 2, sharex="col")
     drawn = False
+    first_seed = next((s["seed"] for s in raw["seeds"] if s["noise"] == noise), None)
+    frames = {}
     for j, window in enumerate(("training", "validation")):
         for m in methods:
             key = case_key(noise, "mpc", m)
-            pick = lambda c, w=window: (c["fit"] or {}).get(w)  # noqa: E731
-            t = _stack(raw, noise, key, lambda c, p=pick: None if p(c) is None else p(c)["t_s"])
+            # A seed whose discovery failed has no fit: None, and _stack leaves it out.
+            pick = lambda c, field, w=window: ((c["fit"] or {}).get(w) or {}).get(field)  # noqa: E731
+            t = _stack(raw, noise, key, lambda c: pick(c, "t_s"))
             if t is None:
                 continue
             drawn = True
-            predicted = _stack(raw, noise, key, lambda c, p=pick: p(c)["predicted"])
+            predicted = _stack(raw, noise, key, lambda c: pick(c, "predicted"))
             if m == methods[-1]:
-                measured = _stack(raw, noise, key, lambda c, p=pick: p(c)["measured"])[0]
+                measured = _stack(raw, noise, key, lambda c: pick(c, "measured"))[0]
                 for i in range(4):
-                    axes[i, j].plot(t[0], measured[:, i], color="k", lw=0.6, label="samples (seed 1)")
+                    axes[i, j].plot(t[0], measured[:, i], color="k", lw=0.6, label=f"measured samples (seed {first_seed})")
+                    frames[i, j] = np.nanmin(measured[:, i]), np.nanmax(measured[:, i])
             for i in range(4):
-                _band(axes[i, j], t[0], predicted[:, :, i], COLORS[m], f"{method(m).label}", lw=0.8)
+                _band(axes[i, j], t[0], predicted[:, :, i], COLORS[m], f"free run, {method(m).label}", lw=0.8)
     if not drawn:
-        plt.close(fig)
         return None
+    # Framed to the samples: a diverging free run leaves the frame instead of flattening the rest.
+    for (i, j), (lo, hi) in frames.items():
+        pad = 0.5 * max(hi - lo, 1e-3)
+        axes[i, j].set_ylim(lo - pad, hi + pad)
     for i, name in enumerate(STATES):
         axes[i, 0].set_ylabel(f"{name} [{UNITS[name]}]")
         for j in range(2):
             axes[i, j].grid(alpha=0.3)
     axes[0, 0].set_title(f"Training, {noise} data: free run of the discovered model")
     axes[0, 1].set_title("Validation")
-    axes[0, 1].legend(fontsize=7)
     for j in range(2):
         axes[-1, j].set_xlabel("t [s]")
-    return _save(fig, out, f"fits_{noise}.png")
+    _legend(fig, axes, _band_note(_seeds(raw, noise)), where="outside lower center", ncol=3)
+    return fig
 
 
-def element_errors(cases: dict, noise: str, out: Path, methods=("default", "iv")) -> str | None:
+def element_errors(cases: dict, noise: str, methods=("default", "iv")) -> Figure | None:
     """Figures 5.5, 5.9, 5.12: eq 5.5 per element of A_d and B_d, log scale, means dashed."""
     theirs = thesis_element_errors(noise)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [2, 1]})
+    fig, axes = _figure((11, 4.4), 1, 2, gridspec_kw={"width_ratios": [2, 1]})
     series = [("thesis (eqs 5.3-5.9 as printed)", COLORS["thesis"], theirs["A_d"], theirs["B_d"], None, None)]
     for m in methods:
         entry = cases.get(case_key(noise, "mpc", m))
@@ -165,7 +219,8 @@ def element_errors(cases: dict, noise: str, out: Path, methods=("default", "iv")
                        np.array(errors["B_d"]["mean"], dtype=float), np.array(errors["A_d"]["std"], dtype=float),
                        np.array(errors["B_d"]["std"], dtype=float)))  # fmt: skip
     width = 0.8 / len(series)
-    for ax, idx, name in ((axes[0], 2, "A_d"), (axes[1], 3, "B_d")):
+    axes_of = ((axes[0], 2, "A_d", "i, j = 1..4: beta, p, r, phi"), (axes[1], 3, "B_d", "i: beta, p, r, phi; j: da, dr"))
+    for ax, idx, name, indices in axes_of:
         for k, s in enumerate(series):
             values = np.asarray(s[idx], dtype=float).ravel()
             std = None if s[idx + 2] is None else np.asarray(s[idx + 2], dtype=float).ravel()
@@ -173,54 +228,83 @@ def element_errors(cases: dict, noise: str, out: Path, methods=("default", "iv")
             ax.bar(x, np.nan_to_num(values, nan=0.0), width, yerr=std, color=s[1], label=s[0], error_kw={"lw": 0.6})
             ax.axhline(np.nanmean(values), color=s[1], ls="--", lw=0.8)
         rows, cols = (4, 4) if name == "A_d" else (4, 2)
-        ax.set_xticks(range(rows * cols), [f"{i + 1}{j + 1}" for i in range(rows) for j in range(cols)], fontsize=7)
+        ax.set_xticks(range(rows * cols), [f"{i + 1}{j + 1}" for i in range(rows) for j in range(cols)], fontsize=8)
+        ax.set_xlabel(f"element ij, row i, column j ({indices})")
         ax.set_yscale("log")
         ax.set_ylim(1e-2, 1e4)
         ax.set_title(f"{name} element error (eq 5.5) [%], {noise}")
         ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=7)
-    return _save(fig, out, f"element_errors_{noise}.png")
+    notes = [Line2D([], [], color="k", ls="--", lw=0.8, label="dashed: mean over the elements (eq 5.6), bar colour"),
+             Line2D([], [], color="k", marker="|", ms=10, ls="none", label="error bar: ±1 std over the seeds")]  # fmt: skip
+    _legend(fig, axes, notes, where="outside lower center", ncol=3)
+    return fig
 
 
-def eigenvalues(raw: dict, noises, out: Path, methods=("default", "iv")) -> str | None:
-    """Figures 5.6, 5.10, 5.13: continuous eigenvalues, Table 4.4 and the thesis's beside ours."""
-    fig, axes = plt.subplots(1, len(noises), figsize=(4.2 * len(noises), 3.8), squeeze=False)
+def _roots(ident: dict) -> tuple[dict, list]:
+    """A model's continuous eigenvalues by mode (the identification's own labelling,
+    `rt_target.core.modes`; a pair's upper root), and the roots no mode was named after."""
+    named = {m: complex(*ident["modes"][m]["eigenvalue"]) for m in MODES}
+    taken = list(named.values()) + [z.conjugate() for z in named.values()]
+    rest = [complex(*z) for z in ident["eigenvalues_continuous"]]
+    rest = [z for z in rest if min(abs(z - w) for w in taken) > 1e-9 * max(1.0, abs(z))]
+    return named, rest
+
+
+def eigenvalues(raw: dict, noises, methods=("default", "iv")) -> Figure | None:
+    """Figures 5.6, 5.10, 5.13: continuous eigenvalues, Table 4.4 and the thesis's beside ours,
+    each named after its mode."""
+    fig, axes = _figure((4.2 * len(noises) + 2.6, 4.4), 1, len(noises), squeeze=False)
+    unnamed = False
     for ax, noise in zip(axes[0], noises):
         for m in methods:
             key = case_key(noise, "mpc", m)
             for s in raw["seeds"]:
                 ident = s["noise"] == noise and s["cases"].get(key, {}).get("data", {}).get("identification")
-                if ident and ident.get("eigenvalues_continuous"):
-                    lam = np.array(ident["eigenvalues_continuous"])
-                    ax.plot(lam[:, 0], lam[:, 1], "o", ms=3, color=COLORS[m], alpha=0.6,
-                            label=method(m).label if s["seed"] == raw["seeds"][0]["seed"] else None)  # fmt: skip
+                if not (ident and ident.get("modes")):
+                    continue
+                named, rest = _roots(ident)
+                for mode, z in named.items():
+                    ax.plot([z.real, z.real], [z.imag, -z.imag], MODE_MARKERS[mode], ms=3.5, color=COLORS[m], alpha=0.6,
+                            label=method(m).label)  # fmt: skip
+                if rest:
+                    unnamed = True
+                    ax.plot([z.real for z in rest], [z.imag for z in rest], "D", ms=3, color=COLORS[m], alpha=0.6)
         for name, ref in TRUE_EIGENVALUES.items():
-            ax.plot(ref.real, ref.imag, "k+", ms=10, label="true (Table 4.4)" if name == "roll" else None)
-            ax.plot(ref.real, -ref.imag, "k+", ms=10)
+            ax.plot([ref.real, ref.real], [ref.imag, -ref.imag], "k+", ms=10, label="true (Table 4.4)")
+            below = name == "spiral"  # roll and spiral lie close on the real axis: one name above, one below
+            ax.annotate(MODE_NAMES[name], (ref.real, ref.imag), xytext=(0, -15 if below else 9), textcoords="offset points",
+                        ha="center", fontsize=9)  # fmt: skip
         for name, z in EIGENVALUES[noise].items():
-            ax.plot(z.real, z.imag, "x", color=COLORS["thesis"], ms=8, label="thesis DMDc" if name == "roll" else None)
-            ax.plot(z.real, -z.imag, "x", color=COLORS["thesis"], ms=8)
+            ax.plot([z.real, z.real], [z.imag, -z.imag], "x", color=COLORS["thesis"], ms=8, label="thesis, printed (Tables 5.1, 5.4, 5.5)")
+            if abs(z - TRUE_EIGENVALUES[name]) > 0.3:  # far from the truth: name it where it lies
+                ax.annotate(f"{MODE_NAMES[name]} (thesis)", (z.real, z.imag), xytext=(0, -15), textcoords="offset points",
+                            ha="center", fontsize=9, color=COLORS["thesis"])  # fmt: skip
         ax.axvline(0, color="k", lw=0.5)
-        ax.set_xlim(-3.2, 0.4)
+        ax.set_xlim(-3.4, 0.5)
+        ax.set_ylim(-2.0, 2.0)
         ax.set_title(f"{noise}: continuous eigenvalues")
         ax.set_xlabel("Re [1/s]")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("Im [rad/s]")
-    axes[0][0].legend(fontsize=7)
-    return _save(fig, out, "eigenvalues.png")
+    shapes = [(MODE_MARKERS[m], f"{MODE_NAMES[m]} root (ours)") for m in MODES if methods]
+    shapes += [("D", "a root no mode is named after (ours)")] if unnamed else []
+    shapes = [Line2D([], [], color="0.4", marker=marker, ls="none", label=label) for marker, label in shapes]
+    _legend(fig, axes, shapes)
+    return fig
 
 
-def per_seed(raw: dict, noises, out: Path, methods) -> str | None:
+def per_seed(raw: dict, noises, methods) -> Figure | None:
     """|beta|max and the roll-mode error of every seed, per case: the spread behind the means."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    from rt_target.apps.study.report import SPEC_ROLL_LIMIT_PCT
+
+    fig, axes = _figure((11, 4.6), 1, 2)
     groups = [("classic", None)] + [("mpc", m) for m in methods]
     for n_i, noise in enumerate(noises):
         for g_i, (controller, m) in enumerate(groups):
             key = case_key(noise, controller, m)
             x0 = n_i * (len(groups) + 1) + g_i
             betas = [s["cases"][key]["data"]["metrics"]["beta_max_deg"] for s in raw["seeds"] if s["noise"] == noise and key in s["cases"]]
-            axes[0].plot([x0] * len(betas), betas, "o", ms=3, color=_color(controller, m), alpha=0.7,
-                         label=_label(controller, m) if n_i == 0 else None)  # fmt: skip
+            axes[0].plot([x0] * len(betas), betas, "o", ms=3, color=_color(controller, m), alpha=0.7, label=_label(controller, m))
             if controller == "mpc":
                 rolls = [s["cases"][key]["data"]["identification"]["mode_error_pct"]["roll"] for s in raw["seeds"]
                          if s["noise"] == noise and key in s["cases"] and "mode_error_pct" in s["cases"][key]["data"].get("identification", {})]  # fmt: skip
@@ -228,22 +312,25 @@ def per_seed(raw: dict, noises, out: Path, methods) -> str | None:
     ticks = [n_i * (len(groups) + 1) + (len(groups) - 1) / 2 for n_i in range(len(noises))]
     for ax in axes:
         ax.set_xticks(ticks, noises)
+        ax.set_xlabel("noise case; a column of seeds per case, by colour")
         ax.grid(alpha=0.3, axis="y")
-    axes[0].axhline(thesis_beta_limit(), color="tab:green", ls="--", lw=1, label="2 deg (Table 5.6)")
+    limit = thesis_beta_limit()
+    axes[0].axhline(limit, color="tab:green", ls="--", lw=1, label=f"|beta| max bound {limit:g} deg (Table 5.6)")
     axes[0].set_ylabel("|beta| max [deg]")
-    axes[0].legend(fontsize=6, ncol=2)
     axes[1].set_yscale("log")
-    axes[1].axhline(20, color="tab:green", ls="--", lw=1)
+    axes[1].axhline(SPEC_ROLL_LIMIT_PCT, color="tab:green", ls="-.", lw=1,
+                    label=f"roll-mode error bound {SPEC_ROLL_LIMIT_PCT:g} % (high noise)")  # fmt: skip
     for noise_i, noise in enumerate(noises):
         ref = thesis.MODE_ERROR_PCT[noise]["roll"]
-        axes[1].plot(ticks[noise_i], ref, "x", color=COLORS["thesis"], ms=9)
-    axes[1].set_ylabel("roll-mode eigenvalue error [%] (x: thesis)")
-    return _save(fig, out, "per_seed.png")
+        axes[1].plot(ticks[noise_i], ref, "x", color=COLORS["thesis"], ms=9, label="thesis's roll-mode error (Tables 5.1, 5.4, 5.5)")
+    axes[1].set_ylabel("roll-mode eigenvalue error [%]")
+    _legend(fig, axes, where="outside lower center", ncol=3)
+    return fig
 
 
-def adaptive_history(raw: dict, noises, out: Path) -> str | None:
+def adaptive_history(raw: dict, noises) -> Figure | None:
     """The adaptive model's mode errors each time it is republished."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+    fig, axes = _figure((11, 4.4), 1, 2)
     drawn = False
     for noise in noises:
         key = case_key(noise, "mpc", "adaptive")
@@ -257,25 +344,29 @@ def adaptive_history(raw: dict, noises, out: Path) -> str | None:
         t = np.array([h["tick"] for h in runs[0]["history"][:length]]) / 1000.0
         for ax, mode in zip(axes, ("roll", "dutch_roll")):
             stack = np.array([[h["mode_error_pct"][mode] for h in r["history"][:length]] for r in runs])
-            _band(ax, t, stack, {"clean": "tab:blue", "medium": "tab:orange", "high": "tab:red"}[noise], noise)
+            _band(ax, t, stack, NOISE_COLORS[noise], f"{noise} data")
     if not drawn:
-        plt.close(fig)
         return None
-    for ax, mode in zip(axes, ("roll", "Dutch roll")):
-        ax.axvline(50, color="k", lw=0.6, ls=":")
-        ax.set_xlabel("t [s] (model published; control from 50 s)")
+    control = _facts(raw)["phases_s"]["validation_end"]
+    for ax, mode in zip(axes, ("roll-mode", "Dutch roll")):
+        ax.axvline(control, color="k", lw=0.8, ls=":", label=f"control phase starts ({control:g} s)")
+        ax.set_xlabel("t [s] at which the model was published")
         ax.set_ylabel(f"{mode} eigenvalue error [%]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    return _save(fig, out, "adaptive.png")
+    n_seeds = max(_seeds(raw, n) for n in noises)
+    _legend(fig, axes, _band_note(n_seeds), where="outside lower center", ncol=3)
+    return fig
 
 
-def all_phases(raw: dict, noises, out: Path) -> str | None:
-    """Figures 5.7 and 5.16/5.21/5.25: one seed's 70 s, measured beta and p beside the truth."""
+def all_phases(raw: dict, noises) -> Figure | None:
+    """Figures 5.7 and 5.16/5.21/5.25: one seed's whole flight, measured beta and p beside the truth."""
     firsts = [next((s for s in raw["seeds"] if s["noise"] == n and "prefix_series" in s), None) for n in noises]
     if not any(firsts):
         return None
-    fig, axes = plt.subplots(3, len(noises), figsize=(4.2 * len(noises), 6.5), sharex=True, squeeze=False)
+    fig, axes = _figure((4.2 * len(noises), 7.5), 3, len(noises), sharex=True, squeeze=False)
+    phases = _facts(raw)["phases_s"]
+    spans = (("training", 0.0, phases["training_end"]), ("validation", phases["training_end"], phases["validation_end"]),
+             ("control", phases["validation_end"], phases["end"]))  # fmt: skip
     for j, (noise, first) in enumerate(zip(noises, firsts)):
         if first is None:
             continue
@@ -284,15 +375,40 @@ def all_phases(raw: dict, noises, out: Path) -> str | None:
         ctl = robust["series"]
         for i, (name, col) in enumerate((("beta", 0), ("p", 1), ("phi", 3))):
             ax = axes[i, j]
-            ax.plot(pre["t_s"], pre["measured"][:, col], color="0.7", lw=0.5, label="measured")
+            ax.plot(pre["t_s"], pre["measured"][:, col], color="0.6", lw=0.5, label="measured")
             ax.plot(pre["t_s"], pre[name], color="k", lw=0.7, label="true")
-            ax.plot(ctl["t_s"], ctl[name], color=COLORS["robust"], lw=0.7, label="control (MPC, robust)")
-            ax.axvline(25, color="k", lw=0.5, ls=":")
-            ax.axvline(50, color="k", lw=0.5, ls=":")
+            ax.plot(ctl["t_s"], ctl[name], color=COLORS["robust"], lw=0.7, label="true, control phase (MPC, IV DMDc + Kalman)")
+            for phase, lo, hi in spans:
+                ax.axvspan(lo, hi, color=PHASE_COLORS[phase], alpha=0.08, lw=0, zorder=0,
+                           label=f"shading: {phase} phase ({lo:g}-{hi:g} s)")  # fmt: skip
             ax.grid(alpha=0.3)
             if j == 0:
                 ax.set_ylabel(f"{name} [{UNITS[name]}]")
-        axes[0, j].set_title(f"{noise}, seed {first['seed']}: training | validation | control")
+        axes[0, j].set_title(f"{noise}, seed {first['seed']}")
         axes[-1, j].set_xlabel("t [s]")
-    axes[0, 0].legend(fontsize=6)
-    return _save(fig, out, "all_phases.png")
+    _legend(fig, axes, where="outside lower center", ncol=3)
+    return fig
+
+
+def study_figures(raw: dict, cases: dict, noises, methods):
+    """(file name, Figure) of every figure the study holds something for, in the report's order."""
+    ident = [m for m in ("thesis", "default", "iv") if m in methods]
+    yield "eigenvalues.png", eigenvalues(raw, noises, ident)
+    for noise in noises:
+        yield f"element_errors_{noise}.png", element_errors(cases, noise, [m for m in ("default", "iv") if m in methods])
+        yield f"fits_{noise}.png", fits(raw, noise, tuple(ident))
+        yield f"control_{noise}.png", control_response(raw, noise)
+        yield f"actuators_{noise}.png", actuators(raw, noise)
+    yield "per_seed.png", per_seed(raw, noises, methods)
+    yield "adaptive.png", adaptive_history(raw, noises)
+    yield "all_phases.png", all_phases(raw, noises)
+
+
+def write_figures(out: Path, raw: dict, cases: dict, noises, methods) -> list[str]:
+    """Saves every figure of `study_figures` into `out`; returns the file names written."""
+    names = []
+    for name, fig in study_figures(raw, cases, noises, methods):
+        if fig is not None:
+            fig.savefig(out / name, dpi=DPI)
+            names.append(name)
+    return names

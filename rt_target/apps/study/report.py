@@ -23,7 +23,7 @@ def write_study(out: Path, plan, raw: dict, cases: dict) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     noises = [n for n in NOISES if n in plan.noises]
     methods = [m.key for m in METHODS if m.key in plan.methods]
-    pictures = _figures(out, raw, cases, noises, methods)
+    pictures = figures.write_figures(out, raw, cases, noises, methods)
     from rt_target.apps.study.linear_margins import loop_margins
 
     linear = loop_margins() if plan.margin_seeds or plan.margin_cases else None
@@ -58,20 +58,6 @@ def _jsonable(value):
     if isinstance(value, np.ndarray):
         return value.tolist()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def _figures(out: Path, raw, cases, noises, methods) -> list[str]:
-    names = [figures.eigenvalues(raw, noises, out, [m for m in ("thesis", "default", "iv") if m in methods])]
-    for noise in noises:
-        names += [
-            figures.element_errors(cases, noise, out, [m for m in ("default", "iv") if m in methods]),
-            figures.fits(raw, noise, out, tuple(m for m in ("thesis", "default", "iv") if m in methods)),
-            figures.control_response(raw, noise, out),
-            figures.actuators(raw, noise, out),
-        ]
-    names += [figures.per_seed(raw, noises, out, methods), figures.adaptive_history(raw, noises, out),
-              figures.all_phases(raw, noises, out)]  # fmt: skip
-    return [n for n in names if n]
 
 
 def _img(pictures, name: str, alt: str) -> list[str]:

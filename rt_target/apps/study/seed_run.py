@@ -9,15 +9,21 @@ prints, plus downsampled series for the figures.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dmdc_node.identify import free_run
+from plant_node.task import plant_params_for
 from rt_target.apps.study.cases import METHOD_KEYS, case_key, scenario_for
 from rt_target.reports.tables import sim_json
 from rt_target.sim.engine import Engine
+
+if TYPE_CHECKING:
+    from dmdc_node.task import DmdcTask
 
 SERIES_EVERY_TICKS = 10  # figures sample the 1 kHz trace every 10 ms
 
@@ -136,6 +142,17 @@ def _identifier(engine: Engine) -> str | None:
     return next((name for name, task in engine.tasks.items() if "model" in task.outputs.values()), None)
 
 
+def flight_facts(scenario) -> dict:
+    """What the figures frame the series with: the phase ends [s] and each surface's
+    deflection [deg] and rate [deg/s] limits, as the plant of `scenario` has them."""
+    plant = plant_params_for(scenario)
+    limits = {a.name: {"deflection_deg": math.degrees(a.position_limit_rad), "rate_dps": math.degrees(a.rate_limit_rad_s)}
+              for a in (plant.aileron, plant.rudder)}  # fmt: skip
+    ph = scenario.phases
+    return {"phases_s": {"training_end": ph.training_end_s, "validation_end": ph.validation_end_s, "end": ph.end_s},
+            "surface_limits": limits}  # fmt: skip
+
+
 def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_series: bool = False) -> dict:
     """Every case of one (noise, seed): the classic law and the MPC with each method."""
     scenario = base.with_run_options(noise_case=noise, seed=seed)
@@ -144,7 +161,7 @@ def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_serie
     controller = scenario.controller
     for key in methods:
         cases[case_key(noise, controller, key)] = run_case(base, noise, seed, controller, key, pre)
-    out = {"noise": noise, "seed": seed, "prefix_wall_s": pre.wall_s, "cases": cases}
+    out = {"noise": noise, "seed": seed, "prefix_wall_s": pre.wall_s, "cases": cases, **flight_facts(scenario)}
     if with_prefix_series:
         trace = Engine(scenario.with_run_options(controller="classic")).clock.trace(pre.records)
         out["prefix_series"] = {**series(trace, 0), "measured": np.degrees(trace.measurement[::SERIES_EVERY_TICKS, :4]).astype(np.float32)}
