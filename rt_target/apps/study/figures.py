@@ -1,11 +1,11 @@
 """The study's PNG figures, each the counterpart of a thesis figure, with means and spreads
 over the noise seeds (a line for the mean, a band for ±1 std).
 
-Each figure function takes the raw per-seed results (`runner.run_plan`) and returns a
-matplotlib Figure, or None when the study holds nothing to draw for it; `study_figures`
-yields every figure with its file name and `write_figures` saves them. Legends sit outside
-the axes, so they never hide a curve, and every shading, limit line and unusual tick is
-named in a legend entry or an axis label.
+Each figure function takes the raw per-seed results (`runner.run_plan`; the element errors:
+the aggregated cases) and returns a matplotlib Figure, or None when the study holds nothing
+to draw for it; `study_figures` yields every figure with its file name and `write_figures`
+saves them. Legends sit outside the axes, so they never hide a curve, and every shading,
+limit line and unusual tick is named in a legend entry or an axis label.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ UNITS = {"beta": "deg", "p": "deg/s", "r": "deg/s", "phi": "deg"}
 SURFACES = {"da": "aileron", "dr": "rudder"}
 MODE_NAMES = {"dutch_roll": "Dutch roll", "roll": "roll", "spiral": "spiral"}
 MODE_MARKERS = {"dutch_roll": "o", "roll": "s", "spiral": "^"}
+FRAME_RE, FRAME_IM = (6.0, 1.5), 3.0  # the eigenvalue plots' largest frame: Re in [-6, 1.5], |Im| <= 3
 PHASE_COLORS = {"training": "tab:blue", "validation": "tab:orange", "control": "tab:green"}
 
 
@@ -189,10 +190,12 @@ def fits(raw: dict, noise: str, methods=("thesis", "default", "iv")) -> Figure |
                 _band(axes[i, j], t[0], predicted[:, :, i], COLORS[m], f"free run, {method(m).label}", lw=0.8)
     if not drawn:
         return None
-    # Framed to the samples: a diverging free run leaves the frame instead of flattening the rest.
+    # At most one sample range beyond the samples: a diverging free run leaves the frame
+    # instead of flattening every other curve to a line.
     for (i, j), (lo, hi) in frames.items():
-        pad = 0.5 * max(hi - lo, 1e-3)
-        axes[i, j].set_ylim(lo - pad, hi + pad)
+        span = max(hi - lo, 1e-3)
+        auto_lo, auto_hi = axes[i, j].get_ylim()
+        axes[i, j].set_ylim(max(auto_lo, lo - span), min(auto_hi, hi + span))
     for i, name in enumerate(STATES):
         axes[i, 0].set_ylabel(f"{name} [{UNITS[name]}]")
         for j in range(2):
@@ -208,7 +211,7 @@ def fits(raw: dict, noise: str, methods=("thesis", "default", "iv")) -> Figure |
 def element_errors(cases: dict, noise: str, methods=("default", "iv")) -> Figure | None:
     """Figures 5.5, 5.9, 5.12: eq 5.5 per element of A_d and B_d, log scale, means dashed."""
     theirs = thesis_element_errors(noise)
-    fig, axes = _figure((11, 4.4), 1, 2, gridspec_kw={"width_ratios": [2, 1]})
+    fig, axes = _figure((12.5, 4.4), 1, 2, gridspec_kw={"width_ratios": [2, 1]})
     series = [("thesis (eqs 5.3-5.9 as printed)", COLORS["thesis"], theirs["A_d"], theirs["B_d"], None, None)]
     for m in methods:
         entry = cases.get(case_key(noise, "mpc", m))
@@ -219,8 +222,9 @@ def element_errors(cases: dict, noise: str, methods=("default", "iv")) -> Figure
                        np.array(errors["B_d"]["mean"], dtype=float), np.array(errors["A_d"]["std"], dtype=float),
                        np.array(errors["B_d"]["std"], dtype=float)))  # fmt: skip
     width = 0.8 / len(series)
-    axes_of = ((axes[0], 2, "A_d", "i, j = 1..4: beta, p, r, phi"), (axes[1], 3, "B_d", "i: beta, p, r, phi; j: da, dr"))
-    for ax, idx, name, indices in axes_of:
+    axes_of = ((axes[0], 2, "A_d", "element ij = row i, column j (i, j: beta, p, r, phi)"),
+               (axes[1], 3, "B_d", "element ij (i: beta, p, r, phi; j: da, dr)"))  # fmt: skip
+    for ax, idx, name, xlabel in axes_of:
         for k, s in enumerate(series):
             values = np.asarray(s[idx], dtype=float).ravel()
             std = None if s[idx + 2] is None else np.asarray(s[idx + 2], dtype=float).ravel()
@@ -229,7 +233,7 @@ def element_errors(cases: dict, noise: str, methods=("default", "iv")) -> Figure
             ax.axhline(np.nanmean(values), color=s[1], ls="--", lw=0.8)
         rows, cols = (4, 4) if name == "A_d" else (4, 2)
         ax.set_xticks(range(rows * cols), [f"{i + 1}{j + 1}" for i in range(rows) for j in range(cols)], fontsize=8)
-        ax.set_xlabel(f"element ij, row i, column j ({indices})")
+        ax.set_xlabel(xlabel)
         ax.set_yscale("log")
         ax.set_ylim(1e-2, 1e4)
         ax.set_title(f"{name} element error (eq 5.5) [%], {noise}")
@@ -279,13 +283,21 @@ def eigenvalues(raw: dict, noises, methods=("default", "iv")) -> Figure | None:
             if abs(z - TRUE_EIGENVALUES[name]) > 0.3:  # far from the truth: name it where it lies
                 ax.annotate(f"{MODE_NAMES[name]} (thesis)", (z.real, z.imag), xytext=(0, -15), textcoords="offset points",
                             ha="center", fontsize=9, color=COLORS["thesis"])  # fmt: skip
+        # Every root in the frame, up to a bound past which the modes near the origin would
+        # shrink to a point: a wild model's roots beyond it are counted in the x label.
+        lim = ax.dataLim
+        x0, x1 = max(min(-3.4, lim.x0 - 0.2), -FRAME_RE[0]), min(max(0.5, lim.x1 + 0.2), FRAME_RE[1])
+        y1 = min(max(2.0, lim.y1 + 0.5), FRAME_IM)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(-y1, y1)
+        points = {(x, y) for line in ax.get_lines() for x, y in line.get_xydata()}
+        beyond = sum(1 for x, y in points if not (x0 <= x <= x1 and -y1 <= y <= y1))
         ax.axvline(0, color="k", lw=0.5)
-        ax.set_xlim(-3.4, 0.5)
-        ax.set_ylim(-2.0, 2.0)
-        ax.set_title(f"{noise}: continuous eigenvalues")
-        ax.set_xlabel("Re [1/s]")
+        ax.set_title(f"{noise} data")
+        ax.set_xlabel("Re [1/s]" + (f"; {beyond} roots beyond the frame" if beyond else ""))
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("Im [rad/s]")
+    fig.suptitle("Continuous eigenvalues of the discovered models")
     shapes = [(MODE_MARKERS[m], f"{MODE_NAMES[m]} root (ours)") for m in MODES if methods]
     shapes += [("D", "a root no mode is named after (ours)")] if unnamed else []
     shapes = [Line2D([], [], color="0.4", marker=marker, ls="none", label=label) for marker, label in shapes]
