@@ -1,12 +1,15 @@
 """Screenshots of what a user sees, rendered by a real browser: the live view of a run and
 a replay of its recording, in Rerun's web viewer, in headless Chromium.
 
-    python tools/screenshots.py [--out docs/images] [--scenario FILE] [--live-at S]
+    python tools/screenshots.py [--out docs/images] [--scenario FILE] [--flight S] [--live-at S]
 
 Needs Chromium (Debian: apt-get install chromium) and Playwright's Python package to drive
 it (pip install playwright; its own browsers are not needed: it drives /usr/bin/chromium).
 WebGL runs on the CPU (SwiftShader), so the browser loads the machine while it renders: the
-live run it watches is for the picture, not for timing figures.
+live run it watches is for the picture, not for timing figures. On SwiftShader the web
+viewer falls about a minute behind a live run, so the live picture's run is flown longer
+(`--flight`, default 240 s: the scenario's control phase repeated, as a soak does) and taken
+near its end: what the viewer shows then is the live view as it caught up.
 """
 
 from __future__ import annotations
@@ -58,7 +61,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "images"), help="where the PNGs go")
     parser.add_argument("--scenario", help="the run's scenario (default: the built-in 70 s one)")
-    parser.add_argument("--live-at", type=float, default=60.0, metavar="S", help="run time of the live picture")
+    parser.add_argument("--flight", type=float, default=240.0, metavar="S",
+                        help="the live run's length: the control phase's rolls repeated to S seconds (default 240)")
+    parser.add_argument("--live-at", type=float, default=None, metavar="S",
+                        help="run time of the live picture (default: 10 s before the flight's end)")
     parser.add_argument("--recording", metavar="RUN.mcap", help="only the replay picture, of this recording")
     args = parser.parse_args(argv)
     if shutil.which("chromium") is None:
@@ -69,7 +75,6 @@ def main(argv=None) -> int:
     except ImportError:
         print("screenshots: needs Playwright's Python package (pip install playwright)", file=sys.stderr)
         return 2
-    from rt_target.recording.live import rerun_binary
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -78,9 +83,14 @@ def main(argv=None) -> int:
     if args.recording:
         replay_picture(Path(args.recording), work / "replay.rrd", out / "replay.png")
         return 0
+    from rt_target.apps.soak import soak_overlay
+    from rt_target.config.scenario import load_scenario
+
+    longer = work / "longer.toml"
+    longer.write_text(soak_overlay(load_scenario(args.scenario), args.flight))
+    live_at = args.live_at if args.live_at is not None else args.flight - 10.0
     command = [sys.executable, "-m", "rt_target.cli", "run", "--live", "serve", "--out", str(run_dir)]
-    if args.scenario:
-        command += ["--scenario", args.scenario]
+    command += [*(["--scenario", args.scenario] if args.scenario else []), "--scenario", str(longer)]
     run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     url = wait_for(r"live view: (http\S+)", run.stderr, 120)
     import threading
@@ -89,9 +99,9 @@ def main(argv=None) -> int:
     while not (run_dir / "start.json").exists():
         time.sleep(0.1)
     t0_s = json.loads((run_dir / "start.json").read_text())["t0_ns"] / 1e9
-    screenshot(url, out / "live.png", t0_s + args.live_at)  # watching from the start, as a user would
+    screenshot(url, out / "live.png", t0_s + live_at)  # watching from the start, as a user would
     run.wait(timeout=600)
-    print(f"screenshots: {out / 'live.png'} (the live view at about {args.live_at:g} s)")
+    print(f"screenshots: {out / 'live.png'} (the live view at about {live_at:g} s of a {args.flight:g} s flight)")
 
     replay_picture(run_dir / "run.mcap", work / "replay.rrd", out / "replay.png")
     shutil.rmtree(work, ignore_errors=True)
