@@ -91,7 +91,7 @@ def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
     import rerun as rr
 
     from plant_node.task import PlantTask
-    from rt_target.recording.live import CLOCK_DECIMATION, RerunLayout
+    from rt_target.recording.live import RerunLayout, view_decimation
 
     rec = rr.RecordingStream("rt_target_test", recording_id="layout")
     rrd = tmp_path / "layout.rrd"
@@ -115,8 +115,8 @@ def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
         layout.timing("plant", ticks[a:b], release[a:b], start[a:b], end[a:b])
     p_times = np.concatenate([t for t, _ in layout._buffers["outputs/p"]])
     p_values = np.concatenate([v for _, v in layout._buffers["outputs/p"]])
-    assert np.allclose(p_times, np.arange(0, n, CLOCK_DECIMATION) * 0.001)
-    assert np.allclose(p_values[:, 0], np.arange(0, n, CLOCK_DECIMATION) * 0.1)
+    assert np.allclose(p_times, np.arange(0, n, view_decimation(0.001)) * 0.001)
+    assert np.allclose(p_values[:, 0], np.arange(0, n, view_decimation(0.001)) * 0.1)
     layout.finish()  # sends everything, with the last partial TET window
     assert layout._buffers == {}
     rec.flush()
@@ -125,7 +125,7 @@ def test_layout_decimates_the_plant_keeps_tet_peaks_and_marks_misses(tmp_path):
     layout2 = RerunLayout(rr.RecordingStream("rt_target_test", recording_id="layout2"), 0.001, periods, "plant", PlantTask)
     layout2.timing("plant", ticks, release, start, end)
     fraction = np.concatenate([v for _, v in layout2._buffers["timing/plant/fraction"]])
-    assert fraction.shape == (n // CLOCK_DECIMATION, 3)  # 25 complete windows: TET, response, the period
+    assert fraction.shape == (n // view_decimation(0.001), 3)  # 25 complete windows: TET, response, the period
     layout2.timing("plant", ticks[:5] + n, release[:5], start[:5], end[:5])
     assert sum(v.shape[0] for _, v in layout2._buffers["timing/plant/fraction"]) == 25  # a partial one waits
     # the peak of each window, as log10 of the fraction of the 1 ms period
@@ -442,3 +442,9 @@ def test_histograms_are_sent_once_a_second_of_flight_and_at_the_end(tmp_path):
     sent = [t for t, _ in rows["timing/mpc/histogram/tet"]]
     assert HIST_EVERY_S == 1.0 and sent == pytest.approx([0.09, 1.09, 2.09, 3.09, 3.49])
     assert [t for t, _ in rows["timing/mpc/histogram/period"]] == pytest.approx([0.09, 1.09])  # 10 steps, then over 100
+
+
+def test_the_view_samples_the_clock_task_every_10_ms_of_flight_whatever_its_rate():
+    from rt_target.recording.live import view_decimation
+
+    assert [view_decimation(1 / hz) for hz in (1000, 2000, 5000, 10_000, 50)] == [10, 20, 50, 100, 1]

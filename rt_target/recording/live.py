@@ -15,7 +15,7 @@ the period is 0, a step that ended above it missed its deadline.
   timing/<task>/fraction        per step, for every task of the graph: log10(TET / period),
                                 log10((end - release) / period) (what decides a miss), and
                                 the period (0) as a line; the clock task's as the largest
-                                of each 10 ticks (so no spike is hidden)
+                                of each 10 ms (so no spike is hidden)
   timing/<task>/misses          a cross at each deadline miss (at its response) or skipped
                                 step (on the period line), whose it was not known
   timing/<task>/misses_ours,    the same, told apart when the layout is given the run's
@@ -30,7 +30,8 @@ the period is 0, a step that ended above it missed its deadline.
                                 the clock task's `linearization`
   events                        misses, fallbacks, models, gaps, launcher events, as a text log
                                 (figures to 4 significant digits, tables as JSON)
-The clock task's signals are decimated to every 10th tick (100 Hz for the 1 kHz plant: the
+The clock task's signals are decimated to one sample per 10 ms of flight (every 10th tick
+of the 1 kHz plant: the
 actuators' fastest mode, ~12 Hz, and the outputs are well resolved).
 """
 
@@ -51,7 +52,12 @@ from rt_target.core.flight import PHASE_NAMES
 from rt_target.recording.event_text import event_kind, event_line, warns
 
 FLUSH_S = 0.1  # send what has been gathered at most this often
-CLOCK_DECIMATION = 10  # clock ticks per logged sample
+VIEW_SAMPLE_S = 0.01  # the clock task's signals shown every 10 ms of flight, whatever its rate
+
+
+def view_decimation(tick_s: float) -> int:
+    """Clock ticks per shown sample: VIEW_SAMPLE_S of flight (10 ticks of a 1 kHz clock)."""
+    return max(1, round(VIEW_SAMPLE_S / tick_s))
 TRAIL_EVERY, TRAIL_POINTS = 10, 20_000  # the trail: every 10th sample (10 Hz), the last 33 min of flight
 VELOCITY_ARROW_M = 15.0  # the air velocity's arrow in the 3-D view, a fuselage and a bit long
 MODES = ("auto", "spawn", "serve")
@@ -146,6 +152,7 @@ class RerunLayout:
         self.rr = rr
         self.rec = rec
         self.dt_s = dt_s
+        self.decimation = view_decimation(dt_s)
         self.periods_ns = periods_ns
         self.clock = clock
         self.series = getattr(clock_cls, "live_series", {})
@@ -190,7 +197,7 @@ class RerunLayout:
             rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
         for task in self.tasks:
             # One entity of three series, so one send a flush: TET, response, and the period (0).
-            peak = f", max per {CLOCK_DECIMATION} ticks" if task == self.clock else ""
+            peak = f", max per {VIEW_SAMPLE_S * 1e3:g} ms" if task == self.clock else ""
             names = [f"log10(TET / period){peak}", f"log10((end - release) / period){peak}", "period"]
             rec.log(f"timing/{task}/fraction", rr.SeriesLines(names=names, colors=[_BLUE, _ORANGE, _GREEN],
                                                               widths=[1.5, 1.0, 1.5]), static=True)  # fmt: skip
@@ -264,7 +271,7 @@ class RerunLayout:
 
     def clock_rows(self, rows: dict) -> None:
         """Consecutive ticks of the clock task's columns (its class's record columns, with a
-        `step` column): its phase changes, and its signals every CLOCK_DECIMATION ticks."""
+        `step` column): its phase changes, and its signals every self.decimation ticks."""
         ticks = np.asarray(rows["step"])
         if ticks.size == 0:
             return
@@ -274,7 +281,7 @@ class RerunLayout:
             for i in changes:
                 self._phases.append((float(ticks[i]) * self.dt_s, PHASE_NAMES[int(phase[i])]))
             self._last_phase = int(phase[-1])
-        keep = ticks % CLOCK_DECIMATION == 0
+        keep = ticks % self.decimation == 0
         if self.values_of is not None and keep.any():
             t_s = ticks[keep] * self.dt_s
             kept = {k: np.asarray(v)[keep] for k, v in rows.items()}
@@ -340,12 +347,12 @@ class RerunLayout:
         self._add(f"timing/{task}/misses_machine", t_s[~mine], y[~mine, None])
 
     def _clock_windows(self, ticks: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The largest of each column of `values` over each window of CLOCK_DECIMATION ticks,
+        """The largest of each column of `values` over each window of self.decimation ticks,
         at the window's first tick once the window is complete (a window a batch ends
         inside waits for the next batch)."""
         if ticks.size == 0:
             return np.zeros(0), np.zeros((0, values.shape[1]))
-        windows = ticks // CLOCK_DECIMATION
+        windows = ticks // self.decimation
         starts = np.flatnonzero(np.r_[True, np.diff(windows) != 0])
         w, peaks = windows[starts], np.maximum.reduceat(values, starts, axis=0)
         if self._clock_window is not None:
@@ -354,12 +361,12 @@ class RerunLayout:
                 peaks[0] = np.maximum(peaks[0], peak)
             else:
                 w, peaks = np.r_[pending, w], np.vstack([peak, peaks])
-        if ticks[-1] % CLOCK_DECIMATION == CLOCK_DECIMATION - 1:  # the last window is complete
+        if ticks[-1] % self.decimation == self.decimation - 1:  # the last window is complete
             self._clock_window = None
         else:
             self._clock_window = (int(w[-1]), peaks[-1])
             w, peaks = w[:-1], peaks[:-1]
-        return w * CLOCK_DECIMATION * self.dt_s, peaks
+        return w * self.decimation * self.dt_s, peaks
 
     def model(self, effective_tick: int, A_d, dt_s: float) -> None:
         """A published model: its eigenvalues in the continuous plane, from when it acts."""
@@ -472,7 +479,7 @@ class RerunLayout:
         """Send the clock task's last partial timing window and everything still buffered."""
         if self._clock_window is not None:
             w, peak = self._clock_window
-            self._add_timing(self.clock, np.array([w * CLOCK_DECIMATION * self.dt_s]), peak[None, :])
+            self._add_timing(self.clock, np.array([w * self.decimation * self.dt_s]), peak[None, :])
             self._clock_window = None
         self.flush(force=True, final=True)
 
