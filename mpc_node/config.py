@@ -5,6 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+# Who solves the QP: "clarabel" (interior point) or "daqp" (dual active set, warm-started,
+# Clarabel solving any QP DAQP has no optimum for); mpc_node/qp.py, docs/mpc.md "QP solver".
+from mpc_node.qp import SOLVERS
+
 # What the MPC feeds its prediction with (mpc_node/estimator.py):
 #   "none"    the measured states, as the thesis does;
 #   "kalman"  a steady-state Kalman filter on the discovered model, process noise from the
@@ -31,6 +35,7 @@ class MpcConfig:
     integral_gain_p: float
     integral_gain_beta: float
     state_estimator: str = "none"  # or "kalman": the MPC filters its measurements with the model
+    solver: str = "clarabel"  # or "daqp"
 
 
 def parse_mpc(mp) -> MpcConfig:
@@ -48,6 +53,7 @@ def parse_mpc(mp) -> MpcConfig:
         mp.number("integral_gain_p", min_value=0.0),
         mp.number("integral_gain_beta", min_value=0.0),
         mp.choice("state_estimator", STATE_ESTIMATORS),
+        mp.choice("solver", SOLVERS),
     )  # fmt: skip
     mp.done()
     if mpc.prediction_horizon < mpc.control_horizon:

@@ -1,19 +1,24 @@
 """One MPC-with-integral step for one model: QP move, integral, limits, fallback.
 
-Everything derived from a model (prediction matrices, H, the Clarabel solver, the
-signed integral gains) is built once, in `ModelController(...)`, when the model
-arrives; `step` then costs one gradient, one bound vector and one solve.
+Everything derived from a model (prediction matrices, H, the solvers, the signed integral
+gains, the bound vector's constant part) is built once, in `ModelController(...)`, when
+the model arrives; `step` then costs one gradient, one bound vector and one solve. The
+step's arithmetic on its two-element vectors (integral, bounds, limiter) runs on Python
+floats: the same IEEE operations as numpy's elementwise ones in the same order, so the
+same commands bit for bit, at a fraction of numpy's per-call cost (docs/mpc.md, "Cost per
+step"). The matrix products stay numpy's.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from mpc_node.integral import BETA, P_RATE, IntegralAction
-from mpc_node.limiter import limit_command
+from mpc_node.limiter import limit_command, limit_values
 from mpc_node.prediction import prediction_matrices
 from mpc_node.qp import MpcQp
 from mpc_node.schedule import move_limits
@@ -27,6 +32,9 @@ class ControlMemory:
     u_mpc: np.ndarray  # the MPC's own part of the last command: the u_{k-1} of its prediction
     u_int: np.ndarray  # the integral's part
     u_cmd: np.ndarray  # the last command sent (u_mpc + u_int, limited)
+    # DAQP's working set at the last step's optimum, where its next solve starts (None:
+    # empty; Clarabel has no warm start). Carried here so that a step stays state in, state out.
+    active_set: np.ndarray | None = None
 
     @classmethod
     def starting_from(cls, applied_command, amplitude_limit) -> "ControlMemory":
@@ -42,15 +50,16 @@ class ControlMemory:
         if applied_command[0] == self.u_cmd[0] and applied_command[1] == self.u_cmd[1]:
             return self
         u = np.clip(np.asarray(applied_command, dtype=float), -amplitude_limit, amplitude_limit)
-        return ControlMemory(u - self.u_int, self.u_int.copy(), u)
+        return ControlMemory(u - self.u_int, self.u_int.copy(), u, self.active_set)
 
 
 class StepOutcome(NamedTuple):
     command: np.ndarray  # (nu,) rad
     fallback: bool
-    status: str  # Clarabel's status name, or NonFiniteInput / SolverError: ...
+    status: str  # the solver's status name, or NonFiniteInput / SolverError: ...
     limiter_acted: bool
     du: np.ndarray  # the QP's moves (NaN on fallback)
+    daqp_failure: str | None = None  # why DAQP's answer was not used, when Clarabel solved in its place
 
 
 class ModelController:
@@ -76,7 +85,7 @@ class ModelController:
                 f"the model has {self.prediction.n_outputs} outputs: output_weights has "
                 f"{len(config.output_weights)} (beta, p, r, phi)"
             )
-        self.qp = MpcQp(self.prediction, config.output_weights, config.rate_weights)
+        self.qp = MpcQp(self.prediction, config.output_weights, config.rate_weights, config.solver)
         self.u_max = np.radians(config.input_limits_deg)
         rate_max = np.radians(config.rate_limits_dps)
         self.move_max = move_limits(rate_max, task_period_s, config.ts_s, config.control_horizon)
@@ -85,6 +94,13 @@ class ModelController:
             model.B, config.integral_gain_p, config.integral_gain_beta, task_period_s, self.u_max
         )
         self.n_inputs = n_inputs
+        # What `bounds` needs, as floats, and b's rows that do not change with the step: the
+        # rate bounds of moves 1..M-1 (b's rows of -du <= -lo hold -(-move_max) = move_max).
+        self._u_max = self.u_max.tolist()
+        self._step_max = self.step_max.tolist()
+        n = self.qp.n_moves
+        self._b_rates = np.concatenate([self.move_max.ravel(), self.move_max.ravel()])
+        self._b_size = 4 * n
 
     def start(self, applied_command) -> ControlMemory:
         return ControlMemory.starting_from(applied_command, self.u_max)
@@ -98,7 +114,7 @@ class ModelController:
         r[BETA], r[P_RATE] = beta_com, p_com
         return r
 
-    def bounds(self, memory: ControlMemory, u_int_new: np.ndarray) -> np.ndarray:
+    def bounds(self, memory: ControlMemory, u_int_new) -> np.ndarray:
         """b of the QP for the MPC part u_mpc, so that u_mpc + u_int stays within limits.
 
         The integral is held over the plan, so the amplitude window of every planned
@@ -106,32 +122,46 @@ class ModelController:
         integral's own change this period, so the combined command moves at most
         step_max. Both windows contain the previous command's decomposition, hence the QP is
         feasible whenever the previous command lies inside the amplitude limits.
+
+        Per input i, in `MpcQp.constraint_vector`'s rows and with its operations:
+        du_hi[0] = move_max[0] - d_int, du_lo[0] = -move_max[0] - d_int (d_int the
+        integral's change), every planned input within [-u_max - u_int_new, u_max - u_int_new].
         """
-        du_hi = self.move_max.copy()
-        du_lo = -self.move_max.copy()
-        d_int = u_int_new - memory.u_int
-        du_hi[0] -= d_int
-        du_lo[0] -= d_int
-        return self.qp.constraint_vector(memory.u_mpc, du_lo, du_hi, -self.u_max - u_int_new, self.u_max - u_int_new)
+        n, nu = self.qp.n_moves, self.n_inputs
+        b = np.empty(self._b_size)
+        b[: 2 * n] = self._b_rates
+        first = self.move_max[0]
+        for i in range(nu):
+            u_int, u_prev, u_max = float(u_int_new[i]), float(memory.u_mpc[i]), self._u_max[i]
+            d_int = u_int - float(memory.u_int[i])
+            m0 = float(first[i])
+            b[i] = m0 - d_int  # du <= du_hi
+            b[n + i] = -((-m0) - d_int)  # -du <= -du_lo
+            b[2 * n + i : 3 * n : nu] = (u_max - u_int) - u_prev  # T du <= u_hi - u_prev
+            b[3 * n + i : 4 * n : nu] = -(((-u_max) - u_int) - u_prev)  # -T du <= -(u_lo - u_prev)
+        return b
 
     def step(self, memory: ControlMemory, x, reference) -> tuple[ControlMemory, StepOutcome]:
         """x: the measured state [beta, p, r, phi] at the release (rad); reference (ny,)."""
+        if not (all(map(math.isfinite, x)) and all(map(math.isfinite, reference))):
+            return self._hold(memory, "NonFiniteInput")  # never let a NaN into the integral
         x = np.asarray(x, dtype=float)
         reference = np.asarray(reference, dtype=float)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(reference))):
-            return self._hold(memory, "NonFiniteInput")  # never let a NaN into the integral
-        u_int_new = self.integral.step(memory.u_int, reference, x)
+        u_int_new = self.integral.step_values(memory.u_int, reference, x)
         f = self.qp.gradient(x, memory.u_mpc, reference)
-        solution = self.qp.solve(f, self.bounds(memory, u_int_new))
+        solution = self.qp.solve(f, self.bounds(memory, u_int_new), memory.active_set)
         if solution.ok:
-            wanted = memory.u_mpc + solution.du[: self.n_inputs] + u_int_new
-            command, acted = limit_command(wanted, memory.u_cmd, self.u_max, self.step_max)
-            nxt = ControlMemory(command - u_int_new, u_int_new, command)
-            return nxt, StepOutcome(command, False, solution.status, acted, solution.du)
-        return self._hold(memory, solution.status)
+            du = solution.du
+            wanted = [(float(memory.u_mpc[i]) + float(du[i])) + u_int_new[i] for i in range(self.n_inputs)]
+            limited, acted = limit_values(wanted, memory.u_cmd.tolist(), self._u_max, self._step_max)
+            command = np.array(limited)
+            u_int = np.array(u_int_new)
+            nxt = ControlMemory(command - u_int, u_int, command, solution.active_set)
+            return nxt, StepOutcome(command, False, solution.status, acted, du, solution.daqp_failure)
+        return self._hold(memory, solution.status, solution.daqp_failure)
 
-    def _hold(self, memory: ControlMemory, status: str) -> tuple[ControlMemory, StepOutcome]:
+    def _hold(self, memory: ControlMemory, status: str, daqp_failure: str | None = None):
         """The safe fallback: hold the last command (within limits), freeze the integral."""
         command, acted = limit_command(memory.u_cmd, memory.u_cmd, self.u_max, self.step_max)
         nxt = ControlMemory(command - memory.u_int, memory.u_int, command)
-        return nxt, StepOutcome(command, True, status, acted, np.full(self.qp.n_moves, np.nan))
+        return nxt, StepOutcome(command, True, status, acted, np.full(self.qp.n_moves, np.nan), daqp_failure)

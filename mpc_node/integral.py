@@ -57,8 +57,18 @@ class IntegralAction:
 
     def step(self, u_int, reference, measured) -> np.ndarray:
         """The next integral outputs (nu,) from the errors reference - measured."""
-        u_next = np.array(u_int, dtype=float)
+        return np.array(self.step_values(u_int, reference, measured))
+
+    def step_values(self, u_int, reference, measured) -> list[float]:
+        """`step` as a list of floats: the controller's own path (numpy's elementwise
+        results, without numpy's per-call cost on two elements)."""
+        u_next = [float(v) for v in u_int]
         for loop in self.loops:
             error = reference[loop.output] - measured[loop.output]
             u_next[loop.input] += loop.gain * self.dt_s * error
-        return np.clip(u_next, -self.limits, self.limits)
+        limits = self.limits
+        for i, v in enumerate(u_next):  # np.clip(u_next, -limits, limits)
+            lo, hi = -limits[i], limits[i]
+            v = v if v > lo else lo
+            u_next[i] = float(v if v < hi else hi)
+        return u_next

@@ -32,3 +32,32 @@ def limit_command(command, previous, amplitude_limit, step_limit) -> tuple[np.nd
     limited = np.clip(command, lo, hi)
     acted = bool(np.any(np.abs(limited - command) > ACT_TOLERANCE_RAD))
     return limited, acted
+
+
+def limit_values(command, previous, amplitude_limit, step_limit) -> tuple[list[float], bool]:
+    """`limit_command` on lists of finite floats whose limits are known > 0: the controller's
+    own path. Per element it does what numpy's clip, maximum and minimum do (the same IEEE
+    results, tests/test_mpc_limiter.py) without numpy's per-call cost, which on two elements
+    is most of the work. Unlike numpy's, these pass no NaN on: keep them to finite inputs."""
+    limited, acted = [], False
+    for u, prev, a, s in zip(command, previous, amplitude_limit, step_limit):
+        applied = _clip(prev, -a, a)
+        lo = _larger(-a, applied - s)
+        hi = _smaller(a, applied + s)
+        v = _clip(u, lo, hi)
+        acted = acted or abs(v - u) > ACT_TOLERANCE_RAD
+        limited.append(v)
+    return limited, acted
+
+
+def _larger(a: float, b: float) -> float:
+    return a if a >= b else b  # np.maximum
+
+
+def _smaller(a: float, b: float) -> float:
+    return a if a <= b else b  # np.minimum
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    x = x if x > lo else lo  # np.clip: min(max(x, lo), hi)
+    return x if x < hi else hi

@@ -39,6 +39,10 @@ class MpcState:
     fallbacks: int = 0
     limiter_acts: int = 0
     steps_without_model: int = 0  # control steps that returned None for lack of a model
+    # With [mpc] solver = "daqp": the steps whose QP Clarabel solved because DAQP had no
+    # optimum (mpc_node/qp.py), and the last one's tick and DAQP's exit flag.
+    daqp_fallbacks: int = 0
+    daqp_note: str | None = None
     rejected_models: int = 0
     note: str = "inactive: before the control phase"
     # With [mpc] state_estimator = "kalman" (dmdc_node/estimator.py): the filter of the
@@ -51,6 +55,15 @@ class MpcState:
     @property
     def model(self):
         return None if self.controller is None else self.controller.model
+
+    def evolved(self, changes: dict) -> "MpcState":
+        """`dataclasses.replace(self, **changes)` for the control step: the same new state
+        without replace's per-field bookkeeping, a tenth of its cost (this class has no
+        __post_init__ and no slots, so the fields are its __dict__)."""
+        new = object.__new__(MpcState)
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(changes)
+        return new
 
 
 class MpcTask:
@@ -159,14 +172,17 @@ class MpcTask:
         else:  # the plant may have flown something else since: plan from what is in effect
             memory = controller.follow(state.memory, sample.applied_command)
         memory, outcome = controller.step(memory, x, controller.reference(sample.p_com, sample.beta_com))
-        state = replace(
-            state,
-            memory=memory,
-            solved=state.solved + (not outcome.fallback),
-            fallbacks=state.fallbacks + outcome.fallback,
-            limiter_acts=state.limiter_acts + outcome.limiter_acted,
-            note=(f"fallback at tick {sample.tick}: QP status {outcome.status}" if outcome.fallback else "active"),
-        )
+        changes = {
+            "memory": memory,
+            "solved": state.solved + (not outcome.fallback),
+            "fallbacks": state.fallbacks + outcome.fallback,
+            "limiter_acts": state.limiter_acts + outcome.limiter_acted,
+            "note": (f"fallback at tick {sample.tick}: QP status {outcome.status}" if outcome.fallback else "active"),
+        }
+        if outcome.daqp_failure is not None:
+            changes["daqp_fallbacks"] = state.daqp_fallbacks + 1
+            changes["daqp_note"] = f"tick {sample.tick}: {outcome.daqp_failure}, left to Clarabel ({outcome.status})"
+        state = state.evolved(changes)
         command = MpcCommand(
             release.step,
             release.effective_tick,
@@ -196,6 +212,9 @@ class MpcTask:
             "solved": state.solved,
             "fallbacks": state.fallbacks,
             "limiter_acts": state.limiter_acts,
+            "solver": None if state.controller is None else state.controller.qp.solver,
+            "daqp_fallbacks": state.daqp_fallbacks,
+            "daqp_note": state.daqp_note,
             "steps_without_model": state.steps_without_model,
             "rejected_models": state.rejected_models,
             "state_estimator": "kalman" if state.kalman is not None else "none",

@@ -126,6 +126,10 @@ def sim_json(result) -> dict:
             "fallbacks": len(fallbacks),
             "fallback_statuses": sorted({c.solve_status for c in fallbacks}),
         }
+        report = result.controller_report or {}
+        for key in ("solver", "daqp_fallbacks"):  # a controller with a choice of QP solvers says which, and how it went
+            if key in report:
+                data[result.controller][key] = report[key]
     return data
 
 
@@ -169,7 +173,12 @@ def sim_table(data: dict) -> str:
             lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}{_fmt(theirs.get(mode), '.2f'):>12}")
     controller = data.get(data["controller"])
     if isinstance(controller, dict) and "steps" in controller:
-        lines.append(f"  {data['controller']} steps {controller['steps']}, fallbacks {controller['fallbacks']}")
+        line = f"  {data['controller']} steps {controller['steps']}, fallbacks {controller['fallbacks']}"
+        if controller.get("solver"):
+            line += f", QP solver {controller['solver']}"
+            if controller.get("daqp_fallbacks"):
+                line += f" ({controller['daqp_fallbacks']} QPs left to Clarabel)"
+        lines.append(line)
     if data.get("files"):
         lines += ["", "  files: " + ", ".join(data["files"].values())]
     return "\n".join(lines)
@@ -374,6 +383,8 @@ def transfer_lines(summary: dict, clock: str | None) -> list[str]:
         report = done.get("report") or {}
         if "fallbacks" in report:
             items.append(f"{node} fallbacks: {report['fallbacks']}")
+        if report.get("daqp_fallbacks"):
+            items.append(f"{node} QPs DAQP left to Clarabel: {report['daqp_fallbacks']}")
         data = report.get("data") or {}
         if data.get("lost_frames") or data.get("refused_frames"):
             items.append(f"the identification lost {data.get('lost_frames', 0)} and refused "
