@@ -33,3 +33,13 @@ def test_the_report_shows_each_peer_beside_ours_and_a_missing_one_as_missing():
     assert "| numpy least squares | 50.0 | 80.0 | 1.5e-15 |" in text
     assert "| PyDMD's DMDc (full rank) | n/a | n/a | not installed" in text
     assert "| MPC sample (101 B) | 60.0 (55.0–70.0) | 20.0 | 90.0 | 40.0 |" in text
+
+
+def test_daqp_and_osqp_solve_the_mpcs_qps_as_clarabel_does():
+    got = peers.qp_peers(steps=40, passes=1)
+    assert (got["variables"], got["inequalities"], got["problems"]) == (20, 80, 40)
+    solvers = got["solvers"]
+    assert solvers["clarabel"]["max_first_move_diff"] == 0.0
+    assert solvers["daqp"]["max_first_move_diff"] < 5e-4  # Clarabel's own accuracy (docs/mpc.md)
+    assert solvers["osqp"] == {"error": peers.NOT_INSTALLED} or solvers["osqp"]["max_first_move_diff"] < 5e-4
+    assert all(solvers[s]["median"] > 0 for s in ("clarabel", "daqp"))

@@ -179,6 +179,13 @@ def run(repeats: int, n_steps: int, warmup_steps: int, cells=None, progress=None
     table = next((c for c in summaries if (c["P"], c["M"]) == TABLE_5_7), None)
     if table is not None:
         out["table_5_7"] = table
+    # The same cell with the other solver the MPC offers ([mpc] solver), for the headline.
+    name = scenario.controller
+    daqp = scenario.with_config(name, replace(scenario.config_of(name), solver="daqp"))
+    if progress:
+        progress(f"mpc: P={TABLE_5_7[0]} M={TABLE_5_7[1]} with solver = daqp")
+    out["table_5_7_daqp"] = _cell_summary(*TABLE_5_7, [fly(*TABLE_5_7, n_steps, warmup_steps, daqp)
+                                                       for _ in range(repeats)])  # fmt: skip
     return out
 
 

@@ -6,8 +6,9 @@ pieces would cost done another way, and whether they agree.
   default scenario's 25 s of training at 10 Hz); the largest difference of A and B.
 - Transport floor: a raw AF_UNIX datagram socket between two processes, the same message
   bytes at the same rate as the zenoh figure, the receiver blocking on recv.
-- The MPC's QP: `qp_peers` in rt_target/apps/bench/qp_peers.py (the solvers on the MPC's
-  own QPs).
+- The MPC's QP: Clarabel (as the MPC calls it), DAQP (warm-started from the previous
+  step's working set, as the MPC calls it) and OSQP (at tolerances of 1e-9) on the
+  QPs of a clean default flight's control phase, each QP solved by each from the same data.
 
 Peers the runtime does not use (PyDMD, OSQP) are in the `bench` extra
 (pip install 'rt-target[bench]'); a peer not installed is reported as such, not skipped
@@ -118,3 +119,100 @@ def unix_datagram_floor(sizes: dict[str, int], count: int = 2000, rate_hz: float
         sender.close()
     out["realtime"] = privileged
     return out
+
+
+def flight_qps(steps: int = 200) -> tuple[object, list]:
+    """The MPC's QP (set up for DAQP too) and (f, b) of the first `steps` control steps of a
+    clean default flight, as the controller solves them."""
+    from dataclasses import replace
+
+    from mpc_node.task import MpcTask
+    from rt_target.config.scenario import load_scenario
+    from rt_target.sim.engine import simulate
+
+    scenario = load_scenario()
+    scenario = scenario.with_config("mpc", replace(scenario.config_of("mpc"), solver="daqp"))
+    task = MpcTask(scenario)
+    problems, qp = [], []
+    original = task.step
+
+    def recording(state, inputs):
+        controller = state.controller
+        if (len(problems) < steps and controller is not None and inputs.get("model") is None
+                and inputs["release"].effective_tick >= task.control_start_tick):  # fmt: skip
+            sample = inputs["sample"]
+            _, x = task._estimate(state, sample)
+            memory = (controller.start(sample.applied_command) if state.memory is None
+                      else controller.follow(state.memory, sample.applied_command))  # fmt: skip
+            x = np.asarray(x, float)
+            reference = controller.reference(sample.p_com, sample.beta_com)
+            u_int = controller.integral.step(memory.u_int, reference, x)
+            problems.append((controller.qp.gradient(x, memory.u_mpc, reference), controller.bounds(memory, u_int)))
+            qp[:] = [controller.qp]
+        return original(state, inputs)
+
+    task.step = recording
+    simulate(scenario, "mpc", tasks={"mpc": task})
+    return qp[0], problems
+
+
+def _osqp_solve(qp):
+    import osqp
+    from scipy import sparse
+
+    solver = osqp.OSQP()
+    rows = qp.A.shape[0]
+    solver.setup(P=sparse.csc_matrix(np.triu(qp.H)), q=np.zeros(qp.n_moves), A=sparse.csc_matrix(qp.A),
+                 l=np.full(rows, -np.inf), u=np.ones(rows), eps_abs=1e-9, eps_rel=1e-9, max_iter=100_000,
+                 polishing=False, verbose=False)  # fmt: skip
+
+    def solve(f, b, _warm):
+        solver.update(q=f, u=b)
+        return np.asarray(solver.solve(raise_error=False).x, float), None
+
+    return solve
+
+
+def qp_peers(steps: int = 200, passes: int = 3) -> dict:
+    """Each solver's CPU time per solve (us: median and p99 over every solve of every pass)
+    on the flight's QPs, and its largest first-move and relative objective difference from
+    Clarabel's answers."""
+    qp, problems = flight_qps(steps)
+
+    def clarabel(f, b, _warm):
+        return qp.solve_clarabel(f, b).du, None
+
+    def daqp(f, b, warm):
+        solution = qp.solve_daqp(f, b, warm)
+        return solution.du, (solution.active_set if solution.daqp_failure is None else None)
+
+    solvers = {"clarabel": clarabel, "daqp": daqp}
+    try:
+        solvers["osqp"] = _osqp_solve(qp)
+    except ImportError:
+        pass
+    answers = {}
+    out = {"variables": qp.n_moves, "inequalities": qp.A.shape[0], "problems": len(problems), "solvers": {}}
+    for name, solve in solvers.items():
+        times = []
+        for _ in range(passes):
+            warm, answers[name] = None, []
+            for f, b in problems:
+                t0 = time.thread_time_ns()
+                du, warm = solve(f, b, warm)
+                times.append(time.thread_time_ns() - t0)
+                answers[name].append(du)
+        out["solvers"][name] = call_stats_us(times)
+    reference = answers["clarabel"]
+    for name in solvers:
+        first = max(float(np.abs(s[:2] - r[:2]).max()) for s, r in zip(answers[name], reference))
+        rel = max(abs(_objective(qp, s, f) - _objective(qp, r, f)) / max(1e-12, abs(_objective(qp, r, f)))
+                  for s, r, (f, _) in zip(answers[name], reference, problems))  # fmt: skip
+        out["solvers"][name].update(max_first_move_diff=first, max_objective_diff=float(rel))
+    if "osqp" not in solvers:
+        out["solvers"]["osqp"] = {"error": NOT_INSTALLED}
+    return out
+
+
+def _objective(qp, du, f) -> float:
+    return float(0.5 * du @ qp.H @ du + f @ du)

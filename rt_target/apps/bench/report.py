@@ -161,6 +161,12 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
                      f"{c['inequalities']} inequalities)",
                      f"median {sp(c['step_us']['median'], unit=' us')}, p99 {sp(c['step_us']['p99'], unit=' us')}",
                      f"{pct(c['step_us']['median']['median'] / 1e4)} of the 10 ms MPC period"))  # fmt: skip
+        d = results["mpc"].get("table_5_7_daqp")
+        if d:
+            rows.append((f"MPC step with `[mpc] solver = \"daqp\"` (P {P}, M {M}; not the default: docs/mpc.md)",
+                         f"median {sp(d['step_us']['median'], unit=' us')}, p99 {sp(d['step_us']['p99'], unit=' us')}",
+                         f"{pct(d['step_us']['median']['median'] / 1e4)} of the 10 ms MPC period; the aim: p99 "
+                         "at most 150 us"))  # fmt: skip
         grid = results["mpc"]["ratio_solve_to_closed_form_over_grid"]
         rows.append((f"Clarabel QP / unconstrained closed form, same problems (P {P}, M {M})",
                      f"{sp(c['ratio_solve_to_closed_form'])}x",
@@ -741,7 +747,7 @@ def _peers(results: dict) -> list[str]:
     qp = peers.get("qp")
     if qp:
         names = {"clarabel": "Clarabel (the reference)", "daqp": "DAQP (dual active set, warm-started)",
-                 "osqp": "OSQP (ADMM, tight tolerance)"}  # fmt: skip
+                 "osqp": "OSQP (ADMM, tolerances 1e-9)"}  # fmt: skip
         rows = []
         for name, r in qp["solvers"].items():
             if "error" in r:
@@ -750,8 +756,9 @@ def _peers(results: dict) -> list[str]:
             rows.append([names.get(name, name), num(r["median"]), num(r["p99"]), num(r["max_first_move_diff"]),
                          num(r["max_objective_diff"])])  # fmt: skip
         lines += [f"The MPC's QP ({qp['variables']} variables, {qp['inequalities']} inequalities), "
-                  f"{qp['problems']} QPs of a clean default run, each solved by each solver from the same data "
-                  "(CPU time per solve, µs; differences against Clarabel's solution):", "",
+                  f"{qp['problems']} QPs of a clean default flight's control phase, each solved by each solver from "
+                  "the same data (CPU time per solve, µs; differences against Clarabel's solution, whose own "
+                  "distance from the optimum is up to ~4e-4 rad: docs/mpc.md):", "",
                   *_table(["solver", "median", "p99", "first move max abs diff (rad)", "objective max rel diff"],
                           rows), ""]  # fmt: skip
     d = peers.get("dmdc")
