@@ -161,15 +161,16 @@ def main(argv=None) -> int:
     parser.add_argument("--mpc", type=int, nargs="*", default=list(MPC_HZ), metavar="HZ", help="MPC rates")
     parser.add_argument("--out", metavar="FILE", help="write the section into FILE (BENCHMARKS.md)")
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    parser.add_argument("--from-json", metavar="FILE", help="render the results of an earlier --json instead of running")
     args = parser.parse_args(argv)
     if args.duration < 10:
         parser.error(f"--duration {args.duration:g}: at least 10 s (the control phase starts at 4 s)")
     # The MPC at 100 Hz is the plant's 1 kHz run: flown once.
     configurations = [("plant", hz) for hz in args.plant] + [("mpc", hz) for hz in args.mpc
                                                              if not (hz == 100 and 1000 in args.plant)]  # fmt: skip
-    results = []
+    results = json.loads(Path(args.from_json).read_text()) if args.from_json else []
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (task, hz) in enumerate(configurations):
+        for i, (task, hz) in enumerate([] if args.from_json else configurations):
             print(f"rate_headroom: {i + 1}/{len(configurations)}: {task} at {hz} Hz, {args.duration:g} s ...",
                   file=sys.stderr, flush=True)  # fmt: skip
             results.append(one_run(Path(tmp), task, hz, args.duration))
