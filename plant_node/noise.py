@@ -57,13 +57,15 @@ class MeasurementNoise:
             self._block_index = block_index
         return self._block[offset]
 
-    def table(self, n_ticks: int) -> np.ndarray | None:
-        """The noise of ticks [0, n_ticks) as an (n_ticks, 3) array, the very values `at_tick`
-        returns (None when the noise is off): for the compiled plant tick."""
+    def table(self, n_ticks: int, first_tick: int = 0) -> np.ndarray | None:
+        """The noise of ticks [first_tick, n_ticks) as an (n_ticks - first_tick, 3) array, the
+        very values `at_tick` returns (None when the noise is off): for the compiled plant tick."""
         if not self._enabled:
             return None
-        n_blocks = -(-n_ticks // BLOCK_TICKS)
-        return np.concatenate([self._draws(b) for b in range(n_blocks)] or [np.zeros((0, 3))])[:n_ticks]
+        first_block, stop_block = first_tick // BLOCK_TICKS, -(-n_ticks // BLOCK_TICKS)
+        blocks = [self._draws(b) for b in range(first_block, stop_block)] or [np.zeros((0, 3))]
+        offset = first_block * BLOCK_TICKS
+        return np.concatenate(blocks)[first_tick - offset : n_ticks - offset]
 
     def _draws(self, block_index: int) -> np.ndarray:
         rng = np.random.default_rng([self.spec.seed, block_index])

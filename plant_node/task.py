@@ -4,8 +4,9 @@ Per tick k: measure y_k from the state x_k, choose the surface command u_k for t
 phase (open-loop excitation while training and validating; the classical law, or the
 MPC's command that takes effect at k, while controlling), then advance x_k -> x_{k+1}.
 The MPC's commands pass the plant's supervision (plant_node/supervision.py): checked,
-held, reverted from and handed back. The lockstep simulator and the real-time plant
-process both call `PlantTask.step`.
+held, reverted from and handed back. `PlantTask.step` is the tick's definition; the
+lockstep simulator and the real-time plant fly its compiled twin where it is built
+(`lockstep_ticks`, `realtime_ticker`), the same bytes, and this code where it is not.
 """
 
 from __future__ import annotations
@@ -245,6 +246,14 @@ class PlantTask:
 
         return airframe()
 
+    def lockstep_ticks(self, state: PlantTaskState, stop_tick: int):
+        """The lockstep engine's batches of ticks from `state` up to `stop_tick`
+        (plant_node/lockstep.py): (ticks, "") where the compiled tick flies them, else
+        (None, why) and the engine calls `step` every tick."""
+        from plant_node.lockstep import lockstep_ticks
+
+        return lockstep_ticks(self, state, stop_tick)
+
     def realtime_ticker(self, columns, n_ticks: int):
         """The real-time plant's ticks, writing into `columns` (plant_node/realtime.py)."""
         from plant_node.realtime import PlantTicker
@@ -297,7 +306,10 @@ class PlantTask:
         return control_metrics(trace)
 
     def trace(self, records) -> Trace:
-        """The run's time series of these records (plant_node/trace.py)."""
+        """The run's time series of these records (plant_node/trace.py): `step`'s, or the
+        rows of the lockstep's batches (plant_node/lockstep.py), which build it from their columns."""
+        if hasattr(records, "trace"):
+            return records.trace()
         builder = TraceBuilder(self._dt_s)
         for record in records:
             builder.add(record)

@@ -146,6 +146,10 @@ class DueInput:
     def take(self, tick: int):
         return self._due.pop(tick, None)
 
+    def next_after(self, tick: int) -> int | None:
+        """The first tick after `tick` a value is due at, None if none is."""
+        return min((t for t in self._due if t > tick), default=None)
+
     @property
     def pending(self) -> tuple:
         return tuple(self._due.items())

@@ -116,6 +116,7 @@ def sim_json(result) -> dict:
         "wall_s": result.wall_s,
         "sim_s": result.sim_s,
         "realtime_ratio": result.sim_s / result.wall_s if result.wall_s > 0 else None,
+        "clock_ticks": result.clock_ticks,  # the clock task in batches, or tick by tick and why
     }
     if result.identification is not None:
         data["identification"] = result.identification
@@ -141,7 +142,8 @@ def sim_table(data: dict) -> str:
     lines = [
         f"Lockstep run '{data['scenario']}': controller {data['controller']}, noise {data['noise']['case']} "
         f"(seed {data['noise']['seed']})",
-        f"  {data['sim_s']:.1f} s simulated in {data['wall_s']:.2f} s wall ({_fmt(data['realtime_ratio'], '.1f')}x real time)",
+        f"  {data['sim_s']:.1f} s simulated in {data['wall_s']:.2f} s wall ({_fmt(data['realtime_ratio'], '.1f')}x real time)"
+        + (f"; the clock task's ticks: {data['clock_ticks']}" if data.get("clock_ticks") else ""),
     ]
     if data.get("control"):
         lines.append("  " + verdict_line(data["control"]))

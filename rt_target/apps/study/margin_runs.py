@@ -90,9 +90,8 @@ class MarginRuns:
         if segment.stopped_early is None and plant.departure(segment.checkpoint.states[run.clock_name]) is not None:
             segment = replace(segment, stopped_early="departed")
         self.runs += 1
-        states = np.array([r.state for r in segment.records])
-        t_s = np.array([r.t_s for r in segment.records])
-        return t_s, {"beta": np.degrees(states[:, 0]), "p": np.degrees(states[:, 1])}, segment
+        trace = plant.trace(segment.records)
+        return trace.t_s, {"beta": np.degrees(trace.x[:, 0]), "p": np.degrees(trace.x[:, 1])}, segment
 
     def run(self, offset: ActuatorInputOffset) -> Verdict:
         t_s, signals, segment = self.signals(offset)
