@@ -13,7 +13,10 @@ reach, as a tick finds its core when the machine has just run something else the
 (docs/soak.md: the plant's overruns that no cyclictest stall explains look like such
 ticks). The lockstep figure is `rt_target.sim.engine.simulate` of the whole default
 scenario (plant 1 kHz, DMDc 10 Hz with its discovery at 25 s, MPC 100 Hz from 50 s) in
-one process: simulated seconds per wall second.
+one process: simulated seconds per wall second, with the plant in batches of compiled
+ticks (what `rt-target sim` flies, plant_node/lockstep.py) and tick by tick
+(`PlantTask.step`, the same run bit for bit); and, from a third run with each task's
+steps timed, the share of its wall time each task and the engine take.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from plant_node.plant import Plant
 from plant_node.task import PlantTask
 from rt_target.apps.bench import BenchError
 from rt_target.apps.bench.timing import call_stats_us, clock_ns, spread, spread_of
-from rt_target.sim.engine import simulate
+from rt_target.sim.engine import Engine, simulate
 from rt_target.runtime.records import clock_columns
 from rt_target.runtime.shared_columns import SharedColumns
 from rt_target.config.scenario import load_scenario
@@ -107,28 +110,69 @@ def ratio(slower: list[dict], faster: list[dict]) -> dict:
     return spread([a["median"] / b["median"] for a, b in zip(slower, faster)])
 
 
-def time_lockstep(scenario) -> dict:
+def time_lockstep(scenario, batch_clock: bool = True) -> dict:
     started = time.perf_counter()
-    result = simulate(scenario)
+    result = simulate(scenario, batch_clock=batch_clock)
     wall_s = time.perf_counter() - started
-    return {"wall_s": wall_s, "sim_s": result.sim_s, "realtime_multiple": result.sim_s / wall_s}
+    return {"wall_s": wall_s, "sim_s": result.sim_s, "realtime_multiple": result.sim_s / wall_s,
+            "clock_ticks": result.clock_ticks}  # fmt: skip
+
+
+def lockstep_shares(scenario) -> dict:
+    """Each task's share of a lockstep run's wall time (the plant's batches: their setup,
+    flying and state), the engine's the rest; the steps timed one by one."""
+    engine = Engine(scenario)
+    spent = {name: 0.0 for name in engine.tasks}
+
+    def timed(name, call):
+        def timed_call(*args):
+            t0 = time.perf_counter()
+            out = call(*args)
+            spent[name] += time.perf_counter() - t0
+            return out
+
+        return timed_call
+
+    for name, task in engine.tasks.items():
+        if name != engine.clock_name:
+            task.step = timed(name, task.step)
+    clock = engine.clock
+    ticks = clock.lockstep_ticks
+
+    def timed_ticks(*args):
+        t0 = time.perf_counter()
+        ticker, why = ticks(*args)
+        spent[engine.clock_name] += time.perf_counter() - t0
+        if ticker is not None:
+            ticker.run, ticker.state = timed(engine.clock_name, ticker.run), timed(engine.clock_name, ticker.state)
+        return ticker, why
+
+    clock.lockstep_ticks = timed_ticks
+    clock.step = timed(engine.clock_name, clock.step)
+    started = time.perf_counter()
+    engine.run()
+    wall_s = time.perf_counter() - started
+    shares = {name: t / wall_s for name, t in spent.items()}
+    return {**shares, "engine": 1.0 - sum(shares.values())}
 
 
 def run(repeats: int, n_ticks: int, progress=None) -> dict:
     scenario = load_scenario()
     steps = {unit: [] for unit in UNITS}
     paced_cold = {unit: [] for unit in UNITS}
-    lockstep = []
+    lockstep, by_tick, shares = [], [], []
     n_pairs = max(50, n_ticks // 10)
     for r in range(repeats):
         if progress:
             progress(f"plant repeat {r + 1}/{repeats}: {n_ticks} plant steps, {2 * n_pairs} paced ones (half from "
                      "cold caches), with the compiled and the Python Heun step, the node's tick in Python and "
-                     "compiled, then the lockstep 70 s scenario")  # fmt: skip
+                     "compiled, then the lockstep 70 s scenario, the plant in batches and tick by tick")  # fmt: skip
         for unit in UNITS:
             steps[unit].append(time_plant_steps(n_ticks, scenario=scenario, unit=unit))
             paced_cold[unit].append(time_cold_plant_steps(n_pairs, scenario=scenario, unit=unit))
         lockstep.append(time_lockstep(scenario))
+        by_tick.append(time_lockstep(scenario, batch_clock=False))
+        shares.append(lockstep_shares(scenario))
 
     def figures(unit: str) -> dict:
         return {
@@ -162,7 +206,13 @@ def run(repeats: int, n_ticks: int, progress=None) -> dict:
             "scenario": scenario.name,
             "controller": scenario.controller,
             "sim_s": lockstep[0]["sim_s"],
+            "clock_ticks": lockstep[0]["clock_ticks"],
             "wall_s": spread_of(lockstep, "wall_s"),
             "realtime_multiple": spread_of(lockstep, "realtime_multiple"),
+            "tick_by_tick": {
+                "wall_s": spread_of(by_tick, "wall_s"),
+                "realtime_multiple": spread_of(by_tick, "realtime_multiple"),
+            },
+            "shares": {name: spread_of(shares, name) for name in shares[0]},
         },
     }

@@ -131,6 +131,9 @@ def figures(results: dict) -> dict[str, float]:
         put(f"plant.python_over_compiled.{what}", r["median"])
     put("plant.lockstep.realtime_multiple", p["lockstep"]["realtime_multiple"]["median"])
     put("plant.lockstep.wall_s", p["lockstep"]["wall_s"]["median"])
+    put("plant.lockstep.tick_by_tick.realtime_multiple", p["lockstep"]["tick_by_tick"]["realtime_multiple"]["median"])
+    for name, share in p["lockstep"]["shares"].items():
+        put(f"plant.lockstep.share.{name}", share["median"])
     t = results["transport"]
     for size, s in t["sizes"].items():
         put(f"transport.{size}.bytes", s["bytes"])
@@ -213,9 +216,11 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
                  f"{sp(tick['compiled']['cold_step_us']['median'], unit=' us')}",
                  f"the same tick in Python (compiled Heun step): {sp(tick['python_over_compiled']['paced'])}x paced, "
                  f"{sp(tick['python_over_compiled']['cold'])}x cold"))  # fmt: skip
-    rows.append((f"Lockstep {p['lockstep']['sim_s']:g} s scenario (all tasks in one process)",
-                 f"{sp(p['lockstep']['realtime_multiple'])}x real time",
-                 f"wall {sp(p['lockstep']['wall_s'], unit=' s')}"))  # fmt: skip
+    lock = p["lockstep"]
+    rows.append((f"Lockstep {lock['sim_s']:g} s scenario (all tasks in one process, the plant {_clock_ticks(lock)})",
+                 f"{sp(lock['realtime_multiple'])}x real time",
+                 f"wall {sp(lock['wall_s'], unit=' s')}; the plant tick by tick "
+                 f"{sp(lock['tick_by_tick']['realtime_multiple'])}x; {_shares(lock['shares'])}"))  # fmt: skip
     for size, s in results["transport"]["sizes"].items():
         label = "MPC sample" if size == "sample" else "DMDc frame"
         rows.append((f"zenoh one-way, two processes, loopback, {label} ({s['bytes']} B) at 1 kHz",
@@ -505,15 +510,36 @@ def _plant(results: dict) -> list[str]:
              f"({sp(tick_ratio['paced'])}x), cold median {sp(tick_c['cold_step_us']['median'], unit=' us')} "
              f"({sp(tick_ratio['cold'])}x), cold max {sp(tick_c['cold_step_us']['max'], unit=' us')}"],
             [f"`rt_target.sim.engine.simulate`, the {lock['sim_s']:g} s '{lock['scenario']}' scenario, controller "
-             f"{lock['controller']} (plant 1 kHz, DMDc 10 Hz with its discovery, MPC 100 Hz from 50 s)",
-             f"{sp(lock['wall_s'], unit=' s')} wall", "", f"**{sp(lock['realtime_multiple'])}x real time**"],
+             f"{lock['controller']} (plant 1 kHz, DMDc 10 Hz with its discovery, MPC 100 Hz from 50 s), the plant "
+             f"{_clock_ticks(lock)}",
+             f"{sp(lock['wall_s'], unit=' s')} wall", "", f"**{sp(lock['realtime_multiple'])}x real time**; "
+             f"{_shares(lock['shares'])}"],
+            ["... the plant tick by tick (`PlantTask.step`; `Engine(batch_clock=False)`, the same run bit for bit)",
+             f"{sp(lock['tick_by_tick']['wall_s'], unit=' s')} wall", "",
+             f"{sp(lock['tick_by_tick']['realtime_multiple'])}x real time"],
         ]),  # fmt: skip
+        "",
+        "The shares of the lockstep's wall time are each task's steps timed one by one in a third run (the plant's: "
+        "its batches' setup and flight), the engine's the rest: routing, the readers' samples and frames, the trace.",
         "",
         f"Plant step over {p['ticks_per_repeat']} ticks of the training phase per repeat (open-loop excitation); "
         f"paced, {p['paced_pairs_per_repeat']} of each kind per repeat. A tick that finds its core's caches cold "
         "(the machine ran something else there) takes that much longer; the plant's ticks that overrun without a "
         "cyclictest stall look like such ticks (docs/soak.md).",
     ]
+
+
+def _clock_ticks(lock: dict) -> str:
+    """How the lockstep flew the plant: in batches, or tick by tick and why."""
+    if lock["clock_ticks"] == "batches":
+        return "in batches of compiled ticks, plant_node/lockstep.py"
+    return f"{lock['clock_ticks']}"
+
+
+def _shares(shares: dict) -> str:
+    """The lockstep's wall time by task, largest first."""
+    ordered = sorted(shares.items(), key=lambda item: -item[1]["median"])
+    return "of its wall time: " + ", ".join(f"{name} {sp_pct(share)}" for name, share in ordered)
 
 
 def _checks(results: dict) -> list[str]:

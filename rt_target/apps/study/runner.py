@@ -1,9 +1,9 @@
 """Runs the study's work units on a process pool and collects them into study.json's cases.
 
 A unit is either one (noise, seed) with every controller and method (`seed_run.run_seed`,
-~10 s) or one case's margins (`margin_runs`, ~1-2 min). Margins go first, longest first,
-so that the pool ends evenly; progress (units done, elapsed, ETA from the units' expected
-costs) goes to stderr.
+~7 s) or one case's margins (`margin_runs`, ~2 s for the classical law, ~1 min for the
+MPC). Margins go first, longest first, so that the pool ends evenly; progress (units done,
+elapsed, ETA from the units' expected costs) goes to stderr.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from rt_target.apps.study.aggregate import aggregate
 from rt_target.apps.study.cases import METHOD_KEYS, NOISES, case_key, scenario_for, seeds_for
 
 # Expected cost of a unit in core-seconds on this machine, for the ETA only.
-COST_S = {"seed": 9.0, ("margins", "classic"): 30.0, ("margins", "mpc"): 85.0}
+COST_S = {"seed": 6.5, ("margins", "classic"): 2.0, ("margins", "mpc"): 70.0}
 
 
 @dataclass(frozen=True)
