@@ -37,6 +37,8 @@ def compiled_tick_for(task: PlantTask, columns: dict[str, np.ndarray], n_ticks: 
     the columns' row 0 is that tick's, and they hold the ticks up to `n_ticks` - 1."""
     if CompiledTick is None:
         return None, f"not built ({COMPILED_STEP_MISSING})"
+    if not hasattr(CompiledTick, "run"):  # an install that predates the batches: its C lacks them
+        return None, "built from an older plant_node/_plant_tick.c: reinstall (make, or pip install -e .)"
     if task.plant.implementation != "compiled":
         return None, "the plant steps in Python"
     state = task.initial_state() if state is None else state

@@ -193,6 +193,13 @@ def test_where_the_compiled_tick_is_not_built_the_python_tick_flies(monkeypatch)
     fallback = simulate(scenario)
     assert fallback.clock_ticks.startswith("tick by tick: not built")
     assert_same_run(batched, fallback)
+    class OlderBuild:  # a compiled tick from before the batches: one tick a call
+        pass
+
+    monkeypatch.setattr(compiled_tick_module, "CompiledTick", OlderBuild)
+    stale = simulate(scenario)
+    assert "older plant_node/_plant_tick.c" in stale.clock_ticks
+    assert_same_run(batched, stale)
     monkeypatch.undo()
     engine = Engine(scenario)
     engine.clock.plant = Plant(engine.clock.plant.params, compiled=False)
