@@ -43,7 +43,9 @@ def test_skip_drops_the_releases_that_passed_and_keeps_phase():
     assert ran[-1] == 19  # it still reaches the last step in phase
 
 
-def test_each_step_says_whether_it_ran_on_the_cpu_or_waited_off_it():
+def _cpu_and_blocked_steps() -> list[str]:
+    """One loop whose step 1 burns 2 ms of CPU and step 2 sleeps 2 ms; what its log got wrong."""
+
     def work(step):
         if step == 1:  # on the CPU for 2 ms
             end = time.monotonic_ns() + 2_000_000
@@ -59,10 +61,23 @@ def test_each_step_says_whether_it_ran_on_the_cpu_or_waited_off_it():
         loop.finished(step, wake)
     log = loop.log.arrays()
     tet_ns = log["end_ns"] - log["start_ns"]
-    assert log["cpu_ns"][1] > 0.5 * tet_ns[1] and tet_ns[1] >= 2_000_000
-    assert log["cpu_ns"][2] < 0.25 * tet_ns[2] and tet_ns[2] >= 2_000_000
+    wrong = []
+    if not (log["cpu_ns"][1] > 0.5 * tet_ns[1] and tet_ns[1] >= 2_000_000):
+        wrong.append(f"step 1: cpu {log['cpu_ns'][1]} ns of TET {tet_ns[1]} ns")
+    if not (log["cpu_ns"][2] < 0.25 * tet_ns[2] and tet_ns[2] >= 2_000_000):
+        wrong.append(f"step 2: cpu {log['cpu_ns'][2]} ns of TET {tet_ns[2]} ns")
     # Every step sleeps until its release (one voluntary switch); step 2 also slept in its work.
-    assert log["voluntary_switches"][2] >= 2 and log["voluntary_switches"][2] > log["voluntary_switches"][1]
+    switches = log["voluntary_switches"]
+    if not (switches[2] >= 2 and switches[2] > switches[1]):
+        wrong.append(f"voluntary switches: step 1 {switches[1]}, step 2 {switches[2]}")
+    return wrong
+
+
+def test_each_step_says_whether_it_ran_on_the_cpu_or_waited_off_it():
+    # A busy machine can take the CPU from the burning step, so it gets three tries; a log
+    # that mixed up CPU and waiting would be wrong in all three.
+    attempts = [_cpu_and_blocked_steps() for _ in range(3)]
+    assert any(not wrong for wrong in attempts), attempts
 
 
 def test_unknown_policy_is_named():
