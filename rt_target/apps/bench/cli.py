@@ -57,9 +57,11 @@ def _check_out(path: str | None) -> Path | None:
 
 
 # Sections other tools write into the same file, kept as they are when the bench rewrites
-# the rest: tools/hosts_bench.py (runs across hosts, which need root and namespaces) and
-# tools/rate_headroom.py (minutes of real runs per rate).
-KEPT = (("<!-- across-hosts:", "<!-- /across-hosts -->"), ("<!-- rate-headroom:", "<!-- /rate-headroom -->"))
+# the rest: tools/hosts_bench.py (runs across hosts, which need root and namespaces),
+# tools/rate_headroom.py (minutes of real runs per rate) and tools/cluster_bench.py (studies
+# on a local Dask cluster).
+KEPT = (("<!-- across-hosts:", "<!-- /across-hosts -->"), ("<!-- rate-headroom:", "<!-- /rate-headroom -->"),
+        ("<!-- cluster-scaling:", "<!-- /cluster-scaling -->"))
 
 
 def _with_kept_sections(text: str, out: Path) -> str:
