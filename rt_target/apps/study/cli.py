@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from rt_target.apps.study.cases import METHOD_KEYS, NOISES
+from rt_target.apps.study.sampling import DEFAULT_FLIGHT_SEEDS, DEFAULT_INTERVALS_S, SAMPLING_METHODS
 
 
 def add_parser(subparsers) -> None:
@@ -31,6 +32,15 @@ def add_parser(subparsers) -> None:
     p.add_argument("--noise", nargs="+", choices=NOISES, metavar="CASE", help="noise cases (default: all three)")
     p.add_argument("--methods", nargs="+", metavar="M",
                    help=f"identification methods for the MPC (default: all: {', '.join(METHOD_KEYS)})")
+    p.add_argument("--sampling", action="store_true",
+                   help="also the DMDc's sampling interval (Appendix A, Figure A.1): each identification method's "
+                        "eigenvalue errors at each interval, and the MPC flying each interval's model")
+    p.add_argument("--sampling-intervals", type=float, nargs="+", metavar="S",
+                   help="the intervals [s] (implies --sampling; default: "
+                        f"{' '.join(f'{s:g}' for s in DEFAULT_INTERVALS_S)})")
+    p.add_argument("--sampling-flights", type=int, metavar="N",
+                   help=f"the first N seeds of each noisy case fly the MPC at every interval (clean: its one run; "
+                        f"0: identification only; implies --sampling; default {DEFAULT_FLIGHT_SEEDS})")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML laid over the default (default: the built-in one)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="W",
                    help=f"worker processes (default: the {os.cpu_count()} cores)")
@@ -53,12 +63,34 @@ def plan_from_args(args):
     unknown = [m for m in methods if m not in METHOD_KEYS]
     if unknown:
         raise UsageError(f"--methods {unknown[0]}: not a method; valid: {', '.join(METHOD_KEYS)}")
-    load_scenario(args.scenario)  # a bad scenario fails here, in one line, before any worker starts
+    scenario = load_scenario(args.scenario)  # a bad scenario fails here, in one line, before any worker starts
     seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
     noises = tuple(n for n in NOISES if n in (args.noise or NOISES))
     margin_seeds = 0 if args.no_margins else args.margin_seeds
     kwargs = {"margin_cases": ()} if args.no_margins else {}
-    return StudyPlan(args.scenario, seeds, noises, methods, margin_seeds, workers=args.workers, **kwargs)
+    sampling = sampling_from_args(args, scenario, methods)
+    return StudyPlan(args.scenario, seeds, noises, methods, margin_seeds, workers=args.workers, sampling=sampling,
+                     **kwargs)  # fmt: skip
+
+
+def sampling_from_args(args, scenario, methods):
+    """The sampling section's plan, or None when it is not asked for (`--sampling` or one of its options)."""
+    from rt_target.core.errors import UsageError
+    from rt_target.apps.study.sampling import SamplingPlan, interval_problem
+
+    intervals, flights = getattr(args, "sampling_intervals", None), getattr(args, "sampling_flights", None)
+    if not (getattr(args, "sampling", False) or intervals is not None or flights is not None):
+        return None
+    if not any(m in methods for m in SAMPLING_METHODS):
+        raise UsageError(f"--sampling: compares the DMDc methods {', '.join(SAMPLING_METHODS)}; --methods has none of them")
+    if flights is not None and flights < 0:
+        raise UsageError(f"--sampling-flights {flights}: must be an integer >= 0")
+    for interval_s in intervals or ():
+        problem = interval_problem(scenario, interval_s)
+        if problem:
+            raise UsageError(f"--sampling-intervals {interval_s:g}: {problem}")
+    chosen = tuple(sorted(set(intervals))) if intervals else DEFAULT_INTERVALS_S
+    return SamplingPlan(chosen, DEFAULT_FLIGHT_SEEDS if flights is None else flights)
 
 
 def cmd_study(args) -> int:
@@ -79,9 +111,13 @@ def cmd_study(args) -> int:
             executor, threads = stack.enter_context(cluster_executor(args.cluster))
             plan = dataclasses.replace(plan, workers=threads)
             where = f"the Dask cluster at {args.cluster} ({threads} worker threads)"
+        sampling = ""
+        if plan.sampling:
+            sampling = (f"; sampling intervals {' '.join(f'{s:g}' for s in plan.sampling.intervals_s)} s, the MPC "
+                        f"flown on {plan.sampling.flight_seeds or 'no'} seed(s)")  # fmt: skip
         print(f"rt-target study: {units} units ({len(plan.seeds)} seeds x {len(plan.noises)} noise cases, "
               f"{len(plan.methods)} MPC methods and the classic law; margins on {plan.margin_seeds or 'no'} noisy "
-              f"seed(s)) on {where}", file=sys.stderr)  # fmt: skip
+              f"seed(s){sampling}) on {where}", file=sys.stderr)  # fmt: skip
         raw = run_plan(plan, executor=executor)
     cases = study_cases(raw)
     files = write_study(out, plan, raw, cases)

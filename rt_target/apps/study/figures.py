@@ -402,6 +402,138 @@ def all_phases(raw: dict, noises) -> Figure | None:
     return fig
 
 
+def _sampling_axis(ax, intervals) -> None:
+    """A log interval axis ticked at the intervals, the thesis's 0.1 s dotted if in range."""
+    ax.set_xscale("log")
+    ax.set_xticks(intervals, [f"{i:g}" for i in intervals])
+    ax.minorticks_off()
+    if min(intervals) <= 0.1 <= max(intervals):
+        ax.axvline(0.1, color="k", ls=":", lw=0.9, label="0.1 s: the thesis's DMDc interval (Figure A.1)")
+    ax.grid(alpha=0.3)
+
+
+def _sampling_line(ax, intervals, nodes, n_seeds: int, color, label, what, log=False, slot=0) -> tuple[bool, bool]:
+    """One method's mean over the seeds at each interval, shaded from the smallest to the
+    largest seed; an X where some seeds have no figure (no model, or not the MPC's flight),
+    near the top edge where none has (one row per method `slot`, so none hides another).
+    Returns (some missing, all missing somewhere)."""
+    stats = [what(node) or {} for node in nodes]
+    mean = np.array([np.nan if s.get("mean") is None else s["mean"] for s in stats], dtype=float)
+    lo = np.array([np.nan if s.get("min") is None else s["min"] for s in stats], dtype=float)
+    hi = np.array([np.nan if s.get("max") is None else s["max"] for s in stats], dtype=float)
+    n = np.array([s.get("n", 0) for s in stats])
+    if log:  # an error of exactly 0 has no place on a log axis
+        mean, lo, hi = (np.where(a > 0, a, np.nan) for a in (mean, lo, hi))
+    x = np.asarray(intervals, dtype=float)
+    ax.plot(x, mean, "o-", color=color, lw=1.2, ms=4, label=label)
+    if n_seeds > 1:
+        ax.fill_between(x, lo, hi, color=color, alpha=0.18, lw=0)
+    partial = (n < n_seeds) & np.isfinite(mean)
+    ax.plot(x[partial], mean[partial], "X", color=color, ms=9, mec="k", mew=0.6)
+    none = n == 0
+    ax.plot(x[none], np.full(none.sum(), 0.95 - 0.08 * slot), "X", color=color, ms=9, mec="k", mew=0.6,
+            transform=ax.get_xaxis_transform())  # fmt: skip
+    return bool(partial.any()), bool(none.any())
+
+
+def _sampling_notes(n_seeds: int, partial: bool, none: bool, some: str, nothing: str) -> list:
+    notes = []
+    if n_seeds > 1:
+        notes.append(Patch(color="0.5", alpha=0.25, lw=0, label=f"shading: smallest to largest of {n_seeds} seeds"))
+    if partial:
+        notes.append(Line2D([], [], color="0.5", marker="X", mec="k", ls="none", label=f"X on a line: {some}"))
+    if none:
+        notes.append(Line2D([], [], color="0.5", marker="X", mec="k", ls="none", label=f"X at the top: {nothing}"))
+    return notes
+
+
+def sampling_errors(raw: dict) -> Figure | None:
+    """Appendix A (Figure A.1) and past it: each method's eigenvalue errors, mean over the
+    modes and per mode, against the DMDc's sampling interval, per noise case."""
+    from rt_target.apps.study.sampling import sampling_section
+
+    section = sampling_section(raw)
+    if section is None:
+        return None
+    noises = list(section["identification"])
+    intervals = section["intervals_s"]
+    panels = (("mee_per_s", "MEE: mean |lambda - lambda_true| [1/s]"),) + tuple(
+        (m, MODE_NAMES[m] + " mode: error [%]") for m in MODES)  # fmt: skip
+    fig, axes = _figure((13, 2.5 * len(noises) + 1.6), len(noises), len(panels), squeeze=False, sharex=True)
+    partial = none = False
+    for i, noise in enumerate(noises):
+        n_seeds = len(section["seeds"][noise])
+        for j, (what, title) in enumerate(panels):
+            ax = axes[i, j]
+            for slot, m in enumerate(section["methods"]):
+                nodes = [section["identification"][noise][m][k] for k in map(_key, intervals)]
+                pick = ((lambda node, w=what: node.get(w)) if what == "mee_per_s" else
+                        (lambda node, w=what: (node.get("mode_error_vs_plant_jacobian_pct") or {}).get(w)))  # fmt: skip
+                some, every = _sampling_line(ax, intervals, nodes, n_seeds, COLORS[m], method(m).label, pick, log=True,
+                                             slot=slot)  # fmt: skip
+                partial, none = partial or some, none or every
+            ax.set_yscale("log")
+            _sampling_axis(ax, intervals)
+            ax.set_title(f"{noise}: {title}", fontsize=10)
+            if j == 0:
+                ax.set_ylabel(f"{noise} data")
+    n = max(len(v) for v in section["seeds"].values())
+    for ax in axes[-1]:
+        ax.set_xlabel("DMDc sampling interval [s]")
+    fig.suptitle("Continuous eigenvalue error of the discovered model against the DMDc's sampling interval "
+                 "(truth: the plant's trim linearisation; mean over the seeds)")  # fmt: skip
+    notes = _sampling_notes(n, partial, none, "the mean of the seeds whose DMDc published a model",
+                            "no seed's DMDc published a model")  # fmt: skip
+    _legend(fig, axes, notes, where="outside lower center", ncol=3)
+    return fig
+
+
+def sampling_control(raw: dict) -> Figure | None:
+    """What the MPC flies with each interval's model: the Table 5.6 criteria against the interval."""
+    from plant_node.metrics import REQUIREMENTS
+    from rt_target.apps.study.sampling import sampling_section
+
+    section = sampling_section(raw)
+    if section is None or not section["flights"]:
+        return None
+    noises = list(section["flights"])
+    intervals = section["intervals_s"]
+    rows = (("tau_r_s", "tau_r [s]", REQUIREMENTS["tau_r_s_max"], "tau_r <= {:g} s (Table 5.6)"),
+            ("p_max_dps", "|p| max [deg/s]", REQUIREMENTS["p_max_dps_min"], "|p| max >= {:g} deg/s (Table 5.6)"),
+            ("beta_max_deg", "|beta| max [deg]", REQUIREMENTS["beta_max_deg_max"], "|beta| max <= {:g} deg (Table 5.6)"))  # fmt: skip
+    fig, axes = _figure((max(11.0, 4.2 * len(noises) + 1.0), 8.5), len(rows), len(noises), squeeze=False, sharex=True)
+    partial = none = False
+    for j, noise in enumerate(noises):
+        n_seeds = len(section["flight_seeds"][noise])
+        for i, (what, ylabel, bound, bound_label) in enumerate(rows):
+            ax = axes[i, j]
+            for slot, m in enumerate(section["methods"]):
+                nodes = [section["flights"][noise][m][k] for k in map(_key, intervals)]
+                some, every = _sampling_line(ax, intervals, nodes, n_seeds, COLORS[m], f"MPC, {method(m).label}",
+                                             lambda node, w=what: node.get(w), slot=slot)  # fmt: skip
+                partial, none = partial or some, none or every
+            ax.axhline(bound, color="tab:green", ls="--", lw=1, label=bound_label.format(bound))
+            _sampling_axis(ax, intervals)
+            if j == 0:
+                ax.set_ylabel(ylabel)
+        axes[0, j].set_title(f"{noise} data, {len(section['flight_seeds'][noise])} seed(s)")
+        axes[-1, j].set_xlabel("DMDc sampling interval [s]")
+    ts = f"T_s = {section['mpc_ts_s']:g} s" if section.get("mpc_ts_s") else "sample time"
+    fig.suptitle(f"The MPC (its own {ts}) flying each interval's model, converted exactly to its sample time")
+    n = max(len(v) for v in section["flight_seeds"].values())
+    notes = _sampling_notes(n, partial, none, "the mean of the flights the MPC flew throughout",
+                            "no flight the MPC flew throughout (it reverted, departed or had no model)")  # fmt: skip
+    _legend(fig, axes, notes, where="outside lower center", ncol=2)
+    return fig
+
+
+def _key(interval_s: float) -> str:
+    from rt_target.apps.study.sampling import interval_key
+
+    return interval_key(interval_s)
+
+
+
 def study_figures(raw: dict, cases: dict, noises, methods):
     """(file name, Figure) of every figure the study holds something for, in the report's order."""
     ident = [m for m in ("thesis", "default", "iv") if m in methods]
@@ -414,6 +546,8 @@ def study_figures(raw: dict, cases: dict, noises, methods):
     yield "per_seed.png", per_seed(raw, noises, methods)
     yield "adaptive.png", adaptive_history(raw, noises)
     yield "all_phases.png", all_phases(raw, noises)
+    yield "sampling.png", sampling_errors(raw)
+    yield "sampling_control.png", sampling_control(raw)
 
 
 def write_figures(out: Path, raw: dict, cases: dict, noises, methods) -> list[str]:

@@ -1,9 +1,10 @@
 """Runs the study's work units on a process pool and collects them into study.json's cases.
 
 A unit is either one (noise, seed) with every controller and method (`seed_run.run_seed`,
-~10 s) or one case's margins (`margin_runs`, ~1-2 min). Margins go first, longest first,
-so that the pool ends evenly; progress (units done, elapsed, ETA from the units' expected
-costs) goes to stderr.
+~10 s; with the sampling-interval section, its identifications, ~3 s, and on the seeds
+that fly, its MPC flights, ~40 s) or one case's margins (`margin_runs`, ~1-2 min).
+Margins go first, longest first, then the seeds that fly, so that the pool ends evenly;
+progress (units done, elapsed, ETA from the units' expected costs) goes to stderr.
 """
 
 from __future__ import annotations
@@ -17,9 +18,12 @@ from dataclasses import dataclass, field
 
 from rt_target.apps.study.aggregate import aggregate
 from rt_target.apps.study.cases import METHOD_KEYS, NOISES, case_key, scenario_for, seeds_for
+from rt_target.apps.study.sampling import SAMPLING_METHODS, SamplingPlan
 
-# Expected cost of a unit in core-seconds on this machine, for the ETA only.
-COST_S = {"seed": 9.0, ("margins", "classic"): 30.0, ("margins", "mpc"): 85.0}
+# Expected cost of a unit in core-seconds on this machine, for the ETA only; the sampling
+# section's per method and interval (an identification; a flight).
+COST_S = {"seed": 9.0, ("margins", "classic"): 30.0, ("margins", "mpc"): 85.0,
+          ("sampling", "identify"): 0.2, ("sampling", "fly"): 2.2}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,17 @@ class StudyPlan:
     margin_cases: tuple = (("classic", None), ("mpc", "default"), ("mpc", "robust"))
     noisy_margin_cases: tuple = (("classic", None), ("mpc", "robust"))
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    sampling: SamplingPlan | None = None  # the sampling-interval section (Appendix A), or none
+
+    @property
+    def sampling_methods(self) -> tuple[str, ...]:
+        return tuple(m for m in SAMPLING_METHODS if m in self.methods) if self.sampling else ()
+
+    def sampling_of(self, noise: str, seed: int) -> tuple | None:
+        """run_seed's `sampling` for a seed unit: (methods, intervals, fly the MPC), or None."""
+        if not self.sampling_methods:
+            return None
+        return self.sampling_methods, self.sampling.intervals_s, self.sampling.flies(noise, seed, self.seeds)
 
     def units(self) -> list[tuple]:
         margins = []
@@ -42,7 +57,10 @@ class StudyPlan:
                     if controller == "classic" or method in self.methods:
                         margins.append(("margins", noise, seed, controller, method))
         margins.sort(key=lambda u: -COST_S[("margins", u[3])])
-        seeds = [("seed", noise, seed) for noise in self.noises for seed in seeds_for(noise, self.seeds)]
+        # A seed unit: ("seed", noise, seed, its sampling runs: (methods, intervals, fly) or None).
+        seeds = [("seed", noise, seed, self.sampling_of(noise, seed)) for noise in self.noises
+                 for seed in seeds_for(noise, self.seeds)]  # fmt: skip
+        seeds.sort(key=lambda u: -_cost(u))  # stable: the flying seeds first, otherwise in order
         return margins + seeds
 
 
@@ -59,8 +77,8 @@ def run_unit(scenario_spec, unit: tuple, methods: tuple[str, ...], figure_seed: 
     if unit[0] == "seed":
         from rt_target.apps.study.seed_run import run_seed
 
-        _, noise, seed = unit
-        result = run_seed(base, noise, seed, methods, with_prefix_series=seed == figure_seed)
+        _, noise, seed, sampling = unit
+        result = run_seed(base, noise, seed, methods, with_prefix_series=seed == figure_seed, sampling=sampling)
     else:
         from rt_target.apps.study.margin_runs import MarginRuns
         from rt_target.apps.study.seed_run import case_tasks, prefix, resume_point
@@ -100,12 +118,19 @@ class ProgressLine:
 
 
 def _cost(unit: tuple) -> float:
-    return COST_S["seed"] if unit[0] == "seed" else COST_S[("margins", unit[3])]
+    if unit[0] != "seed":
+        return COST_S[("margins", unit[3])]
+    if not unit[3]:
+        return COST_S["seed"]
+    methods, intervals, fly = unit[3]
+    per_run = COST_S[("sampling", "identify")] + (COST_S[("sampling", "fly")] if fly else 0.0)
+    return COST_S["seed"] + len(methods) * len(intervals) * per_run
 
 
 def _label(unit: tuple) -> str:
     if unit[0] == "seed":
-        return f"{unit[1]} seed {unit[2]}"
+        sampling = "" if not unit[3] else " + sampling" + (" flights" if unit[3][2] else "")
+        return f"{unit[1]} seed {unit[2]}{sampling}"
     return f"margins {case_key(unit[1], unit[3], unit[4])} seed {unit[2]}"
 
 

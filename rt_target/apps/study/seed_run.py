@@ -153,8 +153,11 @@ def flight_facts(scenario) -> dict:
             "surface_limits": limits}  # fmt: skip
 
 
-def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_series: bool = False) -> dict:
-    """Every case of one (noise, seed): the classic law and the MPC with each method."""
+def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_series: bool = False,
+             sampling: tuple | None = None) -> dict:  # fmt: skip
+    """Every case of one (noise, seed): the classic law and the MPC with each method; with
+    `sampling` = (methods, intervals_s, fly_mpc), the sampling-interval section's runs
+    (rt_target/apps/study/sampling.py) on the same prefix."""
     scenario = base.with_run_options(noise_case=noise, seed=seed)
     pre = prefix(scenario)
     cases = {case_key(noise, "classic", None): run_case(base, noise, seed, "classic", None, pre)}
@@ -162,7 +165,14 @@ def run_seed(base, noise: str, seed: int, methods=METHOD_KEYS, with_prefix_serie
     for key in methods:
         cases[case_key(noise, controller, key)] = run_case(base, noise, seed, controller, key, pre)
     out = {"noise": noise, "seed": seed, "prefix_wall_s": pre.wall_s, "cases": cases, **flight_facts(scenario)}
+    clock = Engine(scenario.with_run_options(controller="classic")).clock if with_prefix_series or sampling else None
+    if sampling:
+        from rt_target.apps.study.sampling import run_sampling
+
+        started = time.perf_counter()
+        out["sampling"] = run_sampling(base, noise, seed, pre, clock, *sampling)
+        out["sampling_wall_s"] = time.perf_counter() - started
     if with_prefix_series:
-        trace = Engine(scenario.with_run_options(controller="classic")).clock.trace(pre.records)
+        trace = clock.trace(pre.records)
         out["prefix_series"] = {**series(trace, 0), "measured": np.degrees(trace.measurement[::SERIES_EVERY_TICKS, :4]).astype(np.float32)}
     return out
