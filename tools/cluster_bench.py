@@ -28,6 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from rt_target.apps.bench.sections import write_section  # noqa: E402
 from rt_target.apps.study.cluster import without_timing  # noqa: E402
 from rt_target.apps.study.runner import ProgressLine, StudyPlan, run_plan  # noqa: E402
 
@@ -161,15 +162,7 @@ def scaling(worker_counts: list[int], seeds: int, out: str | None = None) -> int
             f"one thread each, on this machine's {cores} cores (more workers than cores share them). The results are "
             "the process pool's bit for bit (tests/test_study_cluster.py); the speed-up is what more workers buy "
             "on this machine, not on a cluster of many.", "", *lines, SECTION_END])  # fmt: skip
-        path = Path(out)
-        old = path.read_text() if path.exists() else ""
-        if SECTION_BEGIN in old and SECTION_END in old:
-            start = old.index(SECTION_BEGIN)
-            new = old[:start] + text + old[old.index(SECTION_END, start) + len(SECTION_END):]
-        else:
-            head, notes, tail = old.partition("## Notes")
-            new = head + text + "\n\n" + notes + tail if notes else old + "\n" + text + "\n"
-        path.write_text(new)
+        write_section(Path(out), SECTION_BEGIN, SECTION_END, text)
     return 0
 
 

@@ -178,16 +178,9 @@ def markdown(rows: dict, mode: str, tls_cost: dict | None = None) -> str:
 
 
 def write_section(path: Path, section: str) -> None:
-    text = path.read_text() if path.exists() else ""
-    if SECTION_BEGIN in text and SECTION_END in text:
-        head, rest = text.split(SECTION_BEGIN, 1)
-        text = head + section + rest.split(SECTION_END, 1)[1].lstrip("\n")
-    elif "## Notes" in text:
-        head, rest = text.split("## Notes", 1)
-        text = head + section + "\n## Notes" + rest
-    else:
-        text = text + "\n" + section
-    path.write_text(text)
+    from rt_target.apps.bench.sections import write_section as write_kept
+
+    write_kept(path, SECTION_BEGIN, SECTION_END, section)
 
 
 def main(argv=None) -> int:

@@ -26,6 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from rt_target.apps.bench.sections import write_section  # noqa: E402
 from rt_target.apps.soak import soak_overlay  # noqa: E402
 from rt_target.config.scenario import load_scenario  # noqa: E402
 
@@ -143,17 +144,6 @@ def section(results: list[dict], duration_s: float, command: str) -> str:
     ])
 
 
-def write_section(path: Path, text: str) -> None:
-    old = path.read_text() if path.exists() else ""
-    if SECTION_BEGIN in old and SECTION_END in old:
-        start = old.index(SECTION_BEGIN)
-        new = old[:start] + text + old[old.index(SECTION_END, start) + len(SECTION_END):]
-    else:
-        head, notes, tail = old.partition("## Notes")
-        new = head + text + "\n\n" + notes + tail if notes else old + "\n" + text + "\n"
-    path.write_text(new)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="each run's length (s; default 60)")
@@ -180,7 +170,8 @@ def main(argv=None) -> int:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
     if args.out:
         command = "python tools/rate_headroom.py" + (f" --duration {args.duration:g}" if args.duration != 60 else "")
-        write_section(Path(args.out), section(results, args.duration, command + " --out BENCHMARKS.md"))
+        write_section(Path(args.out), SECTION_BEGIN, SECTION_END,
+                      section(results, args.duration, command + " --out BENCHMARKS.md"))
         print(f"rate_headroom: wrote section 8 into {args.out}", file=sys.stderr)
     return 0
 
