@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from dmdc_node.config import rate_text
 from plant_node.sensors import SENSORS, SensorTransferFunction
 from rt_target.core.signals import MEASUREMENT_CHANNELS
 
@@ -97,6 +98,8 @@ class Conditioner:
     filters: tuple[ChannelFilter, ...]
     lag_s: float
     """How far the conditioned channels lag the aircraft at low frequency."""
+    tick_s: float = 0.001
+    """The measurement rows' period (the filters are discretised at it)."""
 
     def rest_state(self, first_row: np.ndarray) -> tuple[np.ndarray, ...]:
         return tuple(f.rest_state(float(v)) for f, v in zip(self.filters, first_row))
@@ -135,7 +138,8 @@ class Conditioner:
                 f"({1000 * self.lag_s:.1f} ms): {delays}"
             )
         return (
-            "each channel filtered by the sensor models (sec. 4.4, Tustin at 1 kHz) of the other channels, so "
+            f"each channel filtered by the sensor models (sec. 4.4, Tustin at {rate_text(self.tick_s)}) of the other "
+            "channels, so "
             f"every state and deflection has passed through the same dynamics H_beta H_rate H_phi "
             f"(low-frequency lag {1000 * self.lag_s:.1f} ms), which leaves A and B unchanged"
         )
@@ -144,12 +148,12 @@ class Conditioner:
 def make_conditioner(alignment: str, dt_s: float) -> Conditioner:
     if alignment == "none":
         identity = ChannelFilter(np.array([1.0]), np.array([1.0]))
-        return Conditioner(alignment, (identity,) * len(CHANNEL_SENSORS), 0.0)
+        return Conditioner(alignment, (identity,) * len(CHANNEL_SENSORS), 0.0, dt_s)
     if alignment == "group_delay":
         delays_s = [group_delay_s(tf) for tf in CHANNEL_SENSORS]
         lag_s = max(delays_s)
         filters = tuple(_fractional_delay((lag_s - d) / dt_s) for d in delays_s)
-        return Conditioner(alignment, filters, lag_s)
+        return Conditioner(alignment, filters, lag_s, dt_s)
     if alignment == "sensor_matched":
         # p and r share one rate-gyro model: sensors are told apart by their dynamics, not names.
         dynamics = lambda tf: (tf.numerator, tf.denominator)  # noqa: E731
@@ -158,5 +162,5 @@ def make_conditioner(alignment: str, dt_s: float) -> Conditioner:
             _cascade([tf for tf in distinct if own is None or dynamics(tf) != dynamics(own)], dt_s)
             for own in CHANNEL_SENSORS
         )
-        return Conditioner(alignment, filters, sum(group_delay_s(tf) for tf in distinct))
+        return Conditioner(alignment, filters, sum(group_delay_s(tf) for tf in distinct), dt_s)
     raise ValueError(f"sensor alignment {alignment!r}: must be one of 'none', 'group_delay', 'sensor_matched'")

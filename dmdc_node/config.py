@@ -82,3 +82,10 @@ def parse_dmdc(dm, period_ticks: int, rate_hz: int) -> DmdcConfig:
         dm.fail("rank", config.rank, f"must be 0..{width}: Omega has {width} rows with these options (4 states, 2 "
                 f"inputs and {width - 6} extra regressors)")  # fmt: skip
     return config
+
+
+def rate_text(tick_s: float) -> str:
+    """The measurement rows' rate as a person writes it: "1 kHz", "2.5 kHz", "500 Hz"."""
+    hz = 1.0 / tick_s
+    return f"{hz / 1000:g} kHz" if hz >= 1000 else f"{hz:g} Hz"
+

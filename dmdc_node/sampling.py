@@ -1,4 +1,5 @@
-"""Turning the conditioned 1 kHz rows of one DMDc interval into one snapshot row.
+"""Turning the conditioned measurement rows of one DMDc interval (the plant's, 1 kHz by
+default) into one snapshot row.
 
 Why: DMDc's model x[k+1] = A x[k] + B u[k] assumes u constant over [t_k, t_k+1], and the
 MPC will apply it that way. The exact solution over the interval is
@@ -90,7 +91,7 @@ class IntervalSampler:
         return np.concatenate(parts)
 
     def describe(self) -> str:
-        mean = "u_k = mean of the aligned measured deflection over [t_k, t_k+1] (trapezoidal rule, 1 kHz rows)"
+        mean = "u_k = mean of the aligned measured deflection over [t_k, t_k+1] (trapezoidal rule over its measurement rows)"
         u = {
             "instant": "u_k = the aligned measured deflection at t_k (instantaneous sample)",
             "mean": mean,

@@ -31,7 +31,7 @@ from dmdc_node.instrumental import INSTRUMENT_LAG
 from dmdc_node.sampling import IntervalSampler
 from plant_node.linearize import trim_linearization
 from rt_target.core.linear_model import LinearModel
-from dmdc_node.config import DmdcConfig, parse_dmdc
+from dmdc_node.config import DmdcConfig, parse_dmdc, rate_text
 from rt_target.core.rate_transition import RateTransition
 from rt_target.core.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
 from rt_target.core.task import Input, entry_of
@@ -107,7 +107,7 @@ class DmdcTask:
         self.true_model = jacobian.discretize(self.dt_s)
         self.jacobian_eigenvalues = jacobian.eigenvalues()
         self.method = (
-            f"DMDc (eq 2.11) at {self.dt_s:g} s from the 1 kHz measurement rows. Alignment: "
+            f"DMDc (eq 2.11) at {self.dt_s:g} s from the {rate_text(scenario.tick_s)} measurement rows. Alignment: "
             f"{self.conditioner.describe()}. Sampling: {self.sampler.describe()}. "
             f"Truncation rank {self.rank or 'none'}; G solved by {self.regression.replace('_', ' ')}; "
             "published A_d (4x4) and the deflection columns of B_d (4x2)."

@@ -1,5 +1,6 @@
 """The DMDc task on the default scenario's measurements (dmdc_node/task.py)."""
 
+from pathlib import Path
 import json
 from dataclasses import replace
 
@@ -145,3 +146,13 @@ def test_a_truncation_rank_is_applied(scenario, measured_rows):
     task = DmdcTask(truncated)
     _, updates = replay(task, measured_rows[: scenario.training_end_tick + 1])
     assert updates[0].report["rank_used"] == 8
+
+
+def test_the_dmdcs_description_names_the_plants_rate():
+    from dmdc_node.task import DmdcTask
+    from rt_target.config.scenario import load_scenario
+
+    layer = Path(__file__).parent / "scenarios" / "plant_2khz.toml"
+    text = DmdcTask(load_scenario([str(layer)])).method
+    assert "from the 2 kHz measurement rows" in text and "Tustin at 2 kHz" in text
+    assert "1 kHz" not in text

@@ -448,3 +448,4 @@ def test_the_view_samples_the_clock_task_every_10_ms_of_flight_whatever_its_rate
     from rt_target.recording.live import view_decimation
 
     assert [view_decimation(1 / hz) for hz in (1000, 2000, 5000, 10_000, 50)] == [10, 20, 50, 100, 1]
+
