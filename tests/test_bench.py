@@ -65,10 +65,12 @@ def test_quick_suite_reports_every_figure_and_each_is_positive(quick):
     figures = report.figures(results)
     missing = [name for name in expected_figures() if name not in figures]
     assert not missing, missing
+    signed = "sample_sent_to_mpc_release"  # the MPC is released with its tick, before the sample is out
     for name, value in figures.items():
         assert value is not None and math.isfinite(value), name
-        if ".exponent." not in name:  # a growth exponent may be ~0 or below it; the rest must be > 0
+        if ".exponent." not in name and signed not in name:  # an exponent may be ~0 or below; the rest > 0
             assert value > 0, (name, value)
+    assert figures[f"realtime.end_to_end_us.{signed}.p50"] < 0
     # Spread across repeats is there: the quick suite repeats every timing.
     cell = next(c for c in results["mpc"]["cells"] if (c["P"], c["M"]) == (40, 10))
     assert cell["step_us"]["median"]["repeats"] >= 2

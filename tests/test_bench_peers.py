@@ -31,7 +31,7 @@ def test_the_report_shows_each_peer_beside_ours_and_a_missing_one_as_missing():
                                                                  "p99": {"median": 90.0, "repeats": 1}}}}}}  # fmt: skip
     text = "\n".join(report._peers(results))
     assert "| numpy least squares | 50.0 | 80.0 | 1.5e-15 |" in text
-    assert "| PyDMD's DMDc (full rank) | n/a | n/a | not installed" in text
+    assert "| PyDMD's DMDc (full rank) | — | — | not installed" in text and "n/a" not in text
     assert "| MPC sample (101 B) | 60.0 (55.0–70.0) | 20.0 | 90.0 | 40.0 |" in text
 
 

@@ -790,7 +790,7 @@ def _peers(results: dict) -> list[str]:
     d = peers.get("dmdc")
     if d:
         names = {"ours": "dmdc_node's Dmdc", "pydmd": "PyDMD's DMDc (full rank)", "numpy_lstsq": "numpy least squares"}
-        rows = [[names[k], *(["n/a", "n/a", d[k]["error"]] if "error" in d[k] else
+        rows = [[names[k], *(["—", "—", d[k]["error"]] if "error" in d[k] else
                              [num(d[k]["median"]), num(d[k]["p99"]), f"{d[k]['max_abs_diff']:.1e}"])]
                 for k in names if k in d]  # fmt: skip
         lines += [f"DMDc fit on the same snapshots ({d['states']} states, 2 inputs, {d['snapshots']} snapshots; "
