@@ -161,20 +161,19 @@ def test_sigterm_during_start_up_still_writes_a_summary(tmp_path):
 
 @pytest.mark.realtime
 def test_sigterm_while_the_summary_is_built_still_writes_it(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "rt_target.cli", "run", "--out", str(tmp_path), "--duration", "40",
-                             "--no-record"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (tmp_path / "plant.npz").exists():
-        time.sleep(0.01)
-    while time.monotonic() < deadline and not all((tmp_path / f"{n}.npz").exists() for n in ("mpc", "dmdc")):
-        time.sleep(0.01)
-    time.sleep(0.3)  # the launcher is comparing 40 s with the lockstep simulation (~2 s)
+    proc = subprocess.Popen([sys.executable, "-m", "rt_target.cli", "run", "--out", str(tmp_path), "--no-record"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 150
+    while time.monotonic() < deadline and not all((tmp_path / f"{n}.npz").exists() for n in ("plant", "mpc", "dmdc")):
+        time.sleep(0.005)
+    # Every node has saved: the launcher is now comparing the 70 s with the lockstep
+    # simulation (under a second with the compiled tick in batches), then writes the summary.
     assert not (tmp_path / "summary.json").exists()
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["lockstep_skipped"] and summary["tasks"]["plant"]["steps"] == 40_000
+    assert summary["lockstep_skipped"] and summary["tasks"]["plant"]["steps"] == 70_000
     assert "lockstep match: not compared" in out
 
 

@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from rt_target.core.rate_transition import LatestInput, RateTransition
+from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.loop import FixedRateLoop
 from rt_target.runtime.mailbox import Mailbox
 from rt_target.runtime.node import NodeRuntime
@@ -137,6 +138,11 @@ def run(name: str, config_path: str) -> int:
                 published[j] += 1
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
+    # The loop is over: what follows (the last records' put, the task's report, the files)
+    # is the node finishing, and is watched as such (WRITING_TIMEOUT_S), not as a loop that
+    # must step every stall_s: an unpinned DMDc was once killed as hung more than a second
+    # after its last step, on its way to its files.
+    rt.heartbeat.set_phase(rt.index, Heartbeat.WRITING)
     records.publish(loop.log.steps_run and int(np.flatnonzero(loop.log.ran)[-1]) + 1)
 
     arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()},
