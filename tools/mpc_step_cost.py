@@ -150,6 +150,29 @@ def summary(repeats: list[dict]) -> dict:
     return out
 
 
+def paced(flights: dict, period_s: float, n: int = 500) -> int:
+    """Each step's CPU time back to back and once every `period_s` (sleeping between, as the
+    node does): what running once a period costs a step, in one process, nothing else running."""
+    print(f"MpcTask.step CPU time (thread clock), the first {n} control steps, collector off")
+    print(f"{'us':10s}{'back to back p50':>18s}{'p99':>8s}{f'every {period_s * 1e3:g} ms p50':>20s}{'p99':>8s}")
+    for solver, (task, steps) in flights.items():
+        rows = {}
+        for pause in (0.0, period_s):
+            times = []
+            with collector_off():
+                for state, inputs in steps[:n]:
+                    if pause:
+                        time.sleep(pause)
+                    t0 = clock_ns()
+                    task.step(state, inputs)
+                    times.append(clock_ns() - t0)
+            rows[pause] = np.asarray(times) / 1e3
+        b, p = rows[0.0], rows[period_s]
+        print(f"{solver:10s}{np.median(b):>18.0f}{np.percentile(b, 99):>8.0f}{np.median(p):>20.0f}"
+              f"{np.percentile(p, 99):>8.0f}")  # fmt: skip
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--solver", choices=("clarabel", "daqp", "both"), default="both")
@@ -160,12 +183,19 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="repeats, the solvers interleaved (default 3)")
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU first")
     parser.add_argument("--profile", type=int, default=0, metavar="N", help="print cProfile's N costliest functions")
+    parser.add_argument("--paced", type=float, default=0.0, metavar="MS",
+                        help="instead: each step once every MS milliseconds (10: the MPC's own pace), against back "
+                             "to back, the first 500 control steps")  # fmt: skip
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    if args.paced < 0:
+        parser.error(f"--paced {args.paced:g}: a period in ms >= 0")
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     solvers = ("clarabel", "daqp") if args.solver == "both" else (args.solver,)
     flights = {solver: record(case_scenario(args.noise, args.seed, args.method, solver)) for solver in solvers}
+    if args.paced:
+        return paced(flights, args.paced / 1e3)
     repeats = {solver: [] for solver in solvers}
     for _ in range(args.repeats):  # interleaved, so that a busy spell of the machine hits both
         for solver, (task, steps) in flights.items():
