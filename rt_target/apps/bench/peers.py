@@ -122,8 +122,8 @@ def unix_datagram_floor(sizes: dict[str, int], count: int = 2000, rate_hz: float
 
 
 def flight_qps(steps: int = 200) -> tuple[object, list]:
-    """The MPC's QP (set up for DAQP too) and (f, b) of the first `steps` control steps of a
-    clean default flight, as the controller solves them."""
+    """The MPC's QP (set up for DAQP too) and (f, b) of the first `steps` QPs a clean default
+    flight's controller solves (the control phase's), taken from its own solve calls."""
     from dataclasses import replace
 
     from mpc_node.task import MpcTask
@@ -131,29 +131,26 @@ def flight_qps(steps: int = 200) -> tuple[object, list]:
     from rt_target.sim.engine import simulate
 
     scenario = load_scenario()
-    scenario = scenario.with_config("mpc", replace(scenario.config_of("mpc"), solver="daqp"))
-    task = MpcTask(scenario)
-    problems, qp = [], []
-    original = task.step
+    task = MpcTask(scenario.with_config("mpc", replace(scenario.config_of("mpc"), solver="daqp")))
+    problems, qps = [], []
+    build = task.build_controller
 
-    def recording(state, inputs):
-        controller = state.controller
-        if (len(problems) < steps and controller is not None and inputs.get("model") is None
-                and inputs["release"].effective_tick >= task.control_start_tick):  # fmt: skip
-            sample = inputs["sample"]
-            _, x = task._estimate(state, sample)
-            memory = (controller.start(sample.applied_command) if state.memory is None
-                      else controller.follow(state.memory, sample.applied_command))  # fmt: skip
-            x = np.asarray(x, float)
-            reference = controller.reference(sample.p_com, sample.beta_com)
-            u_int = controller.integral.step(memory.u_int, reference, x)
-            problems.append((controller.qp.gradient(x, memory.u_mpc, reference), controller.bounds(memory, u_int)))
-            qp[:] = [controller.qp]
-        return original(state, inputs)
+    def building(model):
+        controller = build(model)
+        qp, solve = controller.qp, controller.qp.solve
 
-    task.step = recording
-    simulate(scenario, "mpc", tasks={"mpc": task})
-    return qp[0], problems
+        def recording(f, b, warm_start=None):
+            if qp is qps[0] and len(problems) < steps:  # the first model's QP: one H for every problem
+                problems.append((np.array(f, dtype=float), np.array(b, dtype=float)))
+            return solve(f, b, warm_start)
+
+        qp.solve = recording
+        qps.append(qp)
+        return controller
+
+    task.build_controller = building
+    simulate(task.scenario, "mpc", tasks={"mpc": task})
+    return qps[0], problems
 
 
 def _osqp_solve(qp):
