@@ -135,9 +135,7 @@ def command_message(command, period_ticks: int) -> bytes:
 
 
 def model_message(update) -> bytes:
-    eig = np.linalg.eigvals(np.asarray(update.model.A, dtype=float)).astype(complex)
-    if update.model.dt_s > 0:
-        eig = np.log(eig) / update.model.dt_s
+    eig = np.asarray(update.model.continuous_eigenvalues(), dtype=complex)
     return json.dumps({
         "step": update.step, "effective_tick": update.effective_tick, "dt_s": update.model.dt_s,
         "A_d": update.model.A.tolist(), "B_d": update.model.B.tolist(),
