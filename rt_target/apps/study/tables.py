@@ -259,28 +259,32 @@ def mee(value) -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.3g}"
 
 
+def _by_interval(section: dict, head: list[str], column) -> list[str]:
+    """A row per DMDc interval, a column per method: `column(method, interval key)`."""
+    lines = [_row(["interval [s]", *head]), _row(["---"] * (len(head) + 1))]
+    for interval_s in section["intervals_s"]:
+        key = f"{interval_s:g}"
+        lines.append(_row([key, *(column(m, key) for m in section["methods"])]))
+    return lines
+
+
 def sampling_identification_table(section: dict, noise: str, best: dict) -> list[str]:
     """Each method's eigenvalue errors at each DMDc interval: the MEE [1/s] (± std over the
     seeds) and each mode's error % (mean over the seeds); `best`: method -> the interval
     key of its smallest MEE, set in bold."""
-    methods = section["methods"]
-    head = ["interval [s]"] + [f"{method(m).label}: MEE [1/s] (DR / roll / spiral %)" for m in methods]
-    lines = [_row(head), _row(["---"] * len(head))]
-    for interval_s in section["intervals_s"]:
-        key = f"{interval_s:g}"
-        row = [key]
-        for m in methods:
-            node = section["identification"][noise][m][key]
-            mean = node.get("mee_per_s") or {}
-            if mean.get("mean") is None:
-                row.append(f"no model ({node['refused']['count']}/{node['refused']['of']} seeds)")
-                continue
-            text = mee(mean["mean"]) + (f" ± {mee(mean['std'])}" if mean.get("n", 1) > 1 else "")
-            text = f"**{text}**" if best.get(m) == key else text
-            modes = node["mode_error_vs_plant_jacobian_pct"]
-            row.append(f"{text} ({' / '.join(pct(stat(modes, mode)) for mode in MODES)}){_refused(node)}")
-        lines.append(_row(row))
-    return lines
+
+    def column(m, key):
+        node = section["identification"][noise][m][key]
+        mean = node.get("mee_per_s") or {}
+        if mean.get("mean") is None:
+            return f"no model ({node['refused']['count']}/{node['refused']['of']} seeds)"
+        text = mee(mean["mean"]) + (f" ± {mee(mean['std'])}" if mean.get("n", 1) > 1 else "")
+        text = f"**{text}**" if best.get(m) == key else text
+        modes = node["mode_error_vs_plant_jacobian_pct"]
+        return f"{text} ({' / '.join(pct(stat(modes, mode)) for mode in MODES)}){_refused(node)}"
+
+    head = [f"{method(m).label}: MEE [1/s] (DR / roll / spiral %)" for m in section["methods"]]
+    return _by_interval(section, head, column)
 
 
 def sampling_flight_table(section: dict, noise: str) -> list[str]:
@@ -288,25 +292,20 @@ def sampling_flight_table(section: dict, noise: str) -> list[str]:
     flights the MPC flew throughout) and in how many flights each is met."""
     from rt_target.apps.study.sampling import CRITERIA
 
-    methods = section["methods"]
-    head = ["interval [s]"] + [f"MPC, {method(m).label}: τ_r [s] / \\|p\\|max [°/s] / \\|β\\|max [°]; met τ_r, p, β"
-                               for m in methods]  # fmt: skip
-    lines = [_row(head), _row(["---"] * len(head))]
-    for interval_s in section["intervals_s"]:
-        key = f"{interval_s:g}"
-        row = [key]
-        for m in methods:
-            node = section["flights"][noise][m][key]
-            meets = node["meets"]
-            counts = ", ".join(f"{meets[c]['count']}/{meets[c]['of']}" for c in CRITERIA)
-            figures = " / ".join(cell(node.get(k), spec, spread=False) for k, spec in
-                                 (("tau_r_s", ".3f"), ("p_max_dps", ".1f"), ("beta_max_deg", ".2f")))  # fmt: skip
-            ok, departed, flown = node["control_ok"], node["departed"], node["flown"]
-            not_mpc = ""
-            if ok["count"] < ok["of"]:
-                how = [f"{n['count']} {what}" for n, what in ((departed, "departed"), ({"count": flown["of"] - flown["count"]},
-                       "had no model")) if n["count"]]  # fmt: skip
-                not_mpc = f"; the MPC flew {ok['count']}/{ok['of']} throughout" + (f" ({', '.join(how)})" if how else "")
-            row.append(f"{figures}; {counts}{not_mpc}")
-        lines.append(_row(row))
-    return lines
+    def column(m, key):
+        node = section["flights"][noise][m][key]
+        meets = node["meets"]
+        counts = ", ".join(f"{meets[c]['count']}/{meets[c]['of']}" for c in CRITERIA)
+        figures = " / ".join(cell(node.get(k), spec, spread=False) for k, spec in
+                             (("tau_r_s", ".3f"), ("p_max_dps", ".1f"), ("beta_max_deg", ".2f")))  # fmt: skip
+        ok, departed, flown = node["control_ok"], node["departed"], node["flown"]
+        not_mpc = ""
+        if ok["count"] < ok["of"]:
+            how = [f"{n['count']} {what}" for n, what in ((departed, "departed"), ({"count": flown["of"] - flown["count"]},
+                   "had no model")) if n["count"]]  # fmt: skip
+            not_mpc = f"; the MPC flew {ok['count']}/{ok['of']} throughout" + (f" ({', '.join(how)})" if how else "")
+        return f"{figures}; {counts}{not_mpc}"
+
+    head = [f"MPC, {method(m).label}: τ_r [s] / \\|p\\|max [°/s] / \\|β\\|max [°]; met τ_r, p, β"
+            for m in section["methods"]]  # fmt: skip
+    return _by_interval(section, head, column)
