@@ -65,14 +65,13 @@ KEPT = (("<!-- across-hosts:", "<!-- /across-hosts -->"), ("<!-- rate-headroom:"
 
 
 def _with_kept_sections(text: str, out: Path) -> str:
+    from rt_target.apps.bench.sections import place
+
     old = out.read_text() if out.exists() else ""
     for begin, end in KEPT:
-        if begin not in old or end not in old:
-            continue
-        start = old.index(begin)
-        section = old[start : old.index(end, start) + len(end)] + "\n"
-        head, notes, tail = text.partition("## Notes")
-        text = head + section + "\n" + notes + tail if notes else text + "\n" + section
+        if begin in old and end in old:
+            start = old.index(begin)
+            text = place(text, begin, end, old[start : old.index(end, start) + len(end)])
     return text
 
 

@@ -7,16 +7,17 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def write_section(path: Path, begin: str, end: str, section: str) -> None:
-    """Put `section` (which starts with `begin` and ends with `end`) in place of the old one,
-    else before "## Notes", else at the end."""
-    text = path.read_text() if path.exists() else ""
+def place(text: str, begin: str, end: str, section: str) -> str:
+    """`text` with `section` (which starts with `begin` and ends with `end`) in place of the
+    old one, else before "## Notes", else at the end."""
     if begin in text and end in text:
         head, rest = text.split(begin, 1)
-        text = head + section + rest.split(end, 1)[1]
-    elif "## Notes" in text:
+        return head + section + rest.split(end, 1)[1]
+    if "## Notes" in text:
         head, rest = text.split("## Notes", 1)
-        text = head + section + "\n\n## Notes" + rest
-    else:
-        text = text + "\n" + section + "\n"
-    path.write_text(text)
+        return head + section + "\n\n## Notes" + rest
+    return text + "\n" + section + "\n"
+
+
+def write_section(path: Path, begin: str, end: str, section: str) -> None:
+    path.write_text(place(path.read_text() if path.exists() else "", begin, end, section))
