@@ -27,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 
 from rt_target.recording.event_text import event_kind, event_line, warns
+from rt_target.recording.reader import VIEW_PREFIX  # the prefix our reader counts rather than decodes
 
-LOG_TOPIC, TF_TOPIC, SCENE_TOPIC = "/foxglove/log", "/foxglove/tf", "/foxglove/scene"
+LOG_TOPIC, TF_TOPIC, SCENE_TOPIC = (VIEW_PREFIX + leaf for leaf in ("log", "tf", "scene"))
 TRANSFORM_EVERY_S = 0.01  # 100 Hz: the aircraft's fastest motion (the roll mode, a few Hz) well resolved
 SCENE_EVERY_S = 0.1
 VELOCITY_LINE_M = 15.0  # as long as the airframe, so its angle off the nose reads at a glance

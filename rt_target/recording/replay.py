@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_target.recording.live import FLUSH_S, RerunLayout, start_viewer
+from rt_target.runtime.loop import episode_firsts, missed_steps
 from rt_target.recording.messages import Loaded, all_task_timing, clock_columns, load, recorded_scenario
 from rt_target.recording.reader import RecordingError
 
@@ -157,13 +158,9 @@ class Player:
 
 def miss_episode_firsts(log) -> np.ndarray:
     """The first step of each miss episode (consecutive missed or skipped steps) of a
-    task's timing log, with misses counted as the attribution after the run counts them."""
-    release = log.release_ns
-    if log.ran.any():  # a skipped step logs no release: releases are t0 + k * period
-        first = int(np.argmax(log.ran))
-        release = log.release_ns[first] + (np.arange(log.ran.size) - first) * log.period_ns
-    missed = np.flatnonzero(~log.ran | (log.end_ns > release + log.period_ns))
-    return missed[np.r_[True, np.diff(missed) > 1]] if missed.size else missed
+    task's timing log, with misses counted as the attribution after the run counts them
+    (rt_target.witness.cyclictest.attribute_misses: the same `missed_steps`)."""
+    return episode_firsts(missed_steps(log.release_ns, log.end_ns, log.ran, log.period_ns)[0])
 
 
 def miss_attribution(loaded: Loaded, timing: dict) -> tuple[dict[str, list[int]], list[dict]]:

@@ -115,6 +115,22 @@ def timing_stats(release_ns, wake_ns, start_ns, end_ns, ran, period_ns) -> dict:
     }
 
 
+def missed_steps(release_ns, end_ns, ran, period_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(the steps that missed: skipped, or ended after their next release; every step's
+    release, a skipped one's, which logs none, derived: releases are t0 + k * period)."""
+    release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
+    if ran.any():
+        first_ran = int(np.argmax(ran))
+        release_ns = release_ns[first_ran] + (np.arange(ran.size) - first_ran) * period_ns
+    return np.flatnonzero(~ran | (end_ns > release_ns + period_ns)), release_ns
+
+
+def episode_firsts(steps: np.ndarray) -> np.ndarray:
+    """The first of each run of consecutive step indices in a sorted array."""
+    steps = np.asarray(steps)
+    return steps[np.r_[True, np.diff(steps) > 1]] if steps.size else steps
+
+
 def episodes(steps: np.ndarray) -> int:
     """Runs of consecutive step indices in a sorted array."""
     steps = np.asarray(steps)

@@ -14,7 +14,7 @@ import subprocess
 
 import numpy as np
 
-from rt_target.runtime.loop import episodes
+from rt_target.runtime.loop import episodes, missed_steps
 from rt_target.runtime.realtime import dies_with_us
 
 
@@ -154,11 +154,8 @@ def attribute_misses(release_ns, end_ns, ran, period_ns: int, beside: dict, stal
     is the machine's; one that overlaps none is ours to remove, and its time is listed.
     `chance_of_a_false_excuse` says how often a miss would be the machine's by coincidence.
     """
-    release_ns, end_ns, ran = np.asarray(release_ns), np.asarray(end_ns), np.asarray(ran, dtype=bool)
-    if ran.any():  # a skipped step logs no release; releases are t0 + k * period, so derive them
-        first_ran = int(np.argmax(ran))
-        release_ns = release_ns[first_ran] + (np.arange(ran.size) - first_ran) * period_ns
-    missed = np.flatnonzero(~ran | (end_ns > release_ns + period_ns))
+    missed, release_ns = missed_steps(release_ns, end_ns, ran, period_ns)
+    end_ns = np.asarray(end_ns)
     runs = np.split(missed, np.flatnonzero(np.diff(missed) > 1) + 1) if missed.size else []
     latency_us = np.asarray(beside["spike_latency_us"], dtype=np.int64)
     stall_end = np.asarray(beside["spike_end_ns"], dtype=np.int64)
