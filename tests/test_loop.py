@@ -80,6 +80,29 @@ def test_each_step_says_whether_it_ran_on_the_cpu_or_waited_off_it():
     assert any(not wrong for wrong in attempts), attempts
 
 
+def test_a_rehearsal_runs_its_lead_before_each_release_but_the_first_and_is_counted_when_late():
+    period_ns, lead_ns, n = 4_000_000, 1_500_000, 12
+    t0 = time.monotonic_ns() + 5_000_000
+    times = []
+
+    def rehearsal():
+        times.append(time.monotonic_ns())
+        if len(times) == 5:
+            time.sleep(0.002)  # runs past its release: counted, the step after starts late
+
+    loop = FixedRateLoop(t0, period_ns, n, policy="catch_up", rehearse_ns=lead_ns, rehearsal=rehearsal)
+    wakes = []
+    for step, release, wake in loop.steps():
+        wakes.append(wake)
+        loop.finished(step, wake)
+    releases = loop.t0_ns + np.arange(n) * period_ns
+    assert loop.rehearsals == len(times) == n - 1 and loop.rehearsals_late == 1
+    started = np.asarray(times)
+    assert np.all(started >= releases[1:] - lead_ns)  # never before its lead
+    assert np.all(started < releases[1:])
+    assert wakes[5] > releases[5] + 300_000 and np.all(np.asarray(wakes) >= releases)
+
+
 def test_unknown_policy_is_named():
     with pytest.raises(ValueError, match="'drop'"):
         FixedRateLoop(0, 1, 1, policy="drop")

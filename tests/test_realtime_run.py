@@ -81,6 +81,17 @@ def test_mpc_run_of_three_processes_equals_lockstep(tmp_path):
     assert_matches_lockstep(summary)
 
 
+def test_an_mpc_rehearsing_each_step_before_its_release_flies_as_the_lockstep_does(tmp_path):
+    rehearse = tmp_path / "rehearse.toml"
+    rehearse.write_text('[mpc]\nsolver = "daqp"\n[tasks.mpc]\nrehearse_us = 1500\n')
+    proc, summary = rt_run(tmp_path / "run", "--scenario", str(rehearse), "--no-record")
+    assert ended_well(proc.returncode, tmp_path / "run"), proc.stderr
+    mpc = summary["transfers"]["mpc"]
+    assert mpc["rehearsals"] >= summary["tasks"]["mpc"]["steps"] - 2  # all but the first (a skip drops some)
+    assert summary["metrics"]["p_max_dps"] > 25.0
+    assert_matches_lockstep(summary)  # a rehearsal's result is dropped: the flight is the lockstep's
+
+
 def test_a_model_held_up_past_its_effective_tick_is_taken_late_and_counted(tmp_path):
     """The DMDc stopped (SIGSTOP) from before its discovery at tick 3000 until past the
     model's effective tick 3100: the MPC takes the model at its first step after it came,

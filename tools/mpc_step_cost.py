@@ -150,26 +150,42 @@ def summary(repeats: list[dict]) -> dict:
     return out
 
 
+def _spin(seconds: float):
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+# How the step is paced: what happens in the period before it (pause = the period).
+PACINGS = {
+    "back to back": lambda pause, rehearse: None,
+    "sleeping": lambda pause, rehearse: time.sleep(pause),
+    "spinning": lambda pause, rehearse: _spin(pause),
+    # the node's rehearsal ([tasks.<name>] rehearse_us): the step before, run again and dropped
+    "rehearsed 1 ms before": lambda pause, rehearse: (time.sleep(pause - 1e-3), rehearse(), time.sleep(1e-3)),
+    "rehearsed just before": lambda pause, rehearse: (time.sleep(pause), rehearse()),
+}
+
+
 def paced(flights: dict, period_s: float, n: int = 500) -> int:
-    """Each step's CPU time back to back and once every `period_s` (sleeping between, as the
-    node does): what running once a period costs a step, in one process, nothing else running."""
-    print(f"MpcTask.step CPU time (thread clock), the first {n} control steps, collector off")
-    print(f"{'us':10s}{'back to back p50':>18s}{'p99':>8s}{f'every {period_s * 1e3:g} ms p50':>20s}{'p99':>8s}")
+    """Each step's CPU time back to back and once every `period_s`, the period slept, spun, or
+    slept with a rehearsal of the step before in it (as the node does with rehearse_us): what
+    running once a period costs a step, in one process, nothing else running."""
+    print(f"MpcTask.step CPU time (thread clock), the first {n} control steps, collector off, "
+          f"once every {period_s * 1e3:g} ms unless back to back")  # fmt: skip
+    print(f"{'us':10s}{'':24s}{'p50':>8s}{'p99':>8s}")
     for solver, (task, steps) in flights.items():
-        rows = {}
-        for pause in (0.0, period_s):
+        for name, pace in PACINGS.items():
             times = []
             with collector_off():
-                for state, inputs in steps[:n]:
-                    if pause:
-                        time.sleep(pause)
+                for i, (state, inputs) in enumerate(steps[:n]):
+                    before = steps[max(i - 1, 0)]
+                    pace(period_s, lambda: task.step(state, before[1]))
                     t0 = clock_ns()
                     task.step(state, inputs)
                     times.append(clock_ns() - t0)
-            rows[pause] = np.asarray(times) / 1e3
-        b, p = rows[0.0], rows[period_s]
-        print(f"{solver:10s}{np.median(b):>18.0f}{np.percentile(b, 99):>8.0f}{np.median(p):>20.0f}"
-              f"{np.percentile(p, 99):>8.0f}")  # fmt: skip
+            t = np.asarray(times) / 1e3
+            print(f"{solver:10s}{name:24s}{np.median(t):>8.0f}{np.percentile(t, 99):>8.0f}")
     return 0
 
 
@@ -184,12 +200,12 @@ def main(argv=None) -> int:
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU first")
     parser.add_argument("--profile", type=int, default=0, metavar="N", help="print cProfile's N costliest functions")
     parser.add_argument("--paced", type=float, default=0.0, metavar="MS",
-                        help="instead: each step once every MS milliseconds (10: the MPC's own pace), against back "
-                             "to back, the first 500 control steps")  # fmt: skip
+                        help="instead: each step once every MS milliseconds (10: the MPC's own pace), the period "
+                             "slept, spun or rehearsed in, against back to back, the first 500 control steps")  # fmt: skip
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    if args.paced < 0:
-        parser.error(f"--paced {args.paced:g}: a period in ms >= 0")
+    if args.paced and args.paced <= 1:
+        parser.error(f"--paced {args.paced:g}: a period in ms > 1 (one pacing rehearses 1 ms before the step)")
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     solvers = ("clarabel", "daqp") if args.solver == "both" else (args.solver,)

@@ -13,6 +13,8 @@ sharing the other, the MPC's commands flying the plant). A task's entry:
     policy = "skip"                     # overrun policy: "skip" or "catch_up" (rt_target.runtime.loop)
     offset_us = 1000                    # its releases this far past the clock task's
     spin_us = 0                         # spin this long before each release instead of sleeping
+    rehearse_us = 0                     # this long before each release, run the last step again,
+                                        # its result dropped: the step then finds its caches warm
     host = "b"                          # optional: the host it runs on (rt_target.config.hosts)
     inputs = { sample = "plant", model = "dmdc" }   # input name -> the task it comes from
     config = "mpc"                      # the scenario table its class parses (default: the class's own)
@@ -53,6 +55,7 @@ class TaskEntry:
     inputs: dict  # input name -> source task name, or NONE
     config: str | None  # the scenario table the class parses, None for none
     keep: bool = False  # active even when no active task reads from it (an observer)
+    rehearse_us: int = 0  # the runtime's rehearsal lead (rt_target.runtime.task_node); 0: none
     host: str = ""  # the [hosts] entry it runs on; "" for the launcher's (rt_target.config.hosts)
     period_ticks: int = 0  # set by the graph: the clock's rate over rate_hz
 
@@ -226,6 +229,8 @@ def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
         if config is not None and not (isinstance(config, str) and config):
             t.fail("config", config, "must be the name of a scenario table")
         policy = t.choice("policy", POLICIES)
+        rate_hz = t.table.get("rate_hz")
+        rehearse_max = 1_000_000 // rate_hz - 1 if isinstance(rate_hz, int) and rate_hz > 0 else None
         entries.append(TaskEntry(
             name=name, factory=factory, enabled=t.boolean("enabled"),
             rate_hz=int(t.number("rate_hz", integer=True, positive=True)),
@@ -236,6 +241,8 @@ def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
             spin_us=int(t.number("spin_us", integer=True, min_value=0)),
             inputs=dict(inputs), config=config,
             keep=t.boolean("keep") if "keep" in t.table else False,
+            rehearse_us=int(t.number("rehearse_us", integer=True, min_value=0, max_value=rehearse_max,
+                                     why="the rehearsal must start after the step before was released")),
             host=t.text("host") if "host" in t.table else "",
         ))  # fmt: skip
         t.used |= {"keep", "host"}

@@ -208,7 +208,7 @@ def _overlay(base: dict, user: dict, source: str, where: str = "") -> dict:
 
 
 TASK_DEFAULTS = {"enabled": True, "core": 0, "priority": 50, "policy": "skip", "offset_us": 1000, "spin_us": 0,
-                 "inputs": {}}  # fmt: skip
+                 "rehearse_us": 0, "inputs": {}}  # fmt: skip
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".") -> Scenario:

@@ -169,7 +169,7 @@ def plan_nodes(scenario: Scenario, realtime: bool, record: bool) -> tuple[dict[s
             cpu = None
         nodes[entry.name] = NodeSettings(cpu if realtime else None, entry.priority if realtime else None,
                                          entry.spin_us, entry.offset_us, "clock" if entry.name == clock else "task",
-                                         entry.period_ticks)  # fmt: skip
+                                         entry.period_ticks, entry.rehearse_us)  # fmt: skip
     if record:
         nodes[RECORDER] = NodeSettings(None, None, role="recorder")
     others = [e.name for e in graph.others()]

@@ -145,13 +145,21 @@ def _thread_counts() -> tuple[int, int, int]:
 
 class FixedRateLoop:
     def __init__(self, t0_ns: int, period_ns: int, n_steps: int, *, offset_ns: int = 0,
-                 spin_ns: int = 0, policy: str = "catch_up", timing_columns: dict | None = None):  # fmt: skip
+                 spin_ns: int = 0, policy: str = "catch_up", timing_columns: dict | None = None,
+                 rehearse_ns: int = 0, rehearsal=None):  # fmt: skip
         if policy not in POLICIES:
             raise ValueError(f"overrun policy {policy!r}: must be one of {', '.join(POLICIES)}")
         self.t0_ns = t0_ns + offset_ns
         self.period_ns = period_ns
         self.n_steps = n_steps
         self.spin_ns = spin_ns
+        # A step run `rehearse_ns` before each release (from the second on), its result the
+        # caller's to drop: paced at 100 Hz on a shared VM, the MPC's step found its caches
+        # cold and cost 5x what it does back to back (tools/mpc_step_cost.py --paced 10).
+        self.rehearse_ns = rehearse_ns
+        self.rehearsal = rehearsal
+        self.rehearsals = 0  # run before their release
+        self.rehearsals_late = 0  # still running at their release: the step after started late for it
         self.policy = policy
         self.log = TimingLog(n_steps, period_ns, timing_columns)
         self.stop_requested = False
@@ -165,6 +173,13 @@ class FixedRateLoop:
         """Sleep until the release of `step`; returns the actual start time (ns)."""
         release = self.release_of(step)
         now = time.monotonic_ns()
+        if self.rehearsal is not None and step > 0 and now < release:
+            if now < release - self.rehearse_ns:
+                sleep_until_ns(release - self.rehearse_ns)
+            self.rehearsal()
+            self.rehearsals += 1
+            now = time.monotonic_ns()
+            self.rehearsals_late += now >= release
         if now < release - self.spin_ns:
             sleep_until_ns(release - self.spin_ns)
         now = time.monotonic_ns()

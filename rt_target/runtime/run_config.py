@@ -24,6 +24,7 @@ class NodeSettings:
     offset_us: int = 0
     role: str = "task"  # "clock" (the plant), "task", "clock_io" (the clock task's I/O process), "recorder"
     period_ticks: int = 1  # of its task (the clock task's I/O process: the clock's, 1)
+    rehearse_us: int = 0  # a task node: rehearse its last step this long before each release
 
 
 def clock_io_name(clock: str) -> str:

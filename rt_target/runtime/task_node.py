@@ -82,8 +82,15 @@ def run(name: str, config_path: str) -> int:
     rt.go_realtime()
     t0_ns = rt.ready_and_wait_start()
 
+    rehearsed = None  # the last step's inputs, its slower inputs left out (a model is taken once)
+
+    def rehearse():
+        if rehearsed is not None:
+            task.step(state, rehearsed)  # a step is state in, state out: dropping its result undoes it
+
     loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000,
-                                   policy=entry.policy)  # fmt: skip
+                                   policy=entry.policy, rehearse_ns=rt.settings.rehearse_us * 1000,
+                                   rehearsal=rehearse if rt.settings.rehearse_us else None)  # fmt: skip
     trigger_missing = np.zeros(n_steps, dtype=bool)
     published = np.zeros(n_steps, dtype=np.int32)
     missing: list[int] = []
@@ -128,6 +135,7 @@ def run(name: str, config_path: str) -> int:
                         rt.event(f"{input_name}_late", message.tick, step=release_m.step,
                                  effective_tick=value.effective_tick)  # fmt: skip
             state, produced = task.step(state, inputs)
+            rehearsed = {**inputs, **dict.fromkeys(latest)}
             for kind, event_tick, detail in produced.get("events", ()):
                 rt.event(kind, event_tick, **detail)
             for out, value in produced.items():
@@ -150,6 +158,8 @@ def run(name: str, config_path: str) -> int:
     summary = {f"missing_{trigger_signal}s": len(missing), f"stale_{trigger_signal}s": mailbox.stale,
                f"first_missing_{trigger_signal}_tick": missing[0] if missing else None,
                "report": task.report(state)}  # fmt: skip
+    if loop.rehearsal is not None:
+        summary["rehearsals"], summary["rehearsals_late"] = loop.rehearsals, loop.rehearsals_late
     for input_name in latest:
         summary[f"{input_name}s_applied"], summary[f"late_{input_name}s"] = applied[input_name], late[input_name]
     for out in task.outputs:
