@@ -276,6 +276,10 @@ static const Py_ssize_t row_bytes[N_VIEWS] = {1, 1, 8 * N_STATES, 8 * 6, 8 * 2, 
 typedef struct {
     PyObject_HEAD
     CompiledPlant *plant;
+    /* The aircraft after a change in flight (plant_node/change.py), stepping from tick
+     * `change_tick` on; NULL for none. The sensors and noise stay `plant`'s. */
+    CompiledPlant *changed;
+    long long change_tick;
     Py_buffer views[N_VIEWS];
     int held_views;
     Py_ssize_t n_ticks, n_open_loop, n_edges;
@@ -303,6 +307,7 @@ static void tick_dealloc(CompiledTick *self) {
     for (int i = 0; i < self->held_views; i++)
         PyBuffer_Release(&self->views[i]);
     Py_XDECREF(self->plant);
+    Py_XDECREF(self->changed);
     PyMem_Free(self->line);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -542,7 +547,7 @@ static int fly(CompiledTick *self, long long k, const double *mpc, int classic) 
     if (self->offset)
         actuator_input(self, k, command, input);
     double next[N_STATES];
-    heun(plant, x, input[0], input[1], next);
+    heun(self->changed != NULL && k >= self->change_tick ? self->changed : plant, x, input[0], input[1], next);
     memcpy(self->x, next, sizeof(next));
     self->held[0] = command[0], self->held[1] = command[1];
     self->tick = k + 1;
@@ -615,6 +620,20 @@ static PyObject *run(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs
 
 /* offset(gains, delays, from_tick, line): task.ActuatorInputOffset at the actuators' inputs,
  * `line` its delay line so far (the last commands, oldest first, at most max(delays) + 1). */
+static PyObject *set_change(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2 || !PyObject_TypeCheck(args[0], &CompiledPlantType)) {
+        PyErr_SetString(PyExc_TypeError, "change(plant, from_tick): plant a CompiledPlant");
+        return NULL;
+    }
+    long long from_tick = PyLong_AsLongLong(args[1]);
+    if (from_tick == -1 && PyErr_Occurred())
+        return NULL;
+    Py_INCREF(args[0]);
+    Py_XSETREF(self->changed, (CompiledPlant *)args[0]);
+    self->change_tick = from_tick;
+    Py_RETURN_NONE;
+}
+
 static PyObject *set_offset(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 4) {
         PyErr_SetString(PyExc_TypeError, "offset(gains, delays, from_tick, line)");
@@ -701,6 +720,9 @@ static PyMethodDef tick_methods[] = {
     {"offset", (PyCFunction)(void (*)(void))set_offset, METH_FASTCALL,
      "offset(gains, delays, from_tick, line): an actuator input offset (task.ActuatorInputOffset) from now on, with "
      "its delay line so far (commands, oldest first)."},
+    {"change", (PyCFunction)(void (*)(void))set_change, METH_FASTCALL,
+     "change(plant, from_tick): the aircraft changes in flight: `plant` (a CompiledPlant) steps tick from_tick "
+     "and those after it; the sensors stay the first plant's."},
     {"line", (PyCFunction)tick_line, METH_NOARGS,
      "line() -> the actuator input offset's delay line (commands, oldest first); empty without an offset."},
     {"state", (PyCFunction)tick_state, METH_NOARGS,
