@@ -54,7 +54,7 @@ class DmdcState:
     error: str | None = None  # why discovery refused, if it did
     sampling_done: bool = False
     recursive: adaptive.RecursiveEstimate | None = None  # adaptive only: the running sums after discovery
-    adaptive_history: tuple = ()  # adaptive only: (tick, mode_error_pct) of each model published
+    adaptive_history: tuple = ()  # adaptive only: (tick, mode_error_pct, model) of each model published
     adaptive_refused: int = 0  # adaptive only: updates not published (and why, the last time)
     adaptive_note: str | None = None
 
@@ -302,7 +302,7 @@ class DmdcTask:
             "residual_covariance": residual_covariance(model, recent).tolist(),
             "effective_pairs": recursive.weight,
         }
-        state = replace(state, adaptive_history=state.adaptive_history + ((tick, errors),))
+        state = replace(state, adaptive_history=state.adaptive_history + ((tick, errors, model),))
         release = self.transition.release_at(tick)
         return state, ModelUpdate(release.step, release.effective_tick, model, report)
 
@@ -349,10 +349,14 @@ class DmdcTask:
             report["adaptive"] = {
                 "forgetting": self.forgetting,
                 "update_every_s": self.update_every_s,
+                "dt_s": self.dt_s,
+                "tick_s": self.dt_s / self.period_ticks,  # the history's ticks are the clock task's
                 "published": len(state.adaptive_history),
                 "refused": state.adaptive_refused,
                 "note": state.adaptive_note,
-                "history": [{"tick": t, "mode_error_pct": e} for t, e in state.adaptive_history],
+                # each model whole: what an aircraft changing in flight is compared with (docs/study.md)
+                "history": [{"tick": t, "mode_error_pct": e, "A_d": m.A.tolist(), "B_d": m.B.tolist()}
+                            for t, e, m in state.adaptive_history],  # fmt: skip
             }
         return report
 

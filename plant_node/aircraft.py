@@ -6,7 +6,7 @@ State x = [beta, p, r, phi] in rad and rad/s, inputs u = [delta_a, delta_r] in r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -75,6 +75,14 @@ class AircraftParams:
     )
     nonlinear: bool = True
     """False drops the beta^2, beta^3 terms and uses the small-angle kinematics (eqs 4.26-4.29)."""
+
+    def changed(self, airspeed_m_s: float | None = None, aileron_effectiveness: float = 1.0) -> "AircraftParams":
+        """The aircraft after a change in flight (rt_target.core.flight.AircraftChange): the
+        airspeed replaced (the coefficients stay, the dynamic pressure and b/2V scale with
+        it), the aileron's three derivatives C_Y,da, C_l,da, C_n,da scaled by its effectiveness."""
+        scale = lambda c: replace(c, da=c.da * aileron_effectiveness)  # noqa: E731
+        return replace(self, airspeed_m_s=self.airspeed_m_s if airspeed_m_s is None else airspeed_m_s,
+                       cy=scale(self.cy), cl=scale(self.cl), cn=scale(self.cn))  # fmt: skip
 
     @property
     def density_kg_m3(self) -> float:

@@ -39,7 +39,7 @@ def compiled_tick_for(task: PlantTask, columns: dict[str, np.ndarray], n_ticks: 
         return None, f"not built ({COMPILED_STEP_MISSING})"
     if not hasattr(CompiledTick, "run"):  # an install that predates the batches: its C lacks them
         return None, "built from an older plant_node/_plant_tick.c: reinstall (make, or pip install -e .)"
-    if task.plant.implementation != "compiled":
+    if task.plant.implementation != "compiled" or getattr(task.changed_plant, "implementation", "compiled") != "compiled":
         return None, "the plant steps in Python"
     state = task.initial_state() if state is None else state
     first = state.tick
@@ -55,6 +55,8 @@ def compiled_tick_for(task: PlantTask, columns: dict[str, np.ndarray], n_ticks: 
                 gains.k_beta_int, gains.k_ari, claw_dt_s, *task.supervisor.departure_limits)  # fmt: skip
     initial = (*state.plant, state.claw.p_error_integral, state.claw.beta_error_integral, *state.command)
     tick = CompiledTick(task.plant.compiled, views, settings, initial, first)
+    if task.changed_plant is not None:
+        tick.change(task.changed_plant.compiled, task.change_tick)
     if (offset := task.actuator_offset) is not None:
         tick.offset(offset.gain, offset.delay_ticks, offset.from_tick, state.offset_history)
     return tick, ""

@@ -44,11 +44,16 @@ def time_constant_s(t_s, p, p_com, step_index: int) -> float | None:
     return float(t_s[step_index + reached[0]] - t_s[step_index])
 
 
-def control_metrics(trace) -> dict:
-    """The Table 5.6 performance figures and the CE/CRE of one run's control phase."""
+def control_metrics(trace, from_s: float | None = None) -> dict:
+    """The Table 5.6 performance figures and the CE/CRE of one run's control phase; with
+    `from_s`, of its part from then on (after the aircraft changed): tau_r is then the first
+    roll-rate step after `from_s`."""
     mask = trace.phase == 2
+    if from_s is not None:
+        mask = mask & (trace.t_s >= from_s)
     if not mask.any():
-        raise ValueError("the run has no control phase; metrics need t >= validation_end_s")
+        raise ValueError("the run has no control phase; metrics need t >= validation_end_s"
+                         + ("" if from_s is None else f" and t >= {from_s:g} s"))  # fmt: skip
     t, dt = trace.t_s, trace.dt_s
     p = trace.x[:, 1]
     steps = roll_step_times(t, trace.p_com, mask)

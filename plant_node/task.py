@@ -12,7 +12,7 @@ lockstep simulator and the real-time plant fly its compiled twin where it is bui
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from plant_node.actuators import AILERON, RUDDER
@@ -109,6 +109,16 @@ def plant_params_for(scenario) -> PlantParams:
     )
 
 
+def changed_params_for(scenario) -> PlantParams | None:
+    """The plant after the scenario's [change] (the aircraft's data changed, the sensors,
+    actuators and noise the same), or None when it has none."""
+    change = scenario.change
+    if change is None:
+        return None
+    params = plant_params_for(scenario)
+    return replace(params, aircraft=params.aircraft.changed(change.airspeed_m_s, change.aileron_effectiveness))
+
+
 class PlantTask:
     """The aircraft as the graph's clock task: every tick one step, every step a record row."""
 
@@ -139,6 +149,10 @@ class PlantTask:
         self.controller = controller or (source or "classic")
         self.classic = self.controller == "classic"
         self.plant = Plant(plant_params_for(scenario))
+        # From `change_tick` on the changed aircraft steps; it measures with `plant`'s sensors.
+        changed = changed_params_for(scenario)
+        self.changed_plant = None if changed is None else Plant(changed, compiled=self.plant.compiled is not None)
+        self.change_tick = scenario.change_tick
         self.open_loop = OpenLoopCommands(scenario.sweeps + scenario.pulses)
         self.references = References(scenario.rolls, scenario.beta_com_deg, scenario.phases.validation_end_s)
         gains = scenario.config_of(entry.name) or ClawGains()
@@ -202,7 +216,8 @@ class PlantTask:
         departure = state.departure
         if departure is None and (why := self.supervisor.departure(state.plant)) is not None:
             departure = (k, why)
-        next_state = PlantTaskState(k + 1, self.plant.step(state.plant, actuator_input), claw_state, command, history,
+        plant = self.plant if self.changed_plant is None or k < self.change_tick else self.changed_plant
+        next_state = PlantTaskState(k + 1, plant.step(state.plant, actuator_input), claw_state, command, history,
                                     supervision, departure)  # fmt: skip
         return next_state, record
 
@@ -301,9 +316,10 @@ class PlantTask:
         return state.departure
 
     @staticmethod
-    def metrics(trace: Trace) -> dict:
-        """The control phase's figures of Table 5.6 (plant_node/metrics.py)."""
-        return control_metrics(trace)
+    def metrics(trace: Trace, from_s: float | None = None) -> dict:
+        """The control phase's figures of Table 5.6 (plant_node/metrics.py); with `from_s`,
+        of its part from then on."""
+        return control_metrics(trace, from_s)
 
     def trace(self, records) -> Trace:
         """The run's time series of these records (plant_node/trace.py): `step`'s, or the

@@ -19,13 +19,13 @@ from pathlib import Path
 from rt_target.config.graph import TaskGraph, parse_graph
 from rt_target.config.hosts import Hosts, check_placement, parse_hosts
 from rt_target.core.config_reader import ScenarioError, TableReader
-from rt_target.core.flight import (NOISE_CASES, REVERSION_MODES, SURFACES, NoiseConfig, Phases, Pulse, RollCommand,
+from rt_target.core.flight import (NOISE_CASES, AircraftChange, REVERSION_MODES, SURFACES, NoiseConfig, Phases, Pulse, RollCommand,
                                    SupervisionConfig, Sweep)
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "NOISE_CASES"]
 
 PHASES = ("training", "validation", "control")
-FLIGHT_TABLES = ("name", "phases", "training", "validation", "control", "noise", "tasks")
+FLIGHT_TABLES = ("name", "phases", "training", "validation", "control", "noise", "tasks", "change")
 # Keys a scenario may set that the default leaves out (commented there).
 OPTIONAL_KEYS = {("noise", "sigma")}
 TASK_OPTIONAL_KEYS = {"host"}  # in any [tasks.<name>]
@@ -51,6 +51,7 @@ class Scenario:
     configs: dict = field(default_factory=dict, compare=False)  # task name -> its parsed config table
     source: str = field(default="<default>", compare=False)
     hosts: Hosts | None = None  # where the tasks run; None: all on this host
+    change: AircraftChange | None = None  # the aircraft changing in flight ([change]); None: it never does
 
     # Tick arithmetic: every period is a whole number of the clock task's ticks (checked on load).
     @property
@@ -83,6 +84,11 @@ class Scenario:
     @property
     def training_end_tick(self) -> int:
         return self.tick_of(self.phases.training_end_s)
+
+    @property
+    def change_tick(self) -> int | None:
+        """The first tick flown by the changed aircraft, or None."""
+        return None if self.change is None else self.tick_of(self.change.at_s)
 
     @property
     def control_start_tick(self) -> int:
@@ -297,11 +303,13 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".") 
     no.used.add("sigma")
     no.done()
 
+    change = _change(section("change"), phases) if "change" in data else None
+
     hosts = parse_hosts(section("hosts") if "hosts" in data else None)
     root.used.add("hosts")
     check_placement(hosts, graph, source)
     scenario = Scenario(name, phases, tuple(sweeps), tuple(pulses), beta_com_deg, tuple(rolls),
-                        NoiseConfig(case, seed, sigma), supervision, graph, {}, source, hosts)  # fmt: skip
+                        NoiseConfig(case, seed, sigma), supervision, graph, {}, source, hosts, change)  # fmt: skip
     scenario = _checked(_configured(scenario, data))
     claimed = {e.config or getattr(graph.task_class(e.name), "config_table", None) for e in graph.entries}
     root.used |= {key for key in data if key in claimed or key in FLIGHT_TABLES}
@@ -310,6 +318,28 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".") 
             raise ScenarioError(f"{source}: unknown key '{key}': {MOVED[key]}")
     root.done()
     return scenario
+
+
+# The airspeeds [change] takes: the aerodynamic data are the thesis's at 150 m/s and alpha 20
+# deg; far from it they describe no aircraft, and below ~60 m/s the roll mode turns slow.
+CHANGE_AIRSPEED_M_S = (60.0, 300.0)
+
+
+def _change(ch: TableReader, phases: Phases) -> AircraftChange:
+    at_s = ch.number("at_s", positive=True)
+    if at_s >= phases.end_s:
+        ch.fail("at_s", at_s, f"must lie before the flight's end_s = {phases.end_s:g}")
+    lo, hi = CHANGE_AIRSPEED_M_S
+    airspeed = (ch.number("airspeed_m_s", min_value=lo, max_value=hi, why="the aerodynamic data hold near 150 m/s")
+                if "airspeed_m_s" in ch.table else None)  # fmt: skip
+    effectiveness = ch.number("aileron_effectiveness", positive=True, max_value=1.0,
+                              why="the fraction of the aileron's effectiveness left") if "aileron_effectiveness" in ch.table else 1.0  # fmt: skip
+    ch.used |= {"airspeed_m_s", "aileron_effectiveness"}
+    ch.done()
+    if airspeed is None and effectiveness == 1.0:
+        raise ScenarioError(f"{ch.source}: change: says no change; give airspeed_m_s ({lo:g}..{hi:g}) "
+                            "and/or aileron_effectiveness (0..1)")  # fmt: skip
+    return AircraftChange(at_s, airspeed, effectiveness)
 
 
 def _configured(scenario: Scenario, tables: dict) -> Scenario:

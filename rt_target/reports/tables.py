@@ -97,6 +97,14 @@ def clock_metrics(scenario, trace) -> dict | None:
     return scenario.graph.task_class(scenario.graph.clock.name).metrics(trace)
 
 
+def change_metrics(scenario, trace) -> dict | None:
+    """The clock task's figures of the control phase from the aircraft's change on, if it flew there."""
+    at_s = scenario.change.at_s
+    if np.count_nonzero((trace.phase == 2) & (trace.t_s >= at_s)) <= 1:
+        return None
+    return scenario.graph.task_class(scenario.graph.clock.name).metrics(trace, at_s)
+
+
 def sim_json(result) -> dict:
     scenario = result.scenario
     trace = result.trace
@@ -118,6 +126,11 @@ def sim_json(result) -> dict:
         "realtime_ratio": result.sim_s / result.wall_s if result.wall_s > 0 else None,
         "clock_ticks": result.clock_ticks,  # the clock task in batches, or tick by tick and why
     }
+    if scenario.change is not None:
+        data["change"] = {"at_s": scenario.change.at_s, "airspeed_m_s": scenario.change.airspeed_m_s,
+                          "aileron_effectiveness": scenario.change.aileron_effectiveness,
+                          "describe": scenario.change.describe(),
+                          "metrics_after": change_metrics(scenario, trace)}  # fmt: skip
     if result.identification is not None:
         data["identification"] = result.identification
     if result.commands:
@@ -164,6 +177,15 @@ def sim_table(data: dict) -> str:
         for surface in ("da", "dr"):
             theirs = (ref.get(key) or {}).get(surface)
             lines.append(f"  {label + ' ' + surface:<28}{_fmt(m[key][surface], '.2f'):>12}{_fmt(theirs, '.2f'):>12}")
+    change = data.get("change")
+    if change and change.get("metrics_after"):
+        a = change["metrics_after"]
+        steps = ", ".join(_fmt(t) for t in a["tau_r_steps_s"])
+        lines += ["", f"  after the aircraft's change {change['describe']}",
+                  f"  {'tau_r [s] (first roll after)':<28}{_fmt(a['tau_r_s']):>12}{'':>12}   <= 1      {ok(a['meets']['tau_r'])}",
+                  f"  {'|p|max [deg/s]':<28}{_fmt(a['p_max_dps'], '.2f'):>12}{'':>12}   >= 30     {ok(a['meets']['p_max'])}",
+                  f"  {'|beta|max [deg]':<28}{_fmt(a['beta_max_deg'], '.2f'):>12}{'':>12}   <= 2      {ok(a['meets']['beta'])}",
+                  f"  tau_r of each roll after it [s]: {steps}"]  # fmt: skip
     lines.append(f"  tau_r: {m['tau_r_definition']}")
     ident = data.get("identification")
     if ident and ident.get("error"):

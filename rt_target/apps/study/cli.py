@@ -41,7 +41,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--sampling-flights", type=int, metavar="N",
                    help=f"the first N seeds of each noisy case fly the MPC at every interval (clean: its one run; "
                         f"0: identification only; implies --sampling; default {DEFAULT_FLIGHT_SEEDS})")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML laid over the default (default: the built-in one)")
+    p.add_argument("--scenario", metavar="FILE", action="append",
+                   help="scenario TOML or a built-in name (aileron_damage, airspeed_change: the aircraft changes in "
+                        "flight) laid over the default; repeat it to lay several on in order (default: the built-in one)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="W",
                    help=f"worker processes (default: the {os.cpu_count()} cores)")
     p.add_argument("--cluster", metavar="ADDRESS",

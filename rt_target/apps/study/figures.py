@@ -353,7 +353,7 @@ def adaptive_history(raw: dict, noises) -> Figure | None:
             continue
         drawn = True
         length = min(len(r["history"]) for r in runs)
-        t = np.array([h["tick"] for h in runs[0]["history"][:length]]) / 1000.0
+        t = np.array([h["tick"] for h in runs[0]["history"][:length]]) * runs[0].get("tick_s", 1e-3)
         for ax, mode in zip(axes, ("roll", "dutch_roll")):
             stack = np.array([[h["mode_error_pct"][mode] for h in r["history"][:length]] for r in runs])
             _band(ax, t, stack, NOISE_COLORS[noise], f"{noise} data")
@@ -548,6 +548,9 @@ def study_figures(raw: dict, cases: dict, noises, methods):
     yield "all_phases.png", all_phases(raw, noises)
     yield "sampling.png", sampling_errors(raw)
     yield "sampling_control.png", sampling_control(raw)
+    from rt_target.apps.study.change import tracking_figure  # it draws with this module's helpers
+
+    yield "change.png", tracking_figure(raw, noises)
 
 
 def write_figures(out: Path, raw: dict, cases: dict, noises, methods) -> list[str]:
