@@ -85,6 +85,8 @@ def test_a_real_run_of_a_change_scenario_equals_its_lockstep_run(tmp_path, name)
     assert ended_well(proc.returncode, tmp_path), proc.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["metrics"]["p_max_dps"] > 25.0
+    assert summary["change"]["at_s"] == 5.0 and summary["change"]["metrics_after"]["p_max_dps"] > 0
+    assert "after the aircraft's change at 5 s" in proc.stdout
     assert_matches_lockstep(summary)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from rt_target.reports.provenance import provenance
 
 from rt_target.reports.control_verdict import control_verdict
+from rt_target.reports.tables import change_metrics
 from rt_target.core.json_files import dumps, write_atomic
 from rt_target.runtime.loop import timing_stats
 from rt_target.runtime.run_config import RECORDER, SUMMARY_RESERVE, clock_io_name
@@ -177,6 +178,9 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
             summary["control"] = control_verdict(scenario, controller, len(trace), clock_done, controller_report, ident)
         if hasattr(clock_cls, "metrics") and np.count_nonzero(trace.phase == 2) > 1:
             summary["metrics"] = clock_cls.metrics(trace)
+            if scenario.change is not None:
+                summary["change"] = {"at_s": scenario.change.at_s, "describe": scenario.change.describe(),
+                                     "metrics_after": change_metrics(scenario, trace)}  # fmt: skip
         if compare:
             try:
                 summary.update(lockstep_comparison(scenario, clock_cls, trace, should_stop))

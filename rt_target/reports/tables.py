@@ -358,6 +358,12 @@ def run_table(summary: dict) -> str:
             f"  CE da {m['ce_deg_s']['da']:.1f} dr {m['ce_deg_s']['dr']:.1f} deg s, "
             f"CRE da {m['cre_deg']['da']:.1f} dr {m['cre_deg']['dr']:.1f} deg",
         ]
+        after = (summary.get("change") or {}).get("metrics_after")
+        if after:
+            lines.append(f"  after the aircraft's change {summary['change']['describe']}: tau_r {_fmt(after['tau_r_s'])} s "
+                         f"({ok(after['meets']['tau_r'])}), |p|max {after['p_max_dps']:.1f} deg/s "
+                         f"({ok(after['meets']['p_max'])}), |beta|max {after['beta_max_deg']:.2f} deg "
+                         f"({ok(after['meets']['beta'])})")  # fmt: skip
     if summary.get("lockstep_skipped"):
         lines.append(f"  lockstep match: not compared ({summary['lockstep_skipped']})")
     if "lockstep_match" in summary:
