@@ -156,3 +156,19 @@ def test_every_figure_is_legible(study, study_inputs):
 def test_bad_arguments_are_usage_errors(argv, message):
     with pytest.raises(UsageError, match=message):
         study_main(["study", *argv])
+
+
+def test_the_adaptive_table_takes_each_seeds_last_model_when_seeds_published_different_counts():
+    """One seed publishing a model fewer than the others left the aggregated history ragged,
+    and the report failed on it after the whole study had run."""
+    from rt_target.apps.study.aggregate import aggregate
+
+    def seed(errors):
+        return {"metrics": {"beta_max_deg": 1.0, "cre_deg": {"da": 1.0, "dr": 2.0}}, "mpc": {"model_updates": len(errors)},
+                "identification": {"mode_error_pct": {"roll": 1.0},
+                                   "adaptive": {"history": [{"tick": i, "mode_error_pct": {"roll": e}} for i, e in enumerate(errors)]}}}  # fmt: skip
+
+    entry = aggregate([seed([5.0, 3.0]), seed([4.0, 2.0, 1.0])])
+    rows = report._adaptive({"high/mpc/adaptive": entry}, ["high"])
+    row = next(r for r in rows if r.startswith("| high"))
+    assert "| 2.00 ± 1.00 [1.00, 3.00] |" in row  # the last models' errors, 3.0 and 1.0

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from rt_target.apps.study import change, figures, tables
-from rt_target.apps.study.aggregate import stat
+from rt_target.apps.study.aggregate import number_stats, stat
 from rt_target.apps.study.cases import METHODS, NOISES, ROBUST, case_key, method
 
 SPEC_ROLL_LIMIT_PCT = 20.0  # issue 7: roll-mode error at most 20 % at high noise
@@ -266,6 +266,16 @@ def _thesis_roll(noise: str) -> str:
     return f"{thesis.MODE_ERROR_PCT[noise]['roll']:.0f}"
 
 
+def _last_roll_error(history):
+    """The roll-mode error of each seed's last adaptive model, aggregated. Seeds that
+    published as many models aggregate position by position (the last position is it);
+    seeds that did not leave each seed's own history."""
+    if isinstance(history, dict):
+        lasts = [h[-1]["mode_error_pct"]["roll"] for h in history.get("per_seed") or [] if h]
+        return number_stats(lasts) if lasts else None
+    return history[-1]["mode_error_pct"]["roll"] if history else None
+
+
 def _adaptive(cases, noises) -> list[str]:
     rows = ["| noise | method | roll error % at discovery | roll error % of the last adaptive model | models published | \\|β\\|max [°] | CRE δa / δr [°] |",
             "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -275,8 +285,7 @@ def _adaptive(cases, noises) -> list[str]:
             if not entry:
                 continue
             ident = entry.get("identification") or {}
-            history = (ident.get("adaptive") or {}).get("history") or []
-            last = history[-1]["mode_error_pct"]["roll"] if history else None
+            last = _last_roll_error((ident.get("adaptive") or {}).get("history"))
             mpc = entry.get("mpc") or {}
             rows.append(tables._row([
                 noise, method(m).label, tables.cell((ident.get("mode_error_pct") or {}).get("roll")),
