@@ -160,8 +160,10 @@ def identification_report(
     validation: dict | None,
     method: str,
     options: dict,
+    mode_references: dict[str, complex] | None = None,
 ) -> dict:
-    """The JSON-ready identification object (`rt-target sim --json`, ModelUpdate.report)."""
+    """The JSON-ready identification object (`rt-target sim --json`, ModelUpdate.report).
+    `mode_references`: what `mode_error_pct` is against (None: Table 4.4)."""
     model = ident.model
     lam_c = model.continuous_eigenvalues()
     labelled = label_modes(lam_c)
@@ -186,7 +188,8 @@ def identification_report(
             }
             for m in MODES
         },
-        "mode_error_pct": mode_errors_pct(lam_c),
+        "mode_error_pct": mode_errors_pct(lam_c, mode_references),
+        "mode_error_reference": "table_4_4" if mode_references is None else "plant_linearization",
         "mode_error_vs_plant_jacobian_pct": mode_errors_pct(lam_c, jacobian_modes),
         "element_error_pct": {
             "reference": "the plant's trim Jacobian, ZOH-discretised at dt_s (eq 5.3)",

@@ -31,6 +31,7 @@ from dmdc_node.instrumental import INSTRUMENT_LAG
 from dmdc_node.sampling import IntervalSampler
 from plant_node.linearize import trim_linearization
 from rt_target.core.linear_model import LinearModel
+from rt_target.core.modes import label_modes
 from dmdc_node.config import DmdcConfig, parse_dmdc, rate_text
 from rt_target.core.rate_transition import RateTransition
 from rt_target.core.signals import MEASUREMENT_CHANNELS, DmdcFrame, ModelUpdate
@@ -103,9 +104,15 @@ class DmdcTask:
         self.validation_rows = scenario.control_start_tick // self.period_ticks  # snapshots up to the control phase
         if self.adaptive:
             self.sampling_end_tick = scenario.total_ticks  # an adaptive model keeps learning to the end
-        jacobian = trim_linearization()
+        # The truth a discovered model is scored against: the clock task's own linearisation
+        # (an aircraft of one's own brings its own), and its modes in place of Table 4.4's
+        # when it is not the thesis's aircraft.
+        clock_cls = scenario.graph.task_class(scenario.graph.clock.name)
+        jacobian = getattr(clock_cls, "linearization", trim_linearization)()
         self.true_model = jacobian.discretize(self.dt_s)
         self.jacobian_eigenvalues = jacobian.eigenvalues()
+        own_modes = getattr(clock_cls, "mode_reference", "table_4_4") == "linearization"
+        self.mode_references = label_modes(self.jacobian_eigenvalues) if own_modes else None
         self.method = (
             f"DMDc (eq 2.11) at {self.dt_s:g} s from the {rate_text(scenario.tick_s)} measurement rows. Alignment: "
             f"{self.conditioner.describe()}. Sampling: {self.sampler.describe()}. "
@@ -290,7 +297,7 @@ class DmdcTask:
             return replace(state, adaptive_refused=state.adaptive_refused + 1,
                            adaptive_note=f"update at tick {tick} not published: {problem}"), None  # fmt: skip
         recent = np.array(rows[-adaptive.effective_memory(self.forgetting) :])
-        errors = mode_errors_pct(model.continuous_eigenvalues())
+        errors = mode_errors_pct(model.continuous_eigenvalues(), self.mode_references)
         report = {
             "source": "adaptive",
             "tick": tick,
@@ -407,6 +414,7 @@ class DmdcTask:
             fit_report(ident.model, later, self.validation_window_s) if validation else None,
             self.method,
             self.options,
+            self.mode_references,
         )
         # The same fit for the true linear model (eq 5.3) on the same samples: what a perfect
         # identification of the trim linearisation would score on this (nonlinear) flight.

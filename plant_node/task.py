@@ -126,6 +126,9 @@ class PlantTask:
     outputs = {"sample": "sample", "frame": "frame"}
     config_table = "claw"  # the classical law's gains: it flies the control phase when no controller does
     thesis_counterpart = "CLAW"  # the thesis's name for what flies without a controller task
+    # What the DMDc's mode errors are against: Table 4.4 (this aircraft is the thesis's), or
+    # "linearization", the class's own `linearization()` (an aircraft of one's own).
+    mode_reference = "table_4_4"
     # Bounds the scenario's flight is checked against (rt_target.config.scenario).
     surface_limits_deg = {"da": math.degrees(AILERON.position_limit_rad), "dr": math.degrees(RUDDER.position_limit_rad)}
     max_roll_rate_dps = 180.0  # the steady roll rate full aileron holds: -C_l,da / C_l,p * 2V/b * 25 deg

@@ -23,7 +23,7 @@ TRAINING_END_TICK = 25_200  # the default scenario's training, and the two relea
 
 
 def test_nothing_outside_an_example_names_it():
-    names = re.compile(r"\b(lqr|LqrTask|plain_dmd|PlainDmdTask)\b")
+    names = re.compile(r"\b(lqr|LqrTask|plain_dmd|PlainDmdTask|jsbsim|F16PlantTask)\b")
     for package in ("rt_target", "plant_node", "mpc_node", "dmdc_node"):
         for path in (ROOT / package).rglob("*.py"):
             assert not names.search(path.read_text()), path

@@ -1,0 +1,109 @@
+"""examples/jsbsim_f16: JSBSim's F-16 as the plant. It trims and holds its condition, steps
+deterministically, is the truth the DMDc is scored against, and flies the pipeline in
+lockstep and in real time, bit for bit alike."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from realrun import ended_well
+
+pytest.importorskip("jsbsim")
+
+from rt_target.config.scenario import load_scenario  # noqa: E402
+from rt_target.core.modes import label_modes  # noqa: E402
+from rt_target.sim.engine import simulate  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+F16 = str(ROOT / "examples" / "jsbsim_f16" / "scenario.toml")
+SHORT = str(ROOT / "tests" / "scenarios" / "short.toml")
+sys.path.insert(0, str(ROOT / "examples" / "jsbsim_f16"))
+
+from f16_plant import (ALTITUDE_M, AIRSPEED_M_S, FT, F16Plant, F16PlantTask, f16_linearization,  # noqa: E402
+                       f16_params_for)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(F16)
+
+
+def fly(plant, commands):
+    x = plant.initial_state()
+    states = [x]
+    for command in commands:
+        x = plant.step(x, command)
+        states.append(x)
+    return np.array(states)
+
+
+def test_the_f16_trims_and_holds_its_condition_for_the_scenario_with_no_command(scenario):
+    plant = F16Plant(f16_params_for(scenario))
+    states = fly(plant, [(0.0, 0.0)] * scenario.total_ticks)
+    # Trimmed level: the lateral states stay at zero within 1e-3 deg (deg/s); the autopilot
+    # holds the altitude within 1 m and the airspeed within 0.05 m/s.
+    assert np.max(np.abs(np.degrees(states[:, :4]))) < 1e-3
+    assert np.all(states[:, 4:8] == 0.0)
+    f16 = plant._jsbsim
+    assert abs(f16.fdm["position/h-sl-ft"] * FT - ALTITUDE_M) < 1.0
+    assert abs(f16.fdm["velocities/vt-fps"] * FT - AIRSPEED_M_S) < 0.05
+    assert 8.0 < f16.fdm["aero/alpha-deg"] < 10.0  # the alpha it trims at (9.2 deg)
+
+
+def test_two_fresh_instances_step_bit_for_bit_alike_and_a_flight_from_trim_repeats(scenario):
+    t = np.arange(2000) * scenario.tick_s
+    commands = list(zip(np.radians(3.0) * np.sin(2 * np.pi * 0.8 * t), np.radians(4.0) * np.sin(2 * np.pi * 1.3 * t)))
+    first, second = F16Plant(f16_params_for(scenario)), F16Plant(f16_params_for(scenario))
+    a = fly(first, commands)
+    assert np.abs(np.degrees(a[-1, 1])) > 1.0  # it rolled: the commands reached JSBSim
+    assert np.array_equal(a, fly(second, commands))
+    # Flown again from trim, the same instance starts a fresh trimmed FGFDMExec.
+    assert np.array_equal(a, fly(first, commands))
+    with pytest.raises(RuntimeError, match="steps on from the state it returned last"):
+        first.step(tuple(a[5]), (0.0, 0.0))
+
+
+def test_the_linearisation_has_the_thesis_modes_and_signs_and_is_the_dmdc_truth(scenario):
+    model = f16_linearization()
+    modes = label_modes(model.eigenvalues())
+    assert modes["dutch_roll"].imag > 1.0 and modes["dutch_roll"].real < 0
+    assert modes["roll"].real < -0.3 and abs(modes["spiral"].real) < 0.05
+    # Our surfaces keep the thesis's signs: +da rolls left, +dr yaws left and rolls right.
+    assert model.B[1, 0] < 0 and model.B[2, 1] < 0 and model.B[1, 1] > 0
+    from dmdc_node.task import DmdcTask
+
+    dmdc = DmdcTask(scenario)
+    assert np.array_equal(dmdc.true_model.A, model.discretize(0.1).A)
+    assert dmdc.mode_references == label_modes(model.eigenvalues())
+
+
+def test_a_short_lockstep_run_flies_and_identifies_against_the_f16():
+    scenario = load_scenario([F16, SHORT])
+    assert scenario.graph.task_class("plant").__name__ == F16PlantTask.__name__
+    result = simulate(scenario)
+    ident = result.reports["dmdc"]
+    assert ident.get("error") is None
+    assert ident["mode_error_reference"] == "plant_linearization"
+    assert ident["mode_error_pct"] == ident["mode_error_vs_plant_jacobian_pct"]
+    truth = label_modes(f16_linearization().eigenvalues())
+    assert ident["modes"]["roll"]["plant_jacobian"] == [truth["roll"].real, 0.0]
+    assert all(math.isfinite(e) for e in ident["mode_error_pct"].values())
+    assert result.commands and result.reports["plant"]["departure"] is None
+    p = np.degrees(result.trace.x[result.trace.phase == 2, 1])
+    assert np.max(p) > 15.0  # the MPC rolls the F-16 on the 30 deg/s command
+
+
+@pytest.mark.realtime
+def test_a_short_real_run_equals_its_lockstep(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", F16, "--scenario", SHORT,
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert ended_well(proc.returncode, out), proc.stdout + proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["compared_ticks"] == 6000
+    if summary["first_transfer_miss_tick"] is None:
+        assert summary["lockstep_match"] == 0.0, summary
