@@ -77,7 +77,8 @@ class PlantTicker:
         elif task.plant.implementation == "compiled":
             self.how, self.not_applied = "plant step compiled", f"compiled plant tick ({why}; the Python tick runs)"
         else:
-            self.how, self.not_applied = None, f"compiled plant step ({COMPILED_STEP_MISSING}; the Python step runs)"
+            why = COMPILED_STEP_MISSING or "the plant's own step is Python"
+            self.how, self.not_applied = None, f"compiled plant step ({why}; the Python step runs)"
         self.log = PlantLog(columns)
         self.state = task.initial_state()
         self.supervision = self.state.supervision

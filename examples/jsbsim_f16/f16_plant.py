@@ -18,8 +18,9 @@ thesis's 10 000 m and 150 m/s (README.md beside this file has every decision):
 
 JSBSim holds its own state, so `step` is a function of the sequence of calls, not of its
 argument alone: each `F16Plant` owns its FGFDMExec, and a step from the trimmed initial
-state starts a freshly trimmed FGFDMExec. Two fresh instances given the same commands give
-bit-identical states (tests/test_jsbsim_f16.py).
+state starts a freshly trimmed FGFDMExec (a spare built beforehand, so that a real-time
+loop that warmed the plant up never loads a model). Two fresh instances given the same
+commands give bit-identical states (tests/test_jsbsim_f16.py).
 """
 
 from __future__ import annotations
@@ -229,7 +230,9 @@ class F16PlantTask(PlantTask):
 
     surface_limits_deg = {"da": math.degrees(F16_AILERON.position_limit_rad),
                           "dr": math.degrees(F16_RUDDER.position_limit_rad)}  # fmt: skip
-    max_roll_rate_dps = 180.0  # the F-16's FCS limits its roll rate near there too
+    # The steady roll rate full aileron holds on the linearisation: -B[p,da] / -lambda_roll * 0.375 rad
+    # = 3.44 / 0.68 * 0.375 rad/s.
+    max_roll_rate_dps = 109.0
     mode_reference = "linearization"  # the DMDc's mode errors against the F-16's own, not Table 4.4
     min_rate_hz = 1000
     min_rate_why = "JSBSim's F-16 is trimmed and linearised at the scenario's 1 ms step"
