@@ -107,3 +107,37 @@ def test_a_short_real_run_equals_its_lockstep(tmp_path):
     assert summary["compared_ticks"] == 6000
     if summary["first_transfer_miss_tick"] is None:
         assert summary["lockstep_match"] == 0.0, summary
+
+
+def test_after_the_real_time_plants_warm_up_its_first_tick_loads_no_model(scenario, monkeypatch):
+    """The warm-up flies a tick from trim; the loop's tick 0 then takes the spare trimmed
+    FGFDMExec, built beforehand: no model is loaded or trimmed inside the real-time loop."""
+    import f16_plant
+    from plant_node.realtime import PlantTicker
+    from rt_target.runtime.records import clock_columns
+    from rt_target.runtime.shared_columns import SharedColumns
+
+    short = load_scenario([F16, SHORT])
+    task = short.graph.task_class("plant")(short, short.graph["plant"])
+    columns = SharedColumns(clock_columns(type(task)), 10, None).columns
+    ticker = PlantTicker(task, columns, 10)
+    ticker.warm_up()
+    built = []
+    original = f16_plant.F16Jsbsim.__init__
+    monkeypatch.setattr(f16_plant.F16Jsbsim, "__init__", lambda self, dt_s: (built.append(dt_s), original(self, dt_s))[1])
+    for k in range(3):
+        ticker.tick(k, {})
+    assert built == []
+
+
+def test_a_flight_from_trim_frees_no_fgfdmexec_inside_the_loop(scenario):
+    """Tick 0 of a real run after the warm-up's tick takes the spare FGFDMExec; freeing the
+    one the warm-up flew there cost that tick ~0.8 ms of CPU (a miss of ours at step 0)."""
+    import weakref
+
+    plant = F16Plant(f16_params_for(scenario))
+    x0 = plant.initial_state()
+    plant.step(x0, (0.0, 0.0))  # the warm-up's throwaway tick
+    flown = weakref.ref(plant._jsbsim)
+    plant.step(x0, (0.0, 0.0))  # the loop's tick 0: a flight from trim again
+    assert plant._jsbsim is not flown() and flown() is not None

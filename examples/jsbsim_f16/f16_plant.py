@@ -109,6 +109,11 @@ class F16Jsbsim:
         self.throttle_trim = self._throttle.get_double_value()
         self.elevator_trim = self._elevator.get_double_value()
         self._v_integral = 0.0
+        # One pass of the models with integration suspended, the state left where it is: a
+        # real-time loop's first tick flies the spare instance, and untouched it cost that
+        # tick a millisecond (a miss of ours at step 0). Every instance does it, so every
+        # flight stays the same bit for bit.
+        self.derivatives(0.0, 0.0)
 
     @staticmethod
     def _write(node, value: float) -> None:
@@ -171,6 +176,7 @@ class F16Plant:
         self._initial = self._state_of(self._jsbsim.states())
         self._last = self._initial
         self._spare = F16Jsbsim(self.dt_s)  # trimmed and never stepped: for the next flight from trim
+        self._retired: list[F16Jsbsim] = []  # the instance flown before the last flight from trim
 
     def _state_of(self, aircraft) -> tuple:
         filters = [s.steady_state(v) for s, v in zip(self._sensors, aircraft)]
@@ -200,6 +206,10 @@ class F16Plant:
         if x != self._last:
             if x != self._initial:
                 raise RuntimeError("the JSBSim plant steps on from the state it returned last, or from trim")
+            # The instance flown so far is kept, not freed: freeing a whole FGFDMExec takes
+            # ~0.8 ms, which would fall inside the real-time loop's tick 0 (the warm-up's
+            # flight is the one before it). One is kept: flights from trim may be many.
+            self._retired = [self._jsbsim]
             self._jsbsim, self._spare = self._spare or F16Jsbsim(self.dt_s), None
         da_cmd = self.aileron.saturate_command(command[0])
         dr_cmd = self.rudder.saturate_command(command[1])

@@ -102,7 +102,10 @@ def change_metrics(scenario, trace) -> dict | None:
     at_s = scenario.change.at_s
     if np.count_nonzero((trace.phase == 2) & (trace.t_s >= at_s)) <= 1:
         return None
-    return scenario.graph.task_class(scenario.graph.clock.name).metrics(trace, at_s)
+    metrics = scenario.graph.task_class(scenario.graph.clock.name).metrics(trace, at_s)
+    steps = metrics.get("tau_r_steps_s") or [None]
+    metrics["tau_r_last_s"] = steps[-1]  # the last roll-rate step: what time to adapt has bought
+    return metrics
 
 
 def sim_json(result) -> dict:

@@ -141,8 +141,8 @@ def section(raw: dict, cases: dict, noises) -> list[str]:
     if change is None:
         return []
     lines = [f"## The aircraft changes: {change['describe']}", "",
-             "Each controller's Table 5.6 figures over the control phase after the change (τ_r of the first roll "
-             "after it). The batch MPC (IV DMDc + Kalman) keeps the model discovered at the end of training; the "
+             "Each controller's Table 5.6 figures over the control phase after the change: τ_r of the first "
+             "roll-rate step after it and of the flight's last one. The batch MPC (IV DMDc + Kalman) keeps the model discovered at the end of training; the "
              "adaptive MPC takes a re-estimated one every second; the classical law keeps its gains.", ""]  # fmt: skip
     path = ("change", "metrics_after")
     for noise in noises:
@@ -153,6 +153,8 @@ def section(raw: dict, cases: dict, noises) -> list[str]:
         lines += [f"### {noise}", "", tables._row(head), tables._row(["---"] * len(head))]
         lines.append(tables._row(["τ_r, first roll after it [s]", "<= 1"] + [
             tables._criterion(e, (*path, "tau_r_s"), "<= 1", lambda v: v <= REQUIREMENTS["tau_r_s_max"]) for e in entries]))
+        lines.append(tables._row(["τ_r, the last roll-rate step [s]", "<= 1"] + [
+            tables._criterion(e, (*path, "tau_r_last_s"), "<= 1", lambda v: v <= REQUIREMENTS["tau_r_s_max"]) for e in entries]))
         lines.append(tables._row(["\\|p\\|max [°/s]", ">= 30"] + [
             tables._criterion(e, (*path, "p_max_dps"), ">= 30", lambda v: v >= REQUIREMENTS["p_max_dps_min"]) for e in entries]))
         lines.append(tables._row(["\\|β\\|max [°]", "<= 2"] + [
