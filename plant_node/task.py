@@ -129,6 +129,9 @@ class PlantTask:
     # What the DMDc's mode errors are against: Table 4.4 (this aircraft is the thesis's), or
     # "linearization", the class's own `linearization()` (an aircraft of one's own).
     mode_reference = "table_4_4"
+    # Whether a flight may go on from a checkpoint of its state (the study's cases do); a
+    # plant holding state outside it (a JSBSim model) says False.
+    resumable = True
     # Bounds the scenario's flight is checked against (rt_target.config.scenario).
     surface_limits_deg = {"da": math.degrees(AILERON.position_limit_rad), "dr": math.degrees(RUDDER.position_limit_rad)}
     max_roll_rate_dps = 180.0  # the steady roll rate full aileron holds: -C_l,da / C_l,p * 2V/b * 25 deg

@@ -141,3 +141,14 @@ def test_a_flight_from_trim_frees_no_fgfdmexec_inside_the_loop(scenario):
     flown = weakref.ref(plant._jsbsim)
     plant.step(x0, (0.0, 0.0))  # the loop's tick 0: a flight from trim again
     assert plant._jsbsim is not flown() and flown() is not None
+
+
+def test_the_study_refuses_the_f16_in_one_line_before_any_work():
+    """The study resumes each case from a checkpoint of the plant's state, which JSBSim
+    cannot restore: it failed with a worker's traceback after the prefix had run."""
+    from test_study import study_main
+
+    from rt_target.core.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"F16PlantTask .*cannot resume from a checkpoint.*rt-target sim"):
+        study_main(["study", "--scenario", F16, "--seeds", "1", "--no-margins", "--noise", "clean"])

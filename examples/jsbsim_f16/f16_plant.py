@@ -244,6 +244,7 @@ class F16PlantTask(PlantTask):
     # = 3.44 / 0.68 * 0.375 rad/s.
     max_roll_rate_dps = 109.0
     mode_reference = "linearization"  # the DMDc's mode errors against the F-16's own, not Table 4.4
+    resumable = False  # JSBSim's state cannot be restored from a checkpoint (the study needs it)
     min_rate_hz = 1000
     min_rate_why = "JSBSim's F-16 is trimmed and linearised at the scenario's 1 ms step"
 

@@ -66,6 +66,10 @@ def plan_from_args(args):
     if unknown:
         raise UsageError(f"--methods {unknown[0]}: not a method; valid: {', '.join(METHOD_KEYS)}")
     scenario = load_scenario(args.scenario)  # a bad scenario fails here, in one line, before any worker starts
+    clock_cls = scenario.graph.task_class(scenario.graph.clock.name)
+    if not getattr(clock_cls, "resumable", True):  # the study flies each case on from a shared checkpoint
+        raise UsageError(f"--scenario: its clock task {clock_cls.__name__} cannot resume from a checkpoint, which the "
+                         "study's cases fly on from; fly its cases one by one with rt-target sim")  # fmt: skip
     seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
     noises = tuple(n for n in NOISES if n in (args.noise or NOISES))
     margin_seeds = 0 if args.no_margins else args.margin_seeds
