@@ -134,3 +134,18 @@ def test_the_tracking_figure_is_legible_and_draws_both_linearisations(change_stu
     roll_power = fig.axes[3 * 2]  # the last row, first column
     levels = sorted(round(line.get_ydata()[0], 3) for line in roll_power.get_lines() if line.get_linestyle() == "--")
     assert levels == [-5.857, -2.928]
+
+
+def test_the_sim_table_sets_no_thesis_figures_beside_an_aircraft_the_thesis_did_not_fly():
+    """The thesis's Table 5.6 figures are for its aircraft at one condition: beside a flight
+    whose aircraft changes they compare nothing, and the table printed them."""
+    from rt_target.reports.tables import sim_table
+
+    data = sim_json(simulate(load_scenario(short_change("aileron_damage")).with_run_options(controller="classic"),
+                             "classic"))  # fmt: skip
+    assert data["thesis"] is None
+    table = sim_table(data)
+    assert "thesis" not in table and "n/a" not in table.split("after the aircraft")[0]
+    assert "0.590" not in table  # the thesis's classical-law tau_r
+    default = sim_table(sim_json(simulate(load_scenario(SHORT).with_run_options(controller="classic"), "classic")))
+    assert "thesis" in default and "0.590" in default

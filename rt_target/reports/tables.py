@@ -83,8 +83,12 @@ class Progress:
 
 
 def thesis_results(scenario, controller: str) -> dict | None:
-    """The thesis's control figures for this noise case and the controller's counterpart."""
+    """The thesis's control figures for this noise case and the controller's counterpart;
+    None for an aircraft the thesis did not fly (one that changes in flight, or a plant of
+    one's own, whose modes are scored against its own linearisation)."""
     graph = scenario.graph
+    if scenario.change is not None or getattr(graph.task_class(graph.clock.name), "mode_reference", "table_4_4") != "table_4_4":
+        return None
     flier = graph.clock.name if controller == "classic" else controller
     counterpart = getattr(graph.task_class(flier), "thesis_counterpart", None)
     return thesis.CONTROL_RESULTS.get((scenario.noise.case, counterpart))
@@ -169,17 +173,19 @@ def sim_table(data: dict) -> str:
         lines.append("  " + verdict_line(data["control"]))
     if m is None:
         return "\n".join(lines)
+    # The thesis's column where its aircraft flew (thesis_results): beside another, nothing.
+    col = (lambda text: f"{text:>12}") if ref else (lambda text: f"{'':>12}")  # noqa: E731
     lines += [
         "",
-        f"  {'control phase':<28}{'ours':>12}{'thesis':>12}   requirement (Table 5.6)",
-        f"  {'tau_r [s]':<28}{_fmt(m['tau_r_s']):>12}{_fmt(ref.get('tau_r_s')):>12}   <= 1      {ok(m['meets']['tau_r'])}",
-        f"  {'|p|max [deg/s]':<28}{_fmt(m['p_max_dps'], '.2f'):>12}{'>= 30':>12}   >= 30     {ok(m['meets']['p_max'])}",
-        f"  {'|beta|max [deg]':<28}{_fmt(m['beta_max_deg'], '.2f'):>12}{'<= ' + _fmt(ref.get('beta_max_deg'), '.1f'):>12}   <= 2      {ok(m['meets']['beta'])}",
-    ]
+        f"  {'control phase':<28}{'ours':>12}{col('thesis')}   requirement (Table 5.6)",
+        f"  {'tau_r [s]':<28}{_fmt(m['tau_r_s']):>12}{col(_fmt(ref.get('tau_r_s')))}   <= 1      {ok(m['meets']['tau_r'])}",
+        f"  {'|p|max [deg/s]':<28}{_fmt(m['p_max_dps'], '.2f'):>12}{col('>= 30')}   >= 30     {ok(m['meets']['p_max'])}",
+        f"  {'|beta|max [deg]':<28}{_fmt(m['beta_max_deg'], '.2f'):>12}{col('<= ' + _fmt(ref.get('beta_max_deg'), '.1f'))}   <= 2      {ok(m['meets']['beta'])}",
+    ]  # fmt: skip
     for key, label in (("ce_deg_s", "CE [deg s]"), ("cre_deg", "CRE [deg]")):
         for surface in ("da", "dr"):
             theirs = (ref.get(key) or {}).get(surface)
-            lines.append(f"  {label + ' ' + surface:<28}{_fmt(m[key][surface], '.2f'):>12}{_fmt(theirs, '.2f'):>12}")
+            lines.append(f"  {label + ' ' + surface:<28}{_fmt(m[key][surface], '.2f'):>12}{col(_fmt(theirs, '.2f'))}".rstrip())
     change = data.get("change")
     if change and change.get("metrics_after"):
         a = change["metrics_after"]
@@ -194,10 +200,13 @@ def sim_table(data: dict) -> str:
     if ident and ident.get("error"):
         lines.append(f"  identification refused: {ident['error']}")
     elif ident and ident.get("mode_error_pct"):
-        lines += ["", "  identification              ours       thesis"]
-        theirs = thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
+        # The thesis's errors are on its aircraft: beside ours only where ours are against it too.
+        own = ident.get("mode_error_reference", "table_4_4") != "table_4_4"
+        against = " (against the plant's own linearisation)" if own else ""
+        lines += ["", f"  identification              ours{'' if own else '       thesis'}{against}"]
+        theirs = {} if own else thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
         for mode, err in ident["mode_error_pct"].items():
-            lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}{_fmt(theirs.get(mode), '.2f'):>12}")
+            lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}" + ("" if own else f"{_fmt(theirs.get(mode), '.2f'):>12}"))
     controller = data.get(data["controller"])
     if isinstance(controller, dict) and "steps" in controller:
         line = f"  {data['controller']} steps {controller['steps']}, fallbacks {controller['fallbacks']}"
