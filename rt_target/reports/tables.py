@@ -202,7 +202,7 @@ def sim_table(data: dict) -> str:
     elif ident and ident.get("mode_error_pct"):
         # The thesis's errors are on its aircraft: beside ours only where ours are against it too.
         own = ident.get("mode_error_reference", "table_4_4") != "table_4_4"
-        against = " (against the plant's own linearisation)" if own else ""
+        against = " (against the aircraft's own linearisation)" if own else ""
         lines += ["", f"  identification              ours{'' if own else '       thesis'}{against}"]
         theirs = {} if own else thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
         for mode, err in ident["mode_error_pct"].items():
