@@ -135,7 +135,8 @@ def run(name: str, config_path: str) -> int:
                         rt.event(f"{input_name}_late", message.tick, step=release_m.step,
                                  effective_tick=value.effective_tick)  # fmt: skip
             state, produced = task.step(state, inputs)
-            rehearsed = {**inputs, **dict.fromkeys(latest)}
+            if loop.rehearsal is not None:
+                rehearsed = {**inputs, **dict.fromkeys(latest)}
             for kind, event_tick, detail in produced.get("events", ()):
                 rt.event(kind, event_tick, **detail)
             for out, value in produced.items():
