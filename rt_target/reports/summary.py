@@ -18,7 +18,7 @@ import numpy as np
 from rt_target.reports.provenance import provenance
 
 from rt_target.reports.control_verdict import control_verdict
-from rt_target.reports.tables import change_metrics
+from rt_target.reports.tables import change_report
 from rt_target.core.json_files import dumps, write_atomic
 from rt_target.runtime.loop import timing_stats
 from rt_target.runtime.run_config import RECORDER, SUMMARY_RESERVE, clock_io_name
@@ -179,8 +179,7 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
         if hasattr(clock_cls, "metrics") and np.count_nonzero(trace.phase == 2) > 1:
             summary["metrics"] = clock_cls.metrics(trace)
             if scenario.change is not None:
-                summary["change"] = {"at_s": scenario.change.at_s, "describe": scenario.change.describe(),
-                                     "metrics_after": change_metrics(scenario, trace)}  # fmt: skip
+                summary["change"] = change_report(scenario, trace)
         if compare:
             try:
                 summary.update(lockstep_comparison(scenario, clock_cls, trace, should_stop))

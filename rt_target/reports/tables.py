@@ -101,7 +101,16 @@ def clock_metrics(scenario, trace) -> dict | None:
     return scenario.graph.task_class(scenario.graph.clock.name).metrics(trace)
 
 
-def change_metrics(scenario, trace) -> dict | None:
+def change_report(scenario, trace) -> dict:
+    """The scenario's [change] and the clock task's figures after it (`sim --json` and
+    summary.json "change")."""
+    change = scenario.change
+    return {"at_s": change.at_s, "airspeed_m_s": change.airspeed_m_s,
+            "aileron_effectiveness": change.aileron_effectiveness, "describe": change.describe(),
+            "metrics_after": _change_metrics(scenario, trace)}  # fmt: skip
+
+
+def _change_metrics(scenario, trace) -> dict | None:
     """The clock task's figures of the control phase from the aircraft's change on, if it flew there."""
     at_s = scenario.change.at_s
     if np.count_nonzero((trace.phase == 2) & (trace.t_s >= at_s)) <= 1:
@@ -134,10 +143,7 @@ def sim_json(result) -> dict:
         "clock_ticks": result.clock_ticks,  # the clock task in batches, or tick by tick and why
     }
     if scenario.change is not None:
-        data["change"] = {"at_s": scenario.change.at_s, "airspeed_m_s": scenario.change.airspeed_m_s,
-                          "aileron_effectiveness": scenario.change.aileron_effectiveness,
-                          "describe": scenario.change.describe(),
-                          "metrics_after": change_metrics(scenario, trace)}  # fmt: skip
+        data["change"] = change_report(scenario, trace)
     if result.identification is not None:
         data["identification"] = result.identification
     if result.commands:
@@ -175,13 +181,15 @@ def sim_table(data: dict) -> str:
         return "\n".join(lines)
     # The thesis's column where its aircraft flew (thesis_results): beside another, nothing.
     col = (lambda text: f"{text:>12}") if ref else (lambda text: f"{'':>12}")  # noqa: E731
-    lines += [
-        "",
-        f"  {'control phase':<28}{'ours':>12}{col('thesis')}   requirement (Table 5.6)",
-        f"  {'tau_r [s]':<28}{_fmt(m['tau_r_s']):>12}{col(_fmt(ref.get('tau_r_s')))}   <= 1      {ok(m['meets']['tau_r'])}",
-        f"  {'|p|max [deg/s]':<28}{_fmt(m['p_max_dps'], '.2f'):>12}{col('>= 30')}   >= 30     {ok(m['meets']['p_max'])}",
-        f"  {'|beta|max [deg]':<28}{_fmt(m['beta_max_deg'], '.2f'):>12}{col('<= ' + _fmt(ref.get('beta_max_deg'), '.1f'))}   <= 2      {ok(m['meets']['beta'])}",
-    ]  # fmt: skip
+
+    def criteria(metrics, tau_label, theirs):
+        """The three Table 5.6 rows of `metrics`, `theirs` the thesis's cells beside them."""
+        return [f"  {tau_label:<28}{_fmt(metrics['tau_r_s']):>12}{theirs[0]}   <= 1      {ok(metrics['meets']['tau_r'])}",
+                f"  {'|p|max [deg/s]':<28}{_fmt(metrics['p_max_dps'], '.2f'):>12}{theirs[1]}   >= 30     {ok(metrics['meets']['p_max'])}",
+                f"  {'|beta|max [deg]':<28}{_fmt(metrics['beta_max_deg'], '.2f'):>12}{theirs[2]}   <= 2      {ok(metrics['meets']['beta'])}"]  # fmt: skip
+
+    lines += ["", f"  {'control phase':<28}{'ours':>12}{col('thesis')}   requirement (Table 5.6)"]
+    lines += criteria(m, "tau_r [s]", (col(_fmt(ref.get("tau_r_s"))), col(">= 30"), col("<= " + _fmt(ref.get("beta_max_deg"), ".1f"))))
     for key, label in (("ce_deg_s", "CE [deg s]"), ("cre_deg", "CRE [deg]")):
         for surface in ("da", "dr"):
             theirs = (ref.get(key) or {}).get(surface)
@@ -190,11 +198,9 @@ def sim_table(data: dict) -> str:
     if change and change.get("metrics_after"):
         a = change["metrics_after"]
         steps = ", ".join(_fmt(t) for t in a["tau_r_steps_s"])
-        lines += ["", f"  after the aircraft's change {change['describe']}",
-                  f"  {'tau_r [s] (first roll after)':<28}{_fmt(a['tau_r_s']):>12}{'':>12}   <= 1      {ok(a['meets']['tau_r'])}",
-                  f"  {'|p|max [deg/s]':<28}{_fmt(a['p_max_dps'], '.2f'):>12}{'':>12}   >= 30     {ok(a['meets']['p_max'])}",
-                  f"  {'|beta|max [deg]':<28}{_fmt(a['beta_max_deg'], '.2f'):>12}{'':>12}   <= 2      {ok(a['meets']['beta'])}",
-                  f"  tau_r of each roll after it [s]: {steps}"]  # fmt: skip
+        lines += ["", f"  after the aircraft's change {change['describe']}"]
+        lines += criteria(a, "tau_r [s] (first roll after)", (f"{'':>12}",) * 3)
+        lines.append(f"  tau_r of each roll after it [s]: {steps}")
     lines.append(f"  tau_r: {m['tau_r_definition']}")
     ident = data.get("identification")
     if ident and ident.get("error"):
