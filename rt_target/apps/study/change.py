@@ -23,6 +23,13 @@ from rt_target.core.modes import label_modes
 from plant_node.metrics import REQUIREMENTS
 
 COLUMNS = (("classic", None), ("mpc", "robust"), ("mpc", "adaptive"))
+# The Table 5.6 rows after the change: (label, metrics key, requirement, whether a value meets it).
+CRITERIA = (
+    ("τ_r, first roll after it [s]", "tau_r_s", "<= 1", lambda v: v <= REQUIREMENTS["tau_r_s_max"]),
+    ("τ_r, the last roll-rate step [s]", "tau_r_last_s", "<= 1", lambda v: v <= REQUIREMENTS["tau_r_s_max"]),
+    ("\\|p\\|max [°/s]", "p_max_dps", ">= 30", lambda v: v >= REQUIREMENTS["p_max_dps_min"]),
+    ("\\|β\\|max [°]", "beta_max_deg", "<= 2", lambda v: v <= REQUIREMENTS["beta_max_deg_max"]),
+)
 # What the figure and the tracking table follow: (label, unit, value of a continuous model).
 QUANTITIES = (
     ("roll mode λ", "1/s", lambda a, b: label_modes(np.linalg.eigvals(a))["roll"].real),
@@ -64,12 +71,18 @@ def _history(adaptive: dict) -> tuple[np.ndarray, np.ndarray] | None:
     return t, np.array(values)
 
 
-def _runs(raw: dict, noise: str):
-    key = case_key(noise, "mpc", "adaptive")
+def _identifications(raw: dict, noise: str, method_key: str):
+    """Each seed's identification report of the MPC case of `method_key`."""
+    key = case_key(noise, "mpc", method_key)
     for s in raw["seeds"]:
         if s["noise"] == noise and key in s["cases"]:
-            data = s["cases"][key]["data"]
-            yield _history((data.get("identification") or {}).get("adaptive")), data
+            yield s["cases"][key]["data"].get("identification") or {}
+
+
+def _runs(raw: dict, noise: str):
+    """Each seed's adaptive history (`_history`), None where it has none."""
+    for ident in _identifications(raw, noise, "adaptive"):
+        yield _history(ident.get("adaptive"))
 
 
 def tracking_figure(raw: dict, noises):
@@ -82,7 +95,7 @@ def tracking_figure(raw: dict, noises):
     fig, axes = fig_tools._figure((4.0 * len(noises), 9.0), len(QUANTITIES), len(noises), sharex=True, squeeze=False)
     drawn = False
     for col, noise in enumerate(noises):
-        runs = [h for h, _ in _runs(raw, noise) if h is not None]
+        runs = [h for h in _runs(raw, noise) if h is not None]
         if not runs:
             continue
         drawn = True
@@ -117,15 +130,9 @@ def _tracking_rows(raw: dict, noises, change: dict) -> list[str]:
     lines.append(tables._row(["", "linearisation before the change"] + [f"{v:.3f}" for v in before]))
     lines.append(tables._row(["", "linearisation after the change"] + [f"{v:.3f}" for v in after]))
     for noise in noises:
-        last = [h[1][-1] for h, _ in _runs(raw, noise) if h is not None]
-        batch = []
-        robust = case_key(noise, "mpc", "robust")
-        for s in raw["seeds"]:
-            if s["noise"] == noise and robust in s["cases"]:
-                ident = s["cases"][robust]["data"].get("identification") or {}
-                if ident.get("A_d"):
-                    model = LinearModel(np.array(ident["A_d"]), np.array(ident["B_d"]), ident["dt_s"]).to_continuous()
-                    batch.append(_values(model))
+        last = [h[1][-1] for h in _runs(raw, noise) if h is not None]
+        batch = [_values(LinearModel(np.array(i["A_d"]), np.array(i["B_d"]), i["dt_s"]).to_continuous())
+                 for i in _identifications(raw, noise, "robust") if i.get("A_d")]  # fmt: skip
         for label, rows in (("batch (discovered at the end of training)", batch), ("adaptive, the last one", last)):
             if not rows:
                 continue
@@ -151,14 +158,9 @@ def section(raw: dict, cases: dict, noises) -> list[str]:
             continue
         head = ["after the change", "requirement"] + [fig_tools._label(c, m) for c, m in COLUMNS]
         lines += [f"### {noise}", "", tables._row(head), tables._row(["---"] * len(head))]
-        lines.append(tables._row(["τ_r, first roll after it [s]", "<= 1"] + [
-            tables._criterion(e, (*path, "tau_r_s"), "<= 1", lambda v: v <= REQUIREMENTS["tau_r_s_max"]) for e in entries]))
-        lines.append(tables._row(["τ_r, the last roll-rate step [s]", "<= 1"] + [
-            tables._criterion(e, (*path, "tau_r_last_s"), "<= 1", lambda v: v <= REQUIREMENTS["tau_r_s_max"]) for e in entries]))
-        lines.append(tables._row(["\\|p\\|max [°/s]", ">= 30"] + [
-            tables._criterion(e, (*path, "p_max_dps"), ">= 30", lambda v: v >= REQUIREMENTS["p_max_dps_min"]) for e in entries]))
-        lines.append(tables._row(["\\|β\\|max [°]", "<= 2"] + [
-            tables._criterion(e, (*path, "beta_max_deg"), "<= 2", lambda v: v <= REQUIREMENTS["beta_max_deg_max"]) for e in entries]))
+        for label, key, requirement, ok in CRITERIA:
+            lines.append(tables._row([label, requirement] + [tables._criterion(e, (*path, key), requirement, ok)
+                                                             for e in entries]))  # fmt: skip
         for surface in ("da", "dr"):
             lines.append(tables._row([f"CRE {surface} [°]", ""] + [
                 tables.cell(((e or {}).get("change", {}).get("metrics_after") or {}).get("cre_deg", {}).get(surface), ".0f")
