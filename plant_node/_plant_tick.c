@@ -276,7 +276,7 @@ static const Py_ssize_t row_bytes[N_VIEWS] = {1, 1, 8 * N_STATES, 8 * 6, 8 * 2, 
 typedef struct {
     PyObject_HEAD
     CompiledPlant *plant;
-    /* The aircraft after a change in flight (plant_node/change.py), stepping from tick
+    /* The aircraft after a change in flight (rt_target.core.flight.AircraftChange), stepping from tick
      * `change_tick` on; NULL for none. The sensors and noise stay `plant`'s. */
     CompiledPlant *changed;
     long long change_tick;
@@ -618,8 +618,8 @@ static PyObject *run(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs
     return Py_BuildValue("(LO)", t - k, departure ? Py_True : Py_False);
 }
 
-/* offset(gains, delays, from_tick, line): task.ActuatorInputOffset at the actuators' inputs,
- * `line` its delay line so far (the last commands, oldest first, at most max(delays) + 1). */
+/* change(plant, from_tick): the aircraft after a change in flight steps tick `from_tick` and
+ * those after it (rt_target.core.flight.AircraftChange). */
 static PyObject *set_change(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2 || !PyObject_TypeCheck(args[0], &CompiledPlantType)) {
         PyErr_SetString(PyExc_TypeError, "change(plant, from_tick): plant a CompiledPlant");
@@ -634,6 +634,8 @@ static PyObject *set_change(CompiledTick *self, PyObject *const *args, Py_ssize_
     Py_RETURN_NONE;
 }
 
+/* offset(gains, delays, from_tick, line): task.ActuatorInputOffset at the actuators' inputs,
+ * `line` its delay line so far (the last commands, oldest first, at most max(delays) + 1). */
 static PyObject *set_offset(CompiledTick *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 4) {
         PyErr_SetString(PyExc_TypeError, "offset(gains, delays, from_tick, line)");
