@@ -13,7 +13,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
 
-$(STAMP): pyproject.toml plant_node/_plant_tick.c
+$(STAMP): pyproject.toml plant_node/_plant_tick.c plant_node/plant_model.h
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'

@@ -1,112 +1,24 @@
-/* The plant's Heun step compiled: the same arithmetic as plant.Plant.step in Python.
+/* The plant's Heun step compiled, and the real-time plant's whole tick: the Python API
+ * around the plant's physics, which is plant_model.h (shared with the FMU, aircraft_fmu.c).
  *
  * Why it exists: a 1 kHz tick that finds its core's caches cold (the hypervisor ran
  * something else there) takes several times longer in Python, whose interpreter walks a
  * large footprint of code and objects; this step touches a few hundred bytes.
  *
- * Bit-for-bit with the Python step is the contract (tests/test_compiled_plant.py):
- * every expression below evaluates in the order Python evaluates its twin, min/max keep
- * Python's tie rules, sin/cos come from the same libm, and the build turns floating-point
- * contraction off so no multiply-add is fused behind our back.
+ * Bit-for-bit with the Python step is the contract (tests/test_compiled_plant.py,
+ * plant_model.h says how it is kept).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 #include <string.h>
 
-#define N_STATES 16
-
-typedef struct {
-    double beta3, beta2, beta, p, r, da, dr;
-} Coefficients;
-
-typedef struct {
-    double wn2, two_zeta_wn, position_limit, rate_limit;
-} ActuatorConstants;
-
-typedef struct {
-    double a11, a12, a21, a22, b1, b2, c1, c2, d;
-} SensorConstants;
+#include "plant_model.h"
 
 typedef struct {
     PyObject_HEAD
-    double k_side, k_roll, k_yaw, rate_scale, sin_a, cos_a, tan_a, g_cos_a_over_v;
-    int nonlinear;
-    Coefficients cy, cl, cn;
-    ActuatorConstants aileron, rudder;
-    SensorConstants sensor_p, sensor_r, sensor_beta, sensor_phi;
-    double dt;
+    PlantConstants constants;
 } CompiledPlant;
-
-/* Python's max(a, b) and min(a, b): the first argument unless the second is strictly
- * beyond it, which decides the sign of a zero result as Python does. */
-static inline double py_max(double a, double b) { return b > a ? b : a; }
-static inline double py_min(double a, double b) { return b < a ? b : a; }
-/* min(max(value, -limit), limit), as the Python step writes it. */
-static inline double saturate(double value, double limit) { return py_min(py_max(value, -limit), limit); }
-
-static double coefficient(const CompiledPlant *c, const Coefficients *k, double beta, double p, double r,
-                          double da, double dr) {
-    double linear = k->beta * beta + (k->p * p + k->r * r) * c->rate_scale + k->da * da + k->dr * dr;
-    if (c->nonlinear)
-        return linear + (k->beta3 * beta + k->beta2) * beta * beta;
-    return linear;
-}
-
-static void actuator_derivatives(const ActuatorConstants *a, double position, double rate, double command,
-                                 double *out) {
-    out[0] = saturate(rate, a->rate_limit);
-    out[1] = a->wn2 * (command - position) - a->two_zeta_wn * rate;
-}
-
-static void sensor_derivatives(const SensorConstants *s, double x1, double x2, double true_value, double *out) {
-    out[0] = s->a11 * x1 + s->a12 * x2 + s->b1 * true_value;
-    out[1] = s->a21 * x1 + s->a22 * x2 + s->b2 * true_value;
-}
-
-static void derivatives(const CompiledPlant *c, const double *x, double da_cmd, double dr_cmd, double *out) {
-    double beta = x[0], p = x[1], r = x[2], phi = x[3], da = x[4], dr = x[6];
-    double cy = coefficient(c, &c->cy, beta, p, r, da, dr);
-    double cl = coefficient(c, &c->cl, beta, p, r, da, dr);
-    double cn = coefficient(c, &c->cn, beta, p, r, da, dr);
-    double gravity, phi_dot;
-    if (c->nonlinear) {
-        gravity = c->g_cos_a_over_v * sin(phi);
-        phi_dot = p + r * c->tan_a * cos(phi);
-    } else {
-        gravity = c->g_cos_a_over_v * phi;
-        phi_dot = p + r * c->tan_a;
-    }
-    out[0] = c->k_side * cy - r * c->cos_a + p * c->sin_a + gravity;
-    out[1] = c->k_roll * cl;
-    out[2] = c->k_yaw * cn;
-    out[3] = phi_dot;
-    actuator_derivatives(&c->aileron, x[4], x[5], da_cmd, out + 4);
-    actuator_derivatives(&c->rudder, x[6], x[7], dr_cmd, out + 6);
-    sensor_derivatives(&c->sensor_p, x[8], x[9], p, out + 8);
-    sensor_derivatives(&c->sensor_r, x[10], x[11], r, out + 10);
-    sensor_derivatives(&c->sensor_beta, x[12], x[13], beta, out + 12);
-    sensor_derivatives(&c->sensor_phi, x[14], x[15], phi, out + 14);
-}
-
-/* Saturating integrators: limit the rate, then stop at a position stop. */
-static void clamp_actuator(const ActuatorConstants *a, double *position, double *rate) {
-    double limited = saturate(*rate, a->rate_limit);
-    if (*position >= a->position_limit) {
-        *position = a->position_limit;
-        *rate = py_min(limited, 0.0);
-    } else if (*position <= -a->position_limit) {
-        *position = -a->position_limit;
-        *rate = py_max(limited, 0.0);
-    } else {
-        *rate = limited;
-    }
-}
-
-static void clamp(const CompiledPlant *c, double *x) {
-    clamp_actuator(&c->aileron, &x[4], &x[5]);
-    clamp_actuator(&c->rudder, &x[6], &x[7]);
-}
 
 /* `n` floats from a sequence; `what` names it in the error. */
 static int read_doubles(PyObject *seq, double *out, Py_ssize_t n, const char *what) {
@@ -144,23 +56,6 @@ static PyObject *tuple_of(const double *values, int n) {
     return out;
 }
 
-/* One Heun step of the state x under the surface commands (da_in, dr_in), into out. */
-static void heun(const CompiledPlant *self, const double *x, double da_in, double dr_in, double *out) {
-    double k1[N_STATES], k2[N_STATES], predictor[N_STATES];
-    double da_cmd = saturate(da_in, self->aileron.position_limit);
-    double dr_cmd = saturate(dr_in, self->rudder.position_limit);
-
-    derivatives(self, x, da_cmd, dr_cmd, k1);
-    for (int i = 0; i < N_STATES; i++)
-        predictor[i] = x[i] + self->dt * k1[i];
-    clamp(self, predictor);
-    derivatives(self, predictor, da_cmd, dr_cmd, k2);
-    double half_h = 0.5 * self->dt;
-    for (int i = 0; i < N_STATES; i++)
-        out[i] = x[i] + half_h * (k1[i] + k2[i]);
-    clamp(self, out);
-}
-
 static PyObject *step(CompiledPlant *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 3) {
         PyErr_SetString(PyExc_TypeError, "step(state, da_command_rad, dr_command_rad)");
@@ -175,64 +70,22 @@ static PyObject *step(CompiledPlant *self, PyObject *const *args, Py_ssize_t nar
     double dr_in = PyFloat_AsDouble(args[2]);
     if (dr_in == -1.0 && PyErr_Occurred())
         return NULL;
-    heun(self, x, da_in, dr_in, next);
+    heun(&self->constants, x, da_in, dr_in, next);
     return tuple_of(next, N_STATES);
 }
 
-/* The constants, in this order, as plant.Plant.compiled_constants() lists them. */
-#define N_CONSTANTS (8 + 1 + 3 * 7 + 2 * 4 + 4 * 9 + 1)
+/* The constants, in the order plant.Plant.compiled_constants() lists them. */
+#define N_PLANT_CONSTANTS (8 + 1 + 3 * 7 + 2 * 4 + 4 * 9 + 1)
 
 static int init(CompiledPlant *self, PyObject *args, PyObject *kwargs) {
     static char *keywords[] = {"constants", NULL};
     PyObject *seq;
     if (!PyArg_ParseTupleAndKeywords(args, kwargs, "O", keywords, &seq))
         return -1;
-    double v[N_CONSTANTS];
-    if (read_doubles(seq, v, N_CONSTANTS, "CompiledPlant(constants)") < 0)
+    double v[N_PLANT_CONSTANTS];
+    if (read_doubles(seq, v, N_PLANT_CONSTANTS, "CompiledPlant(constants)") < 0)
         return -1;
-    const double *c = v;
-    self->k_side = *c++;
-    self->k_roll = *c++;
-    self->k_yaw = *c++;
-    self->rate_scale = *c++;
-    self->sin_a = *c++;
-    self->cos_a = *c++;
-    self->tan_a = *c++;
-    self->g_cos_a_over_v = *c++;
-    self->nonlinear = *c++ != 0.0;
-    Coefficients *coefficients[3] = {&self->cy, &self->cl, &self->cn};
-    for (int i = 0; i < 3; i++) {
-        Coefficients *k = coefficients[i];
-        k->beta3 = *c++;
-        k->beta2 = *c++;
-        k->beta = *c++;
-        k->p = *c++;
-        k->r = *c++;
-        k->da = *c++;
-        k->dr = *c++;
-    }
-    ActuatorConstants *actuators[2] = {&self->aileron, &self->rudder};
-    for (int i = 0; i < 2; i++) {
-        ActuatorConstants *a = actuators[i];
-        a->wn2 = *c++;
-        a->two_zeta_wn = *c++;
-        a->position_limit = *c++;
-        a->rate_limit = *c++;
-    }
-    SensorConstants *sensors[4] = {&self->sensor_p, &self->sensor_r, &self->sensor_beta, &self->sensor_phi};
-    for (int i = 0; i < 4; i++) {
-        SensorConstants *s = sensors[i];
-        s->a11 = *c++;
-        s->a12 = *c++;
-        s->a21 = *c++;
-        s->a22 = *c++;
-        s->b1 = *c++;
-        s->b2 = *c++;
-        s->c1 = *c++;
-        s->c2 = *c++;
-        s->d = *c++;
-    }
-    self->dt = *c++;
+    plant_constants_read(&self->constants, v);
     return 0;
 }
 
@@ -443,10 +296,6 @@ static Py_ssize_t bisect_right(const double *edges, Py_ssize_t n, double t) {
     return lo;
 }
 
-static inline double sensor_output(const SensorConstants *s, double x1, double x2, double true_value) {
-    return s->c1 * x1 + s->c2 * x2 + s->d * true_value;
-}
-
 /* supervision.CommandSupervisor.departure: beta or p beyond its limit, or any of beta, p,
  * r, phi not finite (every comparison with a NaN is false). */
 static inline int departed(const CompiledTick *self, const double *x) {
@@ -486,7 +335,7 @@ static void actuator_input(CompiledTick *self, long long k, const double *comman
  * `mpc` the MPC's command due at k or NULL; `classic` the classical law flies (a
  * reversion). Returns whether x_k had departed. */
 static int fly(CompiledTick *self, long long k, const double *mpc, int classic) {
-    const CompiledPlant *plant = self->plant;
+    const PlantConstants *plant = &self->plant->constants;
     const double *x = self->x;
     Py_ssize_t row = (Py_ssize_t)(k - self->first_tick);
     double t_s = (double)k * self->dt;
@@ -495,15 +344,8 @@ static int fly(CompiledTick *self, long long k, const double *mpc, int classic) 
         const double *noise = (const double *)self->views[TABLE_NOISE].buf + 3 * row;
         n_beta = noise[0], n_p = noise[1], n_r = noise[2];
     }
-    /* Plant.measure: the noise-free case adds 0.0 too, which turns a -0.0 output into 0.0. */
-    double y[6] = {
-        sensor_output(&plant->sensor_beta, x[12], x[13], x[0]) + n_beta,
-        sensor_output(&plant->sensor_p, x[8], x[9], x[1]) + n_p,
-        sensor_output(&plant->sensor_r, x[10], x[11], x[2]) + n_r,
-        sensor_output(&plant->sensor_phi, x[14], x[15], x[3]),
-        x[4],
-        x[6],
-    };
+    double y[6];
+    plant_measure(plant, x, n_beta, n_p, n_r, y);
     double p_com = 0.0, beta_com = 0.0;
     if (!(t_s < self->control_start_s)) {
         Py_ssize_t segment = bisect_right((const double *)self->views[TABLE_EDGES].buf, self->n_edges, t_s) - 1;
@@ -547,7 +389,8 @@ static int fly(CompiledTick *self, long long k, const double *mpc, int classic) 
     if (self->offset)
         actuator_input(self, k, command, input);
     double next[N_STATES];
-    heun(self->changed != NULL && k >= self->change_tick ? self->changed : plant, x, input[0], input[1], next);
+    heun(self->changed != NULL && k >= self->change_tick ? &self->changed->constants : plant, x, input[0], input[1],
+         next);
     memcpy(self->x, next, sizeof(next));
     self->held[0] = command[0], self->held[1] = command[1];
     self->tick = k + 1;
