@@ -246,6 +246,14 @@ class PlantTask:
         return trim_linearization()
 
     @staticmethod
+    def export_fmu(scenario, path):
+        """The aircraft as an FMI 2.0 co-simulation FMU at `path`, its step the scenario's tick
+        (`rt-target fmu export`, plant_node/fmu_export.py); returns the path."""
+        from plant_node.fmu_export import build_fmu
+
+        return build_fmu(path, plant_params_for(scenario))
+
+    @staticmethod
     def columns_from_ticks(ticks: list[dict]) -> dict:
         """Its columns back from recorded tick messages (what `output_from_columns` needs)."""
         return columns_from_ticks(ticks)

@@ -39,6 +39,24 @@ def cmd_model(args) -> int:
     return 0
 
 
+def cmd_fmu_export(args) -> int:
+    """The scenario's clock task as an FMU, where it offers one (the aircraft: docs/fmu.md)."""
+    scenario = _scenario_from_args(args)
+    clock = scenario.graph.clock.name
+    clock_cls = scenario.graph.task_class(clock)
+    if not hasattr(clock_cls, "export_fmu"):
+        raise UsageError(f"the clock task {clock} ({scenario.graph[clock].factory}) cannot be exported as an FMU")
+    out = Path(args.out)
+    if out.suffix != ".fmu" or out.is_dir():
+        raise UsageError(f"--out {out}: an FMU is a file whose name ends in .fmu")
+    try:
+        written = clock_cls.export_fmu(scenario, out)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    print(f"{written}: FMI 2.0 co-simulation FMU of {clock} (linux64, with its C sources)")
+    return 0
+
+
 def cmd_sim(args) -> int:
     from rt_target.sim.engine import simulate
 
@@ -447,6 +465,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")
     p.set_defaults(func=cmd_soak)
 
+    p = sub.add_parser("fmu", help="the scenario's clock task (the aircraft) as an FMI 2.0 co-simulation FMU")
+    actions = p.add_subparsers(dest="fmu_action", metavar="ACTION", required=True)
+    e = actions.add_parser("export", help="write the FMU, compiled here from the clock task's C source (docs/fmu.md)")
+    e.add_argument("--out", required=True, metavar="FILE.fmu", help="where to write it")
+    e.add_argument("--scenario", metavar="FILE", action="append",
+                   help="scenario TOML or a built-in name whose clock task and tick the FMU is (default: the "
+                        "built-in one)")  # fmt: skip
+    e.set_defaults(func=cmd_fmu_export)
+
     from rt_target.apps.bench.cli import add_parser as add_bench_command
     from rt_target.apps.recordings import add_parsers as add_recording_commands
     from rt_target.apps.study.cli import add_parser as add_study_command
@@ -477,6 +504,7 @@ EXAMPLES = {
     "layout": ["rt-target layout --out foxglove-layout.json", "rt-target layout --scenario my-scenario.toml --out my.json"],
     "study": ["rt-target study", "rt-target study --seeds 20 --out docs/study"],
     "bench": ["rt-target bench --quick", "rt-target bench --out BENCHMARKS.md"],
+    "fmu": ["rt-target fmu export --out aircraft.fmu"],
 }  # fmt: skip
 
 
