@@ -473,8 +473,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     double t = currentCommunicationPoint, step = communicationStepSize, h = m->constants.dt;
     if (m->s.mode != MODE_STEPPING)
         return fail(m, "fmi2DoStep in %s: only in step mode", MODE_NAMES[m->s.mode]);
+    /* A master that adds its steps up drifts from start + ticks * h by rounding: a
+     * thousandth of a step allows for hours of that, and still names a tick. */
     double at = now(m);
-    if (!(fabs(t - at) <= 1e-6 * h + 1e-12 * fabs(at)))
+    if (!(fabs(t - at) <= 1e-3 * h))
         return fail(m, "fmi2DoStep at t = %.17g: the FMU is at t = %.17g (tick %lld)", t, at, m->s.tick);
     double ratio = step / h, steps = nearbyint(ratio);
     if (!(steps >= 1.0 && steps <= 9007199254740992.0 && fabs(ratio - steps) <= 1e-6))
