@@ -8,6 +8,7 @@ output's float64 bytes must be the plant's (`Plant.measure` then `Plant.step`, n
 
 import math
 import shutil
+from ctypes import byref
 from dataclasses import replace
 
 import numpy as np
@@ -16,7 +17,7 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from inprocess import cli  # noqa: E402
@@ -301,12 +302,34 @@ def test_a_malformed_call_returns_an_error_status_and_changes_nothing(model, unz
         early.freeInstance()
 
 
+def test_a_step_whose_state_stops_being_finite_is_refused_at_the_last_finite_tick(model, unzipped, commands,
+                                                                                 capsys):
+    vr = refs(model)
+    fmu = slave(model, unzipped)
+    try:
+        fly_fmu(fmu, model, commands[:1000])  # rolling: p is not 0
+        fmu.setReal([vr["aircraft.airspeed"]], [1e-300])  # legal, and b/2V overflows at once
+        before = fmu.getReal([vr[name] for name in OUTPUTS])
+        line = call_refused(capsys, fmu.doStep, 1000 * H_S, 10 * H_S)
+        assert "not finite after tick 1000" in line
+        assert fmu.getReal([vr[name] for name in OUTPUTS]) == before and all(map(math.isfinite, before))
+        assert fmu.getRealStatus(2) == 1000 * H_S  # fmi2LastSuccessfulTime: no tick flown
+    finally:
+        fmu.freeInstance()
+
+
 def test_another_guid_or_model_exchange_is_refused(model, unzipped):
     wrong = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzipped,
                       modelIdentifier=model.coSimulation.modelIdentifier)  # fmt: skip
     with pytest.raises(Exception, match="Failed to instantiate"):
         wrong.instantiate()
     wrong.freeLibrary()
+    exchange = FMU2Slave(guid=model.guid, unzipDirectory=unzipped, modelIdentifier=model.coSimulation.modelIdentifier)
+    model_exchange = 0  # fmi2ModelExchange
+    component = exchange.fmi2Instantiate(b"exchange", model_exchange, model.guid.encode(), b"",
+                                         byref(defaultCallbacks), 0, 0)  # fmt: skip
+    assert component is None
+    exchange.freeLibrary()
 
 
 def test_fmpy_recompiles_it_from_its_sources(model, unzipped, tmp_path, commands):
