@@ -1,14 +1,18 @@
 """docs/your-own-task.md works as printed: its controller and scenario, copied out of the
 page, fly in the lockstep engine, and its test snippet runs."""
 
+import json
 import re
 import runpy
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from inprocess import cli
 from rt_target.config.scenario import ScenarioError, load_scenario
 from rt_target.sim.engine import simulate
 
@@ -64,3 +68,93 @@ def test_the_error_the_page_quotes_is_the_one_a_user_gets(tutorial):
 def _write(path: Path, text: str) -> str:
     path.write_text(text)
     return str(path)
+
+
+# ---------------------------------------------------------------- a task of one's own, as a new user meets it
+SHORT = ROOT / "tests" / "scenarios" / "short.toml"
+
+
+def own_task(folder: Path, module: str, scenario: str, **siblings) -> str:
+    """A user's module (my_task.py), its scenario and sibling modules in a folder of their own."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "my_task.py").write_text(module)
+    for name, text in siblings.items():
+        (folder / name).write_text(text)
+    (folder / "scenario.toml").write_text(scenario)
+    return str(folder / "scenario.toml")
+
+
+def sim(*layers, json_out=True):
+    """`rt-target sim` over the short scenario and `layers`: (exit status, stdout, stderr)."""
+    args = ["sim", "--scenario", str(SHORT)]
+    for layer in layers:
+        args += ["--scenario", layer]
+    proc = cli(*args, *(["--json"] if json_out else []))
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+CONTROLLER_WITH_A_SIBLING = '''
+from rt_target.core.signals import MpcCommand
+from rt_target.core.task import Input
+
+from {sibling} import K_P  # {sibling}.py, beside this file
+
+
+class Proportional:
+    inputs = {"sample": Input("sample", "trigger")}
+    outputs = {"command": "command"}
+
+    def __init__(self, scenario, entry):
+        pass
+
+    def initial_state(self):
+        return 0
+
+    def step(self, state, inputs):
+        sample, release = inputs["sample"], inputs["release"]
+        da = K_P * (sample.p_com - sample.y[1])
+        return state + 1, {"command": MpcCommand(release.step, release.effective_tick, (da, 0.0))}
+
+    def report(self, state):
+        return {"commands": state}
+'''
+
+IN_THE_MPCS_PLACE = '''
+[tasks.mine]
+factory = "my_task.py:Proportional"
+rate_hz = 50
+inputs = { sample = "plant" }
+
+[tasks.mpc]
+enabled = false
+
+[tasks.plant]
+inputs = { command = "mine" }
+'''
+
+
+def test_a_file_factory_imports_a_sibling_module_of_its_folder(tmp_path):
+    module = CONTROLLER_WITH_A_SIBLING.replace("{sibling}", "gains")
+    layer = own_task(tmp_path / "mine", module, IN_THE_MPCS_PLACE, **{"gains.py": "K_P = -0.8\n"})
+    code, out, err = sim(layer)
+    assert code in (0, 3), err  # it flew (whether it meets Table 5.6 is the controller's business)
+    assert json.loads(out)["controller"] == "mine"
+
+
+def test_a_sibling_module_goes_with_the_scenario_to_a_recording_or_another_host(tmp_path):
+    # What a replay or an agent unpacks must fly without the user's folder: in a fresh
+    # interpreter, with the folder gone.
+    from rt_target.config.bundle import bundle, unpack
+
+    module = CONTROLLER_WITH_A_SIBLING.replace("{sibling}", "carried_gains")  # a name no other test imports
+    layer = own_task(tmp_path / "mine", module, IN_THE_MPCS_PLACE, **{"carried_gains.py": "K_P = -0.8\n"})
+    load_scenario([str(SHORT), layer])  # the launcher loads the scenario before it bundles it
+    packed = bundle([str(SHORT), layer])
+    assert set(packed[1]["modules"]) == {"my_task.py", "carried_gains.py"}
+    shutil.rmtree(tmp_path / "mine")
+    paths = unpack(packed, tmp_path / "elsewhere")
+    script = ("import sys; from rt_target.config.scenario import load_scenario; from rt_target.sim.engine import simulate; "
+              "print(simulate(load_scenario(sys.argv[1:])).reports['mine']['commands'])")
+    proc = subprocess.run([sys.executable, "-c", script, *paths], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout) > 0
