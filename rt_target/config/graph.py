@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from rt_target.core.config_reader import ScenarioError, TableReader
-from rt_target.core.task import Input
+from rt_target.core.task import SIGNALS, Input
 
 POLICIES = ("catch_up", "skip")
 NONE = ""  # an input left unconnected (the clock task's commands: its own classical law flies)
@@ -133,6 +133,8 @@ class TaskGraph:
             raise ScenarioError(f"controller {controller!r}: must be classic or a task writing commands "
                                 f"({', '.join(writers) or 'none in the graph'})")  # fmt: skip
         clock = self.clock
+        if controller != "classic" and not self[controller].enabled:
+            self._check_rate(self[controller])  # before enabling it, which could make it the clock
         inputs = dict(clock.inputs)
         for name in self.command_inputs():
             inputs[name] = NONE if controller == "classic" else controller
@@ -148,8 +150,23 @@ class TaskGraph:
         return graph
 
     # ------------------------------------------------------------ checks
+    def check_rates(self) -> None:
+        """Every enabled task's period is a whole number of the clock task's ticks."""
+        for e in self.entries:
+            if e.enabled:
+                self._check_rate(e)
+
+    def _check_rate(self, entry: TaskEntry) -> None:
+        clock = self.clock
+        if clock.rate_hz % entry.rate_hz:
+            raise ScenarioError(f"tasks.{entry.name}.rate_hz = {entry.rate_hz}: the period must be a whole multiple of "
+                                f"the clock task's ({clock.name}, {clock.rate_hz} Hz); valid rates divide "
+                                f"{clock.rate_hz}, e.g. {_divisors_hint(clock.rate_hz)}")  # fmt: skip
+
     def check(self) -> None:
-        """Every active task's inputs come from an active task that writes their signal."""
+        """Every enabled task's rate suits the clock's, and every active task's inputs come
+        from an active task that writes their signal."""
+        self.check_rates()
         active = {e.name: e for e in self.active()}
         for entry in active.values():
             cls = self.task_class(entry.name)
@@ -209,6 +226,10 @@ def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
         if not hasattr(cls, attribute):
             raise ScenarioError(f"{key} = {spec!r}: {class_name} is not a task (it has no {attribute}; "
                                 "see rt_target.core.task)")  # fmt: skip
+    for output, signal in dict(cls.outputs).items():
+        if signal not in SIGNALS:
+            raise ScenarioError(f"{key} = {spec!r}: {class_name}.outputs[{output!r}] = {signal!r}: an output's "
+                                f"signal must be one of {', '.join(SIGNALS)}")  # fmt: skip
     return cls
 
 
@@ -251,14 +272,15 @@ def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
         raise ScenarioError(f"{tables.source}: tasks: no task is enabled")
     graph = TaskGraph(tuple(entries), base_dir)
     clock = graph.clock
-    timed = []
-    for e in entries:
-        if clock.rate_hz % e.rate_hz:
-            raise ScenarioError(f"{tables.source}: tasks.{e.name}.rate_hz = {e.rate_hz}: the period must be a whole "
-                                f"multiple of the clock task's ({clock.name}, {clock.rate_hz} Hz); valid rates divide "
-                                f"{clock.rate_hz}, e.g. {_divisors_hint(clock.rate_hz)}")  # fmt: skip
-        timed.append(replace(e, period_ticks=clock.rate_hz // e.rate_hz))
-    return TaskGraph(tuple(timed), base_dir)
+    # A disabled task's rate need not suit this clock (the default's 1000 Hz classical law
+    # beside a 500 Hz plant): it has no period (0) until it is enabled, and then `check` fails.
+    graph = TaskGraph(tuple(replace(e, period_ticks=0 if clock.rate_hz % e.rate_hz else clock.rate_hz // e.rate_hz)
+                            for e in entries), base_dir)  # fmt: skip
+    try:
+        graph.check_rates()
+    except ScenarioError as exc:
+        raise ScenarioError(f"{tables.source}: {exc}") from None
+    return graph
 
 
 def _divisors_hint(n: int) -> str:

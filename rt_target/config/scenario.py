@@ -28,7 +28,11 @@ PHASES = ("training", "validation", "control")
 FLIGHT_TABLES = ("name", "phases", "training", "validation", "control", "noise", "tasks", "change")
 # Keys a scenario may set that the default leaves out (commented there).
 OPTIONAL_KEYS = {("noise", "sigma")}
-TASK_OPTIONAL_KEYS = {"host"}  # in any [tasks.<name>]
+# Every key of a [tasks.<name>] entry (rt_target.config.graph): any layer may set any of them.
+TASK_KEYS = {"factory", "enabled", "rate_hz", "core", "priority", "policy", "offset_us", "spin_us", "rehearse_us",
+             "inputs", "config", "keep", "host"}  # fmt: skip
+# The keys of an entry that belong to its class: a layer naming another factory starts them afresh.
+TASK_CLASS_KEYS = {"inputs", "config"}
 # Tables of an older layout, and where their values are now.
 MOVED = {"rates": "the rates are [tasks.<name>] rate_hz now", "cores": "the CPUs are [tasks.<name>] core now"}
 # The real-time loop's own work (wake-up, spin, timing) takes tens of microseconds a tick
@@ -144,6 +148,7 @@ def load_scenario(path=None) -> Scenario:
     factory in a layer's [tasks.*] is found relative to that layer's file."""
     data = tomllib.loads(default_scenario_text())
     layers = layers_of(path)
+    written = set()  # the top-level tables some layer wrote (the rest are the default's alone)
     for layer in layers:
         source, text = scenario_layer_text(layer)
         try:
@@ -153,7 +158,8 @@ def load_scenario(path=None) -> Scenario:
         if Path(str(layer)).is_file():
             _anchor_factories(user, Path(str(layer)).resolve().parent)
         data = _overlay(data, user, source)
-    return parse_scenario(data, source=" + ".join(map(str, layers)) or "<default>")
+        written |= set(user)
+    return parse_scenario(data, source=" + ".join(map(str, layers)) or "<default>", written=written)
 
 
 def _relative_file(entry) -> str | None:
@@ -193,20 +199,29 @@ def scenario_layer_text(layer) -> tuple[str, str]:
 
 
 def _overlay(base: dict, user: dict, source: str, where: str = "") -> dict:
-    """User tables replace keys of the default; arrays of tables replace the whole list. A
-    new task ([tasks.<new>]) and a new top-level table (a new task's own) may be added;
-    whether anything claims the latter is checked when the scenario is parsed."""
+    """User tables replace keys of the layers below; arrays of tables replace the whole list.
+    A new task ([tasks.<new>]) and a new top-level table (a new task's own) may be added;
+    whether anything claims the latter is checked when the scenario is parsed. A task's
+    entry takes any of its keys in any layer, and its inputs any input name (its class's,
+    checked with the graph); a layer that names another factory for it keeps its schedule
+    and starts its class's keys (inputs, config) afresh."""
     merged = dict(base)
+    task_entry = where.startswith("tasks.") and where.count(".") == 1
     for key, value in user.items():
         name = f"{where}.{key}" if where else key
-        optional = (where, key) in OPTIONAL_KEYS or (where.startswith("tasks.") and key in TASK_OPTIONAL_KEYS)
-        if key not in base and (where in ("", "tasks") or optional):
+        optional = (where, key) in OPTIONAL_KEYS or (task_entry and key in TASK_KEYS)
+        if key not in base and (where in ("", "tasks") or optional or where.endswith(".inputs")):
             merged[key] = value
             continue
         if key not in base:
-            allowed = ", ".join(sorted(set(base) | {k for w, k in OPTIONAL_KEYS if w == where})) or "(none)"
+            extra = TASK_KEYS if task_entry else {k for w, k in OPTIONAL_KEYS if w == where}
+            allowed = ", ".join(sorted(set(base) | extra)) or "(none)"
             raise ScenarioError(f"{source}: unknown key '{name}'; allowed here: {allowed}")
-        if isinstance(value, dict) and isinstance(base[key], dict) and not (where == "tasks" and "factory" in value):
+        if where == "tasks" and isinstance(value, dict) and isinstance(base[key], dict) \
+                and value.get("factory", base[key].get("factory")) != base[key].get("factory"):
+            base_entry = {k: v for k, v in base[key].items() if k not in TASK_CLASS_KEYS}
+            merged[key] = _overlay(base_entry, value, source, name)
+        elif isinstance(value, dict) and isinstance(base[key], dict):
             merged[key] = _overlay(base[key], value, source, name)
         else:
             merged[key] = value
@@ -217,7 +232,10 @@ TASK_DEFAULTS = {"enabled": True, "core": 0, "priority": 50, "policy": "skip", "
                  "rehearse_us": 0, "inputs": {}}  # fmt: skip
 
 
-def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".") -> Scenario:
+def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".", written: set | None = None) -> Scenario:
+    """`written`: the top-level tables a user's layer wrote (None: all of them). A table of
+    the default's alone that no task reads is left alone (the default's [mpc] when a task
+    of one's own takes the MPC's name); one a layer wrote must be read."""
     root = TableReader(data, "", source)
 
     def section(name: str) -> TableReader:
@@ -312,7 +330,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".") 
                         NoiseConfig(case, seed, sigma), supervision, graph, {}, source, hosts, change)  # fmt: skip
     scenario = _checked(_configured(scenario, data))
     claimed = {e.config or getattr(graph.task_class(e.name), "config_table", None) for e in graph.entries}
-    root.used |= {key for key in data if key in claimed or key in FLIGHT_TABLES}
+    root.used |= {key for key in data if key in claimed or key in FLIGHT_TABLES or not (written is None or key in written)}
     for key in sorted(set(data) - root.used):
         if key in MOVED:
             raise ScenarioError(f"{source}: unknown key '{key}': {MOVED[key]}")
@@ -343,14 +361,15 @@ def _change(ch: TableReader, phases: Phases) -> AircraftChange:
 
 
 def _configured(scenario: Scenario, tables: dict) -> Scenario:
-    """Each task's own table, every task of the graph's (enabled or not), parsed by its class."""
+    """Each task's own table, every task of the graph's (enabled or not, `--controller` may
+    enable one) that has a period at this clock, parsed by its class."""
     configs = {}
     graph = scenario.graph
     for entry in graph.entries:
         cls = graph.task_class(entry.name)
         table = entry.config or getattr(cls, "config_table", None)
         parse = getattr(cls, "parse_config", None)
-        if table and parse is not None:
+        if table and parse is not None and entry.period_ticks:
             if table not in tables:
                 raise ScenarioError(f"{scenario.source}: '{table}' is missing: tasks.{entry.name} ({entry.factory}) "
                                     "is configured by it")  # fmt: skip
