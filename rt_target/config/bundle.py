@@ -1,11 +1,13 @@
 """A scenario as text, to carry to another host: every layer laid over the default, and the
-task modules its file factories name, so that the host runs what this one would."""
+task modules its file factories name (with the modules beside them that they import), so
+that the host runs what this one would."""
 
 from __future__ import annotations
 
 import tomllib
 from pathlib import Path
 
+from rt_target.config.graph import sibling_modules
 from rt_target.config.scenario import builtin_scenarios, file_factories, layers_of, scenario_layer_text
 
 
@@ -21,6 +23,8 @@ def bundle(path) -> list[dict]:
             file = Path(str(layer)).resolve().parent / module
             if file.is_file() and ".." not in Path(module).parts:
                 modules[module] = file.read_text()
+                for sibling in sibling_modules(file):
+                    modules[str(Path(module).parent / sibling)] = (file.parent / sibling).read_text()
         out.append({"name": Path(source).name, "text": text, "builtin": builtin, "modules": modules})
     return out
 

@@ -209,10 +209,15 @@ def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
             if module is None and not path.is_file():
                 raise ScenarioError(f"{key} = {spec!r}: no file {path}")
             if module is None:
+                _importable_folder(path.parent)
                 loader_spec = importlib.util.spec_from_file_location(name, path)
                 module = importlib.util.module_from_spec(loader_spec)
                 sys.modules[name] = module
-                loader_spec.loader.exec_module(module)
+                try:
+                    loader_spec.loader.exec_module(module)
+                except BaseException:
+                    del sys.modules[name]  # a fixed file is imported afresh next time
+                    raise
         else:
             module = importlib.import_module(module_name)
     except ScenarioError:
@@ -231,6 +236,37 @@ def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
             raise ScenarioError(f"{key} = {spec!r}: {class_name}.outputs[{output!r}] = {signal!r}: an output's "
                                 f"signal must be one of {', '.join(SIGNALS)}")  # fmt: skip
     return cls
+
+
+_FOLDERS_ADDED: set[Path] = set()  # folders of file factories put on sys.path here
+
+
+def _importable_folder(folder: Path) -> None:
+    """A file factory's folder on sys.path (first, as Python puts a script's own), so that
+    its module imports the modules beside it as a script would."""
+    if folder in _FOLDERS_ADDED or str(folder) in sys.path:
+        return
+    _FOLDERS_ADDED.add(folder)
+    sys.path.insert(0, str(folder))
+
+
+def sibling_modules(file: Path) -> list[Path]:
+    """The modules (and packages) a file factory's module imported from its own folder, as
+    paths relative to it: what must go with it where it is to be imported again (a
+    recording, another host); none for a folder that was importable anyway (a checkout's
+    own packages are not carried)."""
+    folder = Path(file).resolve().parent
+    if folder not in _FOLDERS_ADDED:
+        return []
+    found = []
+    for module in list(sys.modules.values()):
+        origin = getattr(getattr(module, "__spec__", None), "origin", None)
+        if not origin or not origin.endswith(".py") or module.__name__.startswith("rt_target_task_"):
+            continue
+        path = Path(origin).resolve()
+        if path != Path(file).resolve() and path.is_relative_to(folder):
+            found.append(path.relative_to(folder))
+    return sorted(found)
 
 
 def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
