@@ -158,3 +158,98 @@ def test_a_sibling_module_goes_with_the_scenario_to_a_recording_or_another_host(
     proc = subprocess.run([sys.executable, "-c", script, *paths], capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert int(proc.stdout) > 0
+
+
+WATCHER = '''
+import math
+
+from rt_target.core.task import Input
+
+
+class SideslipWatcher:
+    """Reads the plant's samples, writes nothing: the largest |beta| it saw."""
+
+    inputs = {"sample": Input("sample", "trigger")}
+    outputs = {}
+
+    def __init__(self, scenario, entry):
+        pass
+
+    def initial_state(self):
+        return 0.0
+
+    def step(self, state, inputs):
+        return max(state, abs(inputs["sample"].y[0])), {}
+
+    def report(self, state):
+        return {"max_abs_beta_deg": round(math.degrees(state), 3)}
+
+
+class FrameCounter:
+    """An identifier that never finds a model: it counts the frames it was given."""
+
+    inputs = {"frame": Input("frame", "trigger")}
+    outputs = {"model": "model"}
+
+    def __init__(self, scenario, entry):
+        pass
+
+    def initial_state(self):
+        return 0
+
+    def step(self, state, inputs):
+        return state + 1, {"model": None}
+
+    def report(self, state):
+        return {"frames": state}
+'''
+
+A_WATCHER = '''
+[tasks.watcher]
+factory = "my_task.py:SideslipWatcher"
+rate_hz = 100
+inputs = { sample = "plant" }
+'''
+
+
+def test_sim_gives_every_tasks_report_under_its_name(tmp_path):
+    layer = own_task(tmp_path / "mine", WATCHER, A_WATCHER + "keep = true\n" + '''
+[tasks.counter]
+factory = "my_task.py:FrameCounter"
+rate_hz = 10
+inputs = { frame = "plant" }
+
+[tasks.dmdc]
+enabled = false
+
+[tasks.mpc]
+inputs = { model = "counter" }
+''')
+    code, out, err = sim(layer)
+    data = json.loads(out)
+    tasks = data["tasks"]
+    assert set(tasks) == {"plant", "mpc", "counter", "watcher"}
+    assert tasks["watcher"]["report"]["max_abs_beta_deg"] > 0.5 and tasks["watcher"]["steps"] == 600
+    assert tasks["counter"]["report"] == {"frames": 60} == data["identification"]  # 6 s at 10 Hz
+    assert tasks["mpc"]["report"]["steps_without_model"] > 0 and tasks["mpc"]["rate_hz"] == 100
+    assert code == 3  # the MPC had no model to fly
+    _, text, _ = sim(layer, json_out=False)
+    assert "watcher: 600 steps at 100 Hz; report: max_abs_beta_deg " in text
+    assert "counter: 60 steps at 10 Hz; report: frames 60" in text
+
+
+def test_the_sim_table_speaks_of_fallbacks_only_for_a_controller_that_has_them(tutorial):
+    code, text, err = sim(str(tutorial / "scenario.toml"), json_out=False)
+    assert "my_controller: 300 steps at 50 Hz; report: commands " in text
+    assert "fallback" not in text
+
+
+def test_an_enabled_task_nobody_reads_is_left_out_in_a_line_unless_kept(tmp_path):
+    layer = own_task(tmp_path / "mine", WATCHER, A_WATCHER)
+    code, out, err = sim(layer)
+    assert code == 0 and "watcher" not in json.loads(out)["tasks"]
+    [line] = [line for line in err.splitlines() if "watcher" in line]
+    assert "tasks.watcher does not run" in line and "keep = true" in line
+    kept = own_task(tmp_path / "kept", WATCHER, A_WATCHER + "keep = true\n")
+    code, out, err = sim(kept)
+    assert code == 0 and "watcher" in json.loads(out)["tasks"] and "watcher" not in err
