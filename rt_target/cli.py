@@ -44,6 +44,8 @@ def cmd_sim(args) -> int:
 
     scenario = _scenario_from_args(args)
     out = _output_dir(args.out) if args.out else None  # before the work, not after it
+    for line in scenario.graph.left_out():
+        print(f"rt-target sim: {line}", file=sys.stderr)
     show_progress = not args.json or sys.stderr.isatty()
     progress = report.Progress("sim", sys.stderr) if show_progress else None
     result = simulate(scenario, progress=progress)

@@ -103,6 +103,20 @@ class TaskGraph:
                     frontier.append(source)
         return tuple(e for e in self.entries if e.name in wanted)
 
+    def left_out(self) -> list[str]:
+        """A line naming the enabled tasks that do not run because no running task reads
+        them (none when every enabled task runs)."""
+        active = set(self.active_names)
+        unread = []
+        for e in self.entries:
+            if e.enabled and e.name not in active:
+                writes = sorted(set(self.task_class(e.name).outputs.values()))
+                unread.append(f"tasks.{e.name} ({'its ' + ' or '.join(writes) if writes else 'it writes nothing'})")
+        if not unread:
+            return []
+        return [f"not run, as no running task reads them: {', '.join(unread)}; keep = true in a task's entry runs it "
+                "all the same"]  # fmt: skip
+
     @property
     def active_names(self) -> tuple[str, ...]:
         return tuple(e.name for e in self.active())

@@ -121,14 +121,26 @@ def _change_metrics(scenario, trace) -> dict | None:
     return metrics
 
 
+def ticks_run(trace) -> int:
+    """The clock ticks a run flew from tick 0 (a study case's trace starts at its checkpoint)."""
+    return int(trace.tick[-1]) + 1 if len(trace) else 0
+
+
+def task_reports(result, ticks: int) -> dict:
+    """Every task that ran: its rate, its steps (in lockstep every release steps) and its
+    `report()` (what summary.json has under transfers.<name>.report)."""
+    graph = result.scenario.graph
+    return {name: {"rate_hz": graph[name].rate_hz, "steps": -(-ticks // graph[name].period_ticks),
+                   "report": report} for name, report in result.reports.items()}  # fmt: skip
+
+
 def sim_json(result) -> dict:
     scenario = result.scenario
     trace = result.trace
     clock_report = result.reports.get(result.clock)
     control = None
     if clock_report is not None:
-        ticks_run = int(trace.tick[-1]) + 1 if len(trace) else 0  # a study case's trace starts at its checkpoint
-        control = control_verdict(scenario, result.controller, ticks_run, clock_report, result.controller_report,
+        control = control_verdict(scenario, result.controller, ticks_run(trace), clock_report, result.controller_report,
                                   result.identification)  # fmt: skip
     data = {
         "scenario": scenario.name,
@@ -146,6 +158,7 @@ def sim_json(result) -> dict:
         data["change"] = change_report(scenario, trace)
     if result.identification is not None:
         data["identification"] = result.identification
+    data["tasks"] = task_reports(result, ticks_run(trace))
     if result.commands:
         fallbacks = [c for c in result.commands if c.fallback]
         data[result.controller] = {
@@ -213,17 +226,44 @@ def sim_table(data: dict) -> str:
         theirs = {} if own else thesis.MODE_ERROR_PCT.get(data["noise"]["case"], {})
         for mode, err in ident["mode_error_pct"].items():
             lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}" + ("" if own else f"{_fmt(theirs.get(mode), '.2f'):>12}"))
-    controller = data.get(data["controller"])
-    if isinstance(controller, dict) and "steps" in controller:
-        line = f"  {data['controller']} steps {controller['steps']}, fallbacks {controller['fallbacks']}"
-        if controller.get("solver"):
-            line += f", QP solver {controller['solver']}"
-            if controller.get("daqp_fallbacks"):
-                line += f" ({controller['daqp_fallbacks']} QPs left to Clarabel)"
-        lines.append(line)
+    if data.get("tasks"):
+        lines.append("")
+        lines += [f"  {name}: {t['steps']} steps at {t['rate_hz']:g} Hz" + (f"; report: {brief}" if (brief := report_brief(t["report"])) else "")
+                  for name, t in data["tasks"].items()]  # fmt: skip
     if data.get("files"):
         lines += ["", "  files: " + ", ".join(data["files"].values())]
     return "\n".join(lines)
+
+
+def report_brief(report, most_chars: int = 100) -> str:
+    """A task's report in a line: its figures (numbers, words, flags) as `key value`, in its
+    own order, those of its tables one level down as `table.key value`; cut with "..."
+    where the line would grow past `most_chars` (sim --json has it whole)."""
+    if not isinstance(report, dict):
+        return "" if report is None else _brief_value(report)
+    items = []
+    for key, value in report.items():
+        if isinstance(value, dict):
+            items += [(f"{key}.{k}", v) for k, v in value.items() if _is_figure(v)]
+        elif _is_figure(value):
+            items.append((key, value))
+    text = ""
+    for key, value in items:
+        part = f"{key} {_brief_value(value)}"
+        if text and len(text) + len(part) + 2 > most_chars:
+            return text + ", ..."
+        text = f"{text}, {part}" if text else part
+    return text
+
+
+def _is_figure(value) -> bool:
+    return value is None or isinstance(value, (bool, int, float, str))
+
+
+def _brief_value(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
 
 
 class StatusLine:

@@ -280,6 +280,7 @@ class Launcher:
                  faults: dict, tls_dir: str | None = None) -> None:  # fmt: skip
         """Plan the nodes and write run.json and the heartbeat (the files a run needs first)."""
         node_settings, self.warnings = plan_nodes(self.scenario, realtime, record or bool(live))
+        self.warnings += self.scenario.graph.left_out()
         self.node_names = list(node_settings)
         where = placement(self.scenario, self.node_names) if self.links is not None else {}
         endpoints = Endpoints.plan(self.private_dir, self.node_names, transport, where, self.scenario.hosts)

@@ -121,6 +121,7 @@ def run_case(base, noise: str, seed: int, controller: str, method_key: str | Non
     result = engine.result(segment.checkpoint, segment.records, pre.wall_s + time.perf_counter() - started)
     trace = result.trace
     data = sim_json(result)
+    del data["tasks"]  # its reports are the controller's (below) and the identification, each seed over again
     data["sim_s"] = scenario.total_ticks * scenario.tick_s
     data["realtime_ratio"] = data["sim_s"] / data["wall_s"]
     data["method"] = method_key if controller != "classic" else None
