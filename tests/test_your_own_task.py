@@ -249,7 +249,92 @@ def test_an_enabled_task_nobody_reads_is_left_out_in_a_line_unless_kept(tmp_path
     code, out, err = sim(layer)
     assert code == 0 and "watcher" not in json.loads(out)["tasks"]
     [line] = [line for line in err.splitlines() if "watcher" in line]
-    assert "tasks.watcher does not run" in line and "keep = true" in line
+    assert "not run, as no running task reads them: " in line and "tasks.watcher (it writes nothing)" in line
+    assert "keep = true" in line
     kept = own_task(tmp_path / "kept", WATCHER, A_WATCHER + "keep = true\n")
     code, out, err = sim(kept)
     assert code == 0 and "watcher" in json.loads(out)["tasks"] and "watcher" not in err
+
+
+FAULTY = '''
+from rt_target.core.signals import MpcCommand
+from rt_target.core.task import Input
+
+
+class Faulty:
+    inputs = {"sample": Input("sample", "trigger")}
+    outputs = {"command": "command"}
+
+    def __init__(self, scenario, entry):
+        pass
+
+    def initial_state(self):
+        return 0
+
+    def step(self, state, inputs):
+        release = inputs["release"]
+        if state == 30:
+            raise ValueError("my bug")
+        return state + 1, {"command": MpcCommand(release.step, release.effective_tick, (0.0, 0.0))}
+
+    def report(self, state):
+        return {"steps": state}
+
+
+class BareTuple(Faulty):
+    def step(self, state, inputs):
+        release = inputs["release"]
+        return state + 1, {"command": (release.step, release.effective_tick, (0.0, 0.0))}
+'''
+
+FAULTY_IN_THE_MPCS_PLACE = IN_THE_MPCS_PLACE.replace("my_task.py:Proportional", "my_task.py:Faulty")
+RAISE_LINE = 1 + FAULTY.splitlines().index('            raise ValueError("my bug")')
+BARE_TUPLE_LINE = 1 + FAULTY.splitlines().index("    def step(self, state, inputs):", 20)
+
+
+def test_a_step_that_raises_is_one_line_naming_the_task_step_tick_and_line(tmp_path):
+    layer = own_task(tmp_path / "mine", FAULTY, FAULTY_IN_THE_MPCS_PLACE)
+    code, out, err = sim(layer)
+    assert code == 1 and out == ""
+    [line] = [line for line in err.splitlines() if not line.startswith(("sim:", "rt-target sim: not run"))]
+    assert "Traceback" not in err
+    for fragment in ("task mine", "step 30", "tick 600", "ValueError: my bug", f"my_task.py:{RAISE_LINE}"):
+        assert fragment in line, line
+
+
+def test_a_step_returning_a_bare_tuple_is_one_line_naming_the_task_and_what_a_command_is(tmp_path):
+    layer = own_task(tmp_path / "mine", FAULTY, FAULTY_IN_THE_MPCS_PLACE.replace(":Faulty", ":BareTuple"))
+    code, out, err = sim(layer)
+    assert code == 1 and "Traceback" not in err
+    [line] = [line for line in err.splitlines() if not line.startswith(("sim:", "rt-target sim: not run"))]
+    for fragment in ("task mine", "step 0", "tick 0", "command = (0, 20, (0.0, 0.0))", "MpcCommand",
+                     f"my_task.py:{BARE_TUPLE_LINE}"):  # fmt: skip
+        assert fragment in line, line
+
+
+@pytest.mark.parametrize("batch_clock", [True, False])
+def test_both_ways_of_ticking_the_clock_name_the_same_failure(tmp_path, batch_clock):
+    from rt_target.core.task_failure import TaskFailed
+
+    layer = own_task(tmp_path / "mine", FAULTY, FAULTY_IN_THE_MPCS_PLACE)
+    with pytest.raises(TaskFailed) as info:
+        simulate(load_scenario([str(SHORT), layer]), batch_clock=batch_clock)
+    assert (info.value.task, info.value.step, info.value.tick) == ("mine", 30, 600)
+    assert str(info.value).endswith(f"my_task.py:{RAISE_LINE} (in step)")
+
+
+@pytest.mark.realtime
+def test_a_real_run_whose_task_raises_says_so_in_a_line_and_writes_its_summary(tmp_path):
+    layer = own_task(tmp_path / "mine", FAULTY, FAULTY_IN_THE_MPCS_PLACE)
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT), "--scenario", layer,
+                           "--out", str(out)], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    [line] = [line for line in proc.stderr.splitlines() if "error:" in line]
+    for fragment in ("mine", "step 30", "tick 600", "ValueError: my bug", f"my_task.py:{RAISE_LINE}"):
+        assert fragment in line, line
+    summary = json.loads((out / "summary.json").read_text())
+    assert "step 30 (tick 600)" in summary["failure"] and "ValueError: my bug" in summary["failure"]
+    assert "ValueError: my bug" in summary["lockstep_skipped"]  # the simulation fails at the same step
+    assert summary["transfers"]["mine"]["report"] == {"steps": 30}
+    assert "Traceback" in (out / "mine.log").read_text()  # the whole story stays in the task's log
