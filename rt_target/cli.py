@@ -14,6 +14,7 @@ from pathlib import Path
 from rt_target.reports import tables as report
 from rt_target.reports.control_verdict import CONTROL_NOT_OK
 from rt_target.core.errors import RunError, UsageError
+from rt_target.core.task_failure import TaskFailed
 from rt_target.core.json_files import dumps, finite, write_atomic
 from rt_target.config.scenario import NOISE_CASES, ScenarioError, load_scenario
 
@@ -493,7 +494,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, UsageError) as exc:
         print(f"rt-target {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except RunError as exc:
+    except (RunError, TaskFailed) as exc:  # a task's own code failing is its author's to fix: one line, where
         print(f"rt-target {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -48,6 +48,10 @@ class ModelUpdate(NamedTuple):
     report: dict  # JSON-ready identification figures
 
 
+# The type of each signal's messages: what a task's step returns for an output of it.
+SIGNAL_TYPES = {"sample": MpcSample, "frame": DmdcFrame, "command": MpcCommand, "model": ModelUpdate}
+
+
 def due_value(message):
     """What the clock task takes of a message due at its tick: a command's deflections."""
     return message.command

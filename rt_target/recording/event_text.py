@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 
-_WARN_KINDS = {"qp_fallback", "gap", "node_failed", "killed", "dropped_message", "identification_refused",
+_WARN_KINDS = {"qp_fallback", "gap", "node_failed", "task_failed", "killed", "dropped_message", "identification_refused",
                "stop_requested", "rejected_command", "reversion", "departure", "recorder_lost"}  # fmt: skip
 _WARN_PREFIXES = ("missing_", "late_")  # an input that did not come, or came late
 _NOT_DETAIL = ("node", "kind", "tick", "t_s", "event")

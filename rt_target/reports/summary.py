@@ -20,6 +20,7 @@ from rt_target.reports.provenance import provenance
 from rt_target.reports.control_verdict import control_verdict
 from rt_target.reports.tables import change_report
 from rt_target.core.json_files import dumps, write_atomic
+from rt_target.core.task_failure import TaskFailed
 from rt_target.runtime.loop import timing_stats
 from rt_target.runtime.run_config import RECORDER, SUMMARY_RESERVE, clock_io_name
 from rt_target.sim.engine import simulate
@@ -186,6 +187,8 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
                 summary["first_transfer_miss_tick"] = first_transfer_miss_tick(config, scenario, result.nodes)
             except ComparisonInterrupted:
                 summary["lockstep_skipped"] = "a stop was asked for while the lockstep simulation ran"
+            except TaskFailed as exc:  # the same step fails in lockstep: the run's own failure, told once more
+                summary["lockstep_skipped"] = f"the lockstep simulation failed too: {exc}"
     return summary
 
 

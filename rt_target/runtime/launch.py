@@ -98,6 +98,7 @@ class NodeProcess:
     done: dict | None = None
     lost: bool = False  # the recorder, given up on mid-run
     host: str = ""  # another host's name when an agent runs it (rt_target.runtime.remote)
+    failed: str | None = None  # its task's step failed: the line that says where
     _seen: int = 0
 
     @property
@@ -321,6 +322,8 @@ class Launcher:
                 node.ready = message
             elif "done" in message:
                 node.done = message
+            elif "failed" in message:
+                node.failed = str(message["failed"])
             elif "departure" in message and self.departure is None:
                 self.departure = message["departure"]
                 self._event({"event": "departure", "node": node.name, **self.departure})
@@ -537,6 +540,8 @@ class Launcher:
             log = node.process.fetch("log")
             if isinstance(log, bytes) and log:
                 node.log_path.write_bytes(log)
+        if node.failed:  # its task's own code: the line says where, its log has the traceback
+            raise RunFailed(f"{node.failed}; the other nodes were stopped (the traceback is in {node.log_path})")
         raise RunFailed(f"{node.name} {what}; the other nodes were stopped. Its log ({node.log_path}):{self._log_tail(node)}")
 
     def _recorder_lost(self, node: NodeProcess, what: str) -> None:
@@ -581,6 +586,8 @@ class Launcher:
             running = 0
             for node in self.nodes.values():
                 self._take_messages(node)
+                if node.failed and not self._stop.is_set():
+                    self._fail(node, "failed")
                 code = node.process.poll()
                 index = self.config.index(node.name)
                 if node.remote:  # its agent watches its heartbeat; a lost agent is a dead node

@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from rt_target.core.rate_transition import LatestInput, RateTransition
+from rt_target.core.task_failure import TaskFailed, stepped
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.loop import FixedRateLoop
 from rt_target.runtime.mailbox import Mailbox
@@ -105,6 +106,7 @@ def run(name: str, config_path: str) -> int:
 
     records = BatchPublisher(pub_record, columns, every=max(1, 100 // entry.period_ticks), key=rt.key)
     state = task.initial_state()
+    failure = None  # the step that failed, in a line
     margin = FRAME_MARGIN_NS if frames else SAMPLE_MARGIN_NS
     for j, release, wake in loop.steps():
         tick = rate.read_tick(j)
@@ -134,7 +136,14 @@ def run(name: str, config_path: str) -> int:
                         late[input_name].append((release_m.step, value.effective_tick))
                         rt.event(f"{input_name}_late", message.tick, step=release_m.step,
                                  effective_tick=value.effective_tick)  # fmt: skip
-            state, produced = task.step(state, inputs)
+            try:
+                state, produced = stepped(task, name, state, inputs)
+            except TaskFailed as exc:  # the task's own code: the run ends, its files and summary are written
+                failure = str(exc)
+                rt.log(failure + (f"\n{exc.details}" if exc.details else ""))
+                rt.event("task_failed", message.tick, step=release_m.step, what=failure)
+                rt.tell_launcher({"failed": failure})
+                break
             if loop.rehearsal is not None:
                 rehearsed = {**inputs, **dict.fromkeys(latest)}
             for kind, event_tick, detail in produced.get("events", ()):
@@ -147,6 +156,8 @@ def run(name: str, config_path: str) -> int:
                 published[j] += 1
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
+        if failure:
+            break
     # The loop is over: what follows (the last records' put, the task's report, the files)
     # is the node finishing, and is watched as such (WRITING_TIMEOUT_S), not as a loop that
     # must step every stall_s: an unpinned DMDc was once killed as hung more than a second
@@ -158,7 +169,7 @@ def run(name: str, config_path: str) -> int:
               f"missing_{trigger_signal}_ticks": np.array(missing, dtype=np.int64)}  # fmt: skip
     summary = {f"missing_{trigger_signal}s": len(missing), f"stale_{trigger_signal}s": mailbox.stale,
                f"first_missing_{trigger_signal}_tick": missing[0] if missing else None,
-               "report": task.report(state)}  # fmt: skip
+               "report": _report(rt, task, state), "failure": failure}  # fmt: skip
     if loop.rehearsal is not None:
         summary["rehearsals"], summary["rehearsals_late"] = loop.rehearsals, loop.rehearsals_late
     for input_name in latest:
@@ -166,4 +177,13 @@ def run(name: str, config_path: str) -> int:
     for out in task.outputs:
         summary[f"{out}s_published"] = outputs[out]
     rt.finish(arrays, summary)
-    return 0
+    return 1 if failure else 0
+
+
+def _report(rt, task, state):
+    """The task's report of its last state; None, said in its log, when its code fails."""
+    try:
+        return task.report(state)
+    except Exception as exc:  # noqa: BLE001 - the task's own code; the run's files come first
+        rt.log(f"its report failed: {type(exc).__name__}: {exc}")
+        return None

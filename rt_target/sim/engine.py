@@ -41,6 +41,7 @@ import numpy as np
 
 from rt_target.core.rate_transition import DueInput, LatestInput, MeasurementFrame, RateTransition
 from rt_target.core.signals import DmdcFrame, due_value
+from rt_target.core.task_failure import clock_failed, stepped
 
 
 @dataclass(frozen=True)
@@ -256,7 +257,7 @@ class Engine:
         inputs = {"release": r.rate.release_at(k), r.trigger: value}
         for name in r.latest:
             inputs[name] = run.latest[(r.name, name)].take(k)[0]
-        run.states[r.name], produced = r.task.step(run.states[r.name], inputs)
+        run.states[r.name], produced = stepped(r.task, r.name, run.states[r.name], inputs)
         for output, message in produced.items():
             if output == "events":
                 run.events += [(r.name, *event) for event in message]
@@ -293,7 +294,10 @@ class Engine:
                 record = replay[k]
             else:
                 clock_inputs = {name: due[name].take(k) for name in due_names}
-                clock_state, out = clock.step(clock_state, clock_inputs)
+                try:
+                    clock_state, out = clock.step(clock_state, clock_inputs)
+                except Exception as exc:  # noqa: BLE001 - a clock task of one's own, its failure in one line
+                    raise clock_failed(clock_name, k, exc) from None
                 record = out["record"]
             records.append(record)
             for r in self.readers:
