@@ -338,3 +338,19 @@ def test_a_real_run_whose_task_raises_says_so_in_a_line_and_writes_its_summary(t
     assert "ValueError: my bug" in summary["lockstep_skipped"]  # the simulation fails at the same step
     assert summary["transfers"]["mine"]["report"] == {"steps": 30}
     assert "Traceback" in (out / "mine.log").read_text()  # the whole story stays in the task's log
+
+
+def test_a_report_that_raises_is_one_line_too(tmp_path):
+    module = FAULTY + '''
+
+class BadReport(Faulty):
+    def step(self, state, inputs):
+        release = inputs["release"]
+        return state + 1, {"command": MpcCommand(release.step, release.effective_tick, (0.0, 0.0))}
+
+    def report(self, state):
+        return {"per_step": 1 / 0}
+'''
+    code, out, err = sim(own_task(tmp_path / "mine", module, FAULTY_IN_THE_MPCS_PLACE.replace(":Faulty", ":BadReport")))
+    assert code == 1 and "Traceback" not in err
+    assert "error: task mine failed in its report: ZeroDivisionError: division by zero, at " in err and "my_task.py:" in err

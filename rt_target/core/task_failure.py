@@ -30,8 +30,8 @@ class TaskFailed(Exception):
         self.task, self.step, self.tick, self.what, self.where, self.details = task, step, tick, what, where, details
 
     def __str__(self) -> str:
-        return f"task {self.task} failed at step {self.step} (tick {self.tick}): {self.what}" + (
-            f", at {self.where}" if self.where else "")
+        when = f"at step {self.step} (tick {self.tick})" if self.step is not None else "in its report"
+        return f"task {self.task} failed {when}: {self.what}" + (f", at {self.where}" if self.where else "")
 
 
 def stepped(task, name: str, state, inputs: Mapping):
@@ -70,6 +70,15 @@ def _kinds(task) -> dict:
     return kinds[1]
 
 
+def reported(task, name: str, state):
+    """`task.report(state)`, or TaskFailed naming task `name`."""
+    try:
+        return task.report(state)
+    except Exception as exc:  # noqa: BLE001 - the task's own code
+        raise TaskFailed(name, None, None, f"{type(exc).__name__}: {exc}", _where_raised(exc),
+                         "".join(traceback.format_exception(exc))) from None  # fmt: skip
+
+
 def clock_failed(name: str, tick: int, exc: Exception) -> TaskFailed:
     """The clock task's step (a tick) that raised."""
     return TaskFailed(name, tick, tick, f"{type(exc).__name__}: {exc}", _where_raised(exc),
@@ -104,7 +113,7 @@ def _shown(value, most: int = 80) -> str:
 def _where_raised(exc: Exception) -> str:
     """file:line (in function) of the innermost frame of the traceback in the task's own
     code, not Python's library or an installed package's."""
-    frames = traceback.extract_tb(exc.__traceback__)[1:]  # the first is `stepped`'s own call
+    frames = traceback.extract_tb(exc.__traceback__)[1:]  # the first is the call here
     own = [f for f in frames if not str(Path(f.filename).resolve()).startswith(_NOT_THE_TASKS)]
     frame = (own or frames or [None])[-1]
     return "" if frame is None else f"{frame.filename}:{frame.lineno} (in {frame.name})"

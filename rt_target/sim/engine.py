@@ -41,7 +41,7 @@ import numpy as np
 
 from rt_target.core.rate_transition import DueInput, LatestInput, MeasurementFrame, RateTransition
 from rt_target.core.signals import DmdcFrame, due_value
-from rt_target.core.task_failure import clock_failed, stepped
+from rt_target.core.task_failure import clock_failed, reported, stepped
 
 
 @dataclass(frozen=True)
@@ -400,7 +400,7 @@ class Engine:
     # ---------------------------------------------------------------- results
     def result(self, cp: Checkpoint, records: list, wall_s: float) -> SimResult:
         trace = self.clock.trace(records)
-        reports = {name: task.report(cp.states[name]) for name, task in self.tasks.items()
+        reports = {name: reported(task, name, cp.states[name]) for name, task in self.tasks.items()
                    if name != self.clock_name or cp.states[name] is not None}  # fmt: skip
         return SimResult(self.scenario, self.scenario.controller, trace, wall_s,
                          {name: list(messages) for name, messages in cp.outputs.items()}, reports, self.clock_name,
