@@ -354,3 +354,57 @@ class BadReport(Faulty):
     code, out, err = sim(own_task(tmp_path / "mine", module, FAULTY_IN_THE_MPCS_PLACE.replace(":Faulty", ":BadReport")))
     assert code == 1 and "Traceback" not in err
     assert "error: task mine failed in its report: ZeroDivisionError: division by zero, at " in err and "my_task.py:" in err
+
+
+COMMAND_MONITOR = '''
+from rt_target.core.task import Input
+
+
+class CommandMonitor:
+    """Reads the MPC's commands as they come: the largest aileron command it saw."""
+
+    inputs = {"sample": Input("sample", "trigger"), "command": Input("command", "latest")}
+    outputs = {}
+
+    def __init__(self, scenario, entry):
+        pass
+
+    def initial_state(self):
+        return (0, 0.0)
+
+    def step(self, state, inputs):
+        seen, largest = state
+        command = inputs["command"]
+        if command is None:
+            return state, {}
+        return (seen + 1, max(largest, abs(command.command[0]))), {}
+
+    def report(self, state):
+        return {"commands_seen": state[0], "max_abs_da_rad": state[1]}
+'''
+
+MONITORING_THE_MPC = '''
+[tasks.monitor]
+factory = "my_task.py:CommandMonitor"
+rate_hz = 100
+core = 0
+priority = 65
+keep = true
+inputs = { sample = "plant", command = "mpc" }
+'''
+
+
+@pytest.mark.realtime
+def test_a_monitor_of_the_commands_leaves_the_events_to_what_is_rare(tmp_path):
+    from test_faults import events_of
+
+    layer = own_task(tmp_path / "mine", COMMAND_MONITOR, MONITORING_THE_MPC)
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT), "--scenario", layer,
+                           "--out", str(out)], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode in (0, 3), proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["transfers"]["monitor"]["report"]["commands_seen"] > 150  # the 2 s control phase's, at 100 Hz
+    kinds = [e["kind"] for e in events_of(out)[1]]
+    assert kinds.count("command_applied") == 0  # each of them a command taken as it should be: no news
+    assert kinds.count("model_applied") == 1  # the MPC's one model of the short run is
