@@ -31,6 +31,7 @@ from rt_target.runtime.records import BatchPublisher
 from rt_target.transport.wire import SIGNAL_KINDS, encode
 
 SAMPLE_MARGIN_NS = 200_000  # a sample is waited for until this long before the next release
+APPLIED_EVENTS = ("model",)  # the "latest" inputs whose every taking is an event (`<input>_applied`)
 FRAME_MARGIN_NS = 1_000_000  # a frame until this long
 
 
@@ -96,6 +97,11 @@ def run(name: str, config_path: str) -> int:
     published = np.zeros(n_steps, dtype=np.int32)
     missing: list[int] = []
     applied = {input_name: [] for input_name in latest}
+    # A model is rare and changes the task that takes it: taking one is an event (a re-run
+    # hands it over at that tick, rt_target.recording.replay). Another signal comes every
+    # step of its writer (a monitor of the commands): taking it on time is no news, and
+    # taking it late is still an event.
+    told = {input_name: task.inputs[input_name].signal in APPLIED_EVENTS for input_name in latest}
     late = {input_name: [] for input_name in latest}
     outputs = {out: [] for out in task.outputs}
 
@@ -131,7 +137,8 @@ def run(name: str, config_path: str) -> int:
                 inputs[input_name] = value
                 if value is not None:
                     applied[input_name].append((release_m.step, value.effective_tick))
-                    rt.event(f"{input_name}_applied", message.tick, step=release_m.step, source_step=value.step)
+                    if told[input_name]:
+                        rt.event(f"{input_name}_applied", message.tick, step=release_m.step, source_step=value.step)
                     if was_late:
                         late[input_name].append((release_m.step, value.effective_tick))
                         rt.event(f"{input_name}_late", message.tick, step=release_m.step,
