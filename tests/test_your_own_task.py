@@ -50,6 +50,19 @@ def test_the_tutorial_controller_flies_the_control_phase(tutorial):
     assert np.degrees(np.abs(result.trace.plant_state[:, 1])).max() > 20.0
 
 
+def test_the_tutorial_controller_flies_and_prints_what_the_page_shows(tutorial):
+    proc = cli("sim", "--scenario", "scenario.toml")  # section 3, as printed: the default's 70 s
+    assert proc.returncode == 0, proc.stdout
+    data = json.loads(cli("sim", "--scenario", "scenario.toml", "--json").stdout)
+    assert data["control"]["rejected_commands"] == 0 and data["control"]["reversions"] == []
+    assert _steady(proc.stdout) == _steady(blocks("text")[0])
+
+
+def _steady(text: str) -> str:
+    """A sim's output without its wall-clock figures (they are the machine's of the moment)."""
+    return re.sub(r"simulated in [0-9.]+ s wall \([0-9.]+x real time\)", "simulated in ... s wall", text).strip()
+
+
 def test_the_tutorial_snippet_runs(tutorial, capsys):
     runpy.run_path(_write(tutorial / "snippet.py", blocks("python")[1]))
     printed = capsys.readouterr().out.split(maxsplit=1)
