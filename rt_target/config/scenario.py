@@ -69,6 +69,12 @@ class Scenario:
     def period_ticks(self, task: str) -> int:
         return self.graph[task].period_ticks
 
+    @property
+    def surface_limits_deg(self) -> dict:
+        """The clock task's surface position limits, deg ({"da": 25.0, "dr": 30.0}, the
+        plant's): it drops a command beyond them as it drops a NaN. {} where it states none."""
+        return dict(getattr(self.graph.task_class(self.graph.clock.name), "surface_limits_deg", {}))
+
     def config_of(self, task: str):
         """The parsed config table of a task (None for a task without one)."""
         return self.configs.get(task)
