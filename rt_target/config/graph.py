@@ -19,8 +19,8 @@ sharing the other, the MPC's commands flying the plant). A task's entry:
     inputs = { sample = "plant", model = "dmdc" }   # input name -> the task it comes from
     config = "mpc"                      # the scenario table its class parses (default: the class's own)
 
-The clock task is the one with the highest rate; its period is the tick, every other rate
-divides it. A task is active when the clock task is, or when an active task reads from it,
+The clock task is the one with the highest rate; its period is the tick, every other
+enabled task's rate divides it. A task is active when the clock task is, or when an active task reads from it,
 and it is enabled: replacing the plant's command source (`with_controller`) replaces which
 tasks fly. Everything that runs, records, shows or reports a run reads the graph; no part
 of the runtime names a task.

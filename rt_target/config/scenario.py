@@ -336,7 +336,8 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: str = ".", 
                         NoiseConfig(case, seed, sigma), supervision, graph, {}, source, hosts, change)  # fmt: skip
     scenario = _checked(_configured(scenario, data))
     claimed = {e.config or getattr(graph.task_class(e.name), "config_table", None) for e in graph.entries}
-    root.used |= {key for key in data if key in claimed or key in FLIGHT_TABLES or not (written is None or key in written)}
+    default_alone = set() if written is None else set(data) - written
+    root.used |= {key for key in data if key in claimed or key in FLIGHT_TABLES or key in default_alone}
     for key in sorted(set(data) - root.used):
         if key in MOVED:
             raise ScenarioError(f"{source}: unknown key '{key}': {MOVED[key]}")

@@ -19,7 +19,7 @@ from rt_target.core.signals import SIGNAL_TYPES
 
 # Python's own library and the installed packages: a failure inside them is told at the
 # line of the task's code that called them.
-_NOT_THE_TASKS = tuple(str(Path(p).resolve()) for p in {sysconfig.get_paths()[k] for k in ("stdlib", "purelib", "platlib")})
+_NOT_THE_TASKS = tuple(str(Path(sysconfig.get_paths()[k]).resolve()) for k in ("stdlib", "purelib", "platlib"))
 
 
 class TaskFailed(Exception):
@@ -42,8 +42,8 @@ def stepped(task, name: str, state, inputs: Mapping):
         release = inputs["release"]
         raise TaskFailed(name, release.step, release.tick, f"{type(exc).__name__}: {exc}", _where_raised(exc),
                          "".join(traceback.format_exception(exc))) from None  # fmt: skip
-    # The usual step, checked in a few comparisons: a pair whose outputs are each None or
-    # of its signal's type (a step costs a microsecond or less here, the clock's rate's readers 1000 a second).
+    # The usual step, checked in a few comparisons (a reader at the clock's rate steps 70 000
+    # times in a default flight): a pair whose outputs are each None or of their signal's type.
     if type(result) is tuple and len(result) == 2 and type(result[1]) is dict:
         kinds = _kinds(task)
         for out, value in result[1].items():
@@ -97,7 +97,8 @@ def _wrong_result(task, result) -> str | None:
         if out == "events":
             continue
         if out not in declared:
-            return f"its step returned an output {out!r} it does not declare (its outputs: {', '.join(declared) or 'none'})"
+            return (f"its step returned an output {out!r} it does not declare "
+                    f"(its outputs: {', '.join(declared) or 'none'})")  # fmt: skip
         kind = SIGNAL_TYPES.get(declared[out])
         if value is not None and kind is not None and not isinstance(value, kind):
             return (f"its step returned {out} = {_shown(value)} (a {type(value).__name__}); {declared[out]} outputs are "

@@ -228,8 +228,9 @@ def sim_table(data: dict) -> str:
             lines.append(f"  {mode + ' error [%]':<24}{err:>10.2f}" + ("" if own else f"{_fmt(theirs.get(mode), '.2f'):>12}"))
     if data.get("tasks"):
         lines.append("")
-        lines += [f"  {name}: {t['steps']} steps at {t['rate_hz']:g} Hz" + (f"; report: {brief}" if (brief := report_brief(t["report"])) else "")
-                  for name, t in data["tasks"].items()]  # fmt: skip
+        for name, t in data["tasks"].items():
+            brief = report_brief(t["report"])
+            lines.append(f"  {name}: {t['steps']} steps at {t['rate_hz']:g} Hz" + (f"; report: {brief}" if brief else ""))
     if data.get("files"):
         lines += ["", "  files: " + ", ".join(data["files"].values())]
     return "\n".join(lines)

@@ -587,7 +587,7 @@ class Launcher:
             for node in self.nodes.values():
                 self._take_messages(node)
                 if node.failed and not self._stop.is_set():
-                    self._fail(node, "failed")
+                    self._fail(node, node.failed)
                 code = node.process.poll()
                 index = self.config.index(node.name)
                 if node.remote:  # its agent watches its heartbeat; a lost agent is a dead node

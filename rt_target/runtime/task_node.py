@@ -31,8 +31,8 @@ from rt_target.runtime.records import BatchPublisher
 from rt_target.transport.wire import SIGNAL_KINDS, encode
 
 SAMPLE_MARGIN_NS = 200_000  # a sample is waited for until this long before the next release
-APPLIED_EVENTS = ("model",)  # the "latest" inputs whose every taking is an event (`<input>_applied`)
 FRAME_MARGIN_NS = 1_000_000  # a frame until this long
+APPLIED_EVENTS = ("model",)  # the "latest" inputs whose every taking is an event (`<input>_applied`)
 
 
 def is_read(config, graph, name: str, signal: str) -> bool:
