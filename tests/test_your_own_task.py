@@ -337,20 +337,25 @@ def test_both_ways_of_ticking_the_clock_name_the_same_failure(tmp_path, batch_cl
 
 
 @pytest.mark.realtime
-def test_a_real_run_whose_task_raises_says_so_in_a_line_and_writes_its_summary(tmp_path):
-    layer = own_task(tmp_path / "mine", FAULTY, FAULTY_IN_THE_MPCS_PLACE)
+@pytest.mark.parametrize("task, step, what, line", [
+    ("Faulty", 30, "ValueError: my bug", RAISE_LINE),
+    ("BareTuple", 0, "command = (0, 20, (0.0, 0.0))", BARE_TUPLE_LINE),
+])  # fmt: skip
+def test_a_real_run_whose_task_fails_says_so_in_a_line_and_writes_its_summary(tmp_path, task, step, what, line):
+    layer = own_task(tmp_path / "mine", FAULTY, FAULTY_IN_THE_MPCS_PLACE.replace(":Faulty", f":{task}"))
     out = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", str(SHORT), "--scenario", layer,
                            "--out", str(out)], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
-    [line] = [line for line in proc.stderr.splitlines() if "error:" in line]
-    for fragment in ("mine", "step 30", "tick 600", "ValueError: my bug", f"my_task.py:{RAISE_LINE}"):
-        assert fragment in line, line
+    [error] = [text for text in proc.stderr.splitlines() if "error:" in text]
+    for fragment in ("task mine", f"step {step} (tick {20 * step})", what, f"my_task.py:{line}"):
+        assert fragment in error, error
     summary = json.loads((out / "summary.json").read_text())
-    assert "step 30 (tick 600)" in summary["failure"] and "ValueError: my bug" in summary["failure"]
-    assert "ValueError: my bug" in summary["lockstep_skipped"]  # the simulation fails at the same step
-    assert summary["transfers"]["mine"]["report"] == {"steps": 30}
-    assert "Traceback" in (out / "mine.log").read_text()  # the whole story stays in the task's log
+    assert f"step {step} (tick {20 * step})" in summary["failure"] and what in summary["failure"]
+    assert what in summary["lockstep_skipped"]  # the simulation fails at the same step
+    assert summary["transfers"]["mine"]["report"] == {"steps": step}
+    if task == "Faulty":
+        assert "Traceback" in (out / "mine.log").read_text()  # the whole story stays in the task's log
 
 
 def test_a_report_that_raises_is_one_line_too(tmp_path):
