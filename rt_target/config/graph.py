@@ -19,8 +19,8 @@ sharing the other, the MPC's commands flying the plant). A task's entry:
     inputs = { sample = "plant", model = "dmdc" }   # input name -> the task it comes from
     config = "mpc"                      # the scenario table its class parses (default: the class's own)
 
-The clock task is the one with the highest rate; its period is the tick, every other rate
-divides it. A task is active when the clock task is, or when an active task reads from it,
+The clock task is the one with the highest rate; its period is the tick, every other
+enabled task's rate divides it. A task is active when the clock task is, or when an active task reads from it,
 and it is enabled: replacing the plant's command source (`with_controller`) replaces which
 tasks fly. Everything that runs, records, shows or reports a run reads the graph; no part
 of the runtime names a task.
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from rt_target.core.config_reader import ScenarioError, TableReader
-from rt_target.core.task import Input
+from rt_target.core.task import SIGNALS, Input
 
 POLICIES = ("catch_up", "skip")
 NONE = ""  # an input left unconnected (the clock task's commands: its own classical law flies)
@@ -103,6 +103,20 @@ class TaskGraph:
                     frontier.append(source)
         return tuple(e for e in self.entries if e.name in wanted)
 
+    def left_out(self) -> list[str]:
+        """A line naming the enabled tasks that do not run because no running task reads
+        them (none when every enabled task runs)."""
+        active = set(self.active_names)
+        unread = []
+        for e in self.entries:
+            if e.enabled and e.name not in active:
+                writes = sorted(set(self.task_class(e.name).outputs.values()))
+                unread.append(f"tasks.{e.name} ({'its ' + ' or '.join(writes) if writes else 'it writes nothing'})")
+        if not unread:
+            return []
+        return [f"not run, as no running task reads them: {', '.join(unread)}; keep = true in a task's entry runs it "
+                "all the same"]  # fmt: skip
+
     @property
     def active_names(self) -> tuple[str, ...]:
         return tuple(e.name for e in self.active())
@@ -133,6 +147,8 @@ class TaskGraph:
             raise ScenarioError(f"controller {controller!r}: must be classic or a task writing commands "
                                 f"({', '.join(writers) or 'none in the graph'})")  # fmt: skip
         clock = self.clock
+        if controller != "classic" and not self[controller].enabled:
+            self._check_rate(self[controller])  # before enabling it, which could make it the clock
         inputs = dict(clock.inputs)
         for name in self.command_inputs():
             inputs[name] = NONE if controller == "classic" else controller
@@ -148,8 +164,23 @@ class TaskGraph:
         return graph
 
     # ------------------------------------------------------------ checks
+    def check_rates(self) -> None:
+        """Every enabled task's period is a whole number of the clock task's ticks."""
+        for e in self.entries:
+            if e.enabled:
+                self._check_rate(e)
+
+    def _check_rate(self, entry: TaskEntry) -> None:
+        clock = self.clock
+        if clock.rate_hz % entry.rate_hz:
+            raise ScenarioError(f"tasks.{entry.name}.rate_hz = {entry.rate_hz}: the period must be a whole multiple of "
+                                f"the clock task's ({clock.name}, {clock.rate_hz} Hz); valid rates divide "
+                                f"{clock.rate_hz}, e.g. {_divisors_hint(clock.rate_hz)}")  # fmt: skip
+
     def check(self) -> None:
-        """Every active task's inputs come from an active task that writes their signal."""
+        """Every enabled task's rate suits the clock's, and every active task's inputs come
+        from an active task that writes their signal."""
+        self.check_rates()
         active = {e.name: e for e in self.active()}
         for entry in active.values():
             cls = self.task_class(entry.name)
@@ -192,10 +223,15 @@ def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
             if module is None and not path.is_file():
                 raise ScenarioError(f"{key} = {spec!r}: no file {path}")
             if module is None:
+                _importable_folder(path.parent)
                 loader_spec = importlib.util.spec_from_file_location(name, path)
                 module = importlib.util.module_from_spec(loader_spec)
                 sys.modules[name] = module
-                loader_spec.loader.exec_module(module)
+                try:
+                    loader_spec.loader.exec_module(module)
+                except BaseException:
+                    del sys.modules[name]  # a fixed file is imported afresh next time
+                    raise
         else:
             module = importlib.import_module(module_name)
     except ScenarioError:
@@ -209,7 +245,42 @@ def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
         if not hasattr(cls, attribute):
             raise ScenarioError(f"{key} = {spec!r}: {class_name} is not a task (it has no {attribute}; "
                                 "see rt_target.core.task)")  # fmt: skip
+    for output, signal in dict(cls.outputs).items():
+        if signal not in SIGNALS:
+            raise ScenarioError(f"{key} = {spec!r}: {class_name}.outputs[{output!r}] = {signal!r}: an output's "
+                                f"signal must be one of {', '.join(SIGNALS)}")  # fmt: skip
     return cls
+
+
+_FOLDERS_ADDED: set[Path] = set()  # folders of file factories put on sys.path here
+
+
+def _importable_folder(folder: Path) -> None:
+    """A file factory's folder on sys.path (first, as Python puts a script's own), so that
+    its module imports the modules beside it as a script would."""
+    if folder in _FOLDERS_ADDED or str(folder) in sys.path:
+        return
+    _FOLDERS_ADDED.add(folder)
+    sys.path.insert(0, str(folder))
+
+
+def sibling_modules(file: Path) -> list[Path]:
+    """The modules (and packages) a file factory's module imported from its own folder, as
+    paths relative to it: what must go with it where it is to be imported again (a
+    recording, another host); none for a folder that was importable anyway (a checkout's
+    own packages are not carried)."""
+    folder = Path(file).resolve().parent
+    if folder not in _FOLDERS_ADDED:
+        return []
+    found = []
+    for module in list(sys.modules.values()):
+        origin = getattr(getattr(module, "__spec__", None), "origin", None)
+        if not origin or not origin.endswith(".py") or module.__name__.startswith("rt_target_task_"):
+            continue
+        path = Path(origin).resolve()
+        if path != Path(file).resolve() and path.is_relative_to(folder):
+            found.append(path.relative_to(folder))
+    return sorted(found)
 
 
 def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
@@ -251,14 +322,15 @@ def parse_graph(tables: TableReader, base_dir: str) -> TaskGraph:
         raise ScenarioError(f"{tables.source}: tasks: no task is enabled")
     graph = TaskGraph(tuple(entries), base_dir)
     clock = graph.clock
-    timed = []
-    for e in entries:
-        if clock.rate_hz % e.rate_hz:
-            raise ScenarioError(f"{tables.source}: tasks.{e.name}.rate_hz = {e.rate_hz}: the period must be a whole "
-                                f"multiple of the clock task's ({clock.name}, {clock.rate_hz} Hz); valid rates divide "
-                                f"{clock.rate_hz}, e.g. {_divisors_hint(clock.rate_hz)}")  # fmt: skip
-        timed.append(replace(e, period_ticks=clock.rate_hz // e.rate_hz))
-    return TaskGraph(tuple(timed), base_dir)
+    # A disabled task's rate need not suit this clock (the default's 1000 Hz classical law
+    # beside a 500 Hz plant): it has no period (0) until it is enabled, and then `check` fails.
+    graph = TaskGraph(tuple(replace(e, period_ticks=0 if clock.rate_hz % e.rate_hz else clock.rate_hz // e.rate_hz)
+                            for e in entries), base_dir)  # fmt: skip
+    try:
+        graph.check_rates()
+    except ScenarioError as exc:
+        raise ScenarioError(f"{tables.source}: {exc}") from None
+    return graph
 
 
 def _divisors_hint(n: int) -> str:

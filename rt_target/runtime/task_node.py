@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from rt_target.core.rate_transition import LatestInput, RateTransition
+from rt_target.core.task_failure import TaskFailed, stepped
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.loop import FixedRateLoop
 from rt_target.runtime.mailbox import Mailbox
@@ -31,6 +32,7 @@ from rt_target.transport.wire import SIGNAL_KINDS, encode
 
 SAMPLE_MARGIN_NS = 200_000  # a sample is waited for until this long before the next release
 FRAME_MARGIN_NS = 1_000_000  # a frame until this long
+APPLIED_EVENTS = ("model",)  # the "latest" inputs whose every taking is an event (`<input>_applied`)
 
 
 def is_read(config, graph, name: str, signal: str) -> bool:
@@ -95,6 +97,11 @@ def run(name: str, config_path: str) -> int:
     published = np.zeros(n_steps, dtype=np.int32)
     missing: list[int] = []
     applied = {input_name: [] for input_name in latest}
+    # A model is rare and changes the task that takes it: taking one is an event (a re-run
+    # hands it over at that tick, rt_target.recording.replay). Another signal comes every
+    # step of its writer (a monitor of the commands): taking it on time is no news, and
+    # taking it late is still an event.
+    told = {input_name: task.inputs[input_name].signal in APPLIED_EVENTS for input_name in latest}
     late = {input_name: [] for input_name in latest}
     outputs = {out: [] for out in task.outputs}
 
@@ -105,6 +112,7 @@ def run(name: str, config_path: str) -> int:
 
     records = BatchPublisher(pub_record, columns, every=max(1, 100 // entry.period_ticks), key=rt.key)
     state = task.initial_state()
+    failure = None  # the step that failed, in a line
     margin = FRAME_MARGIN_NS if frames else SAMPLE_MARGIN_NS
     for j, release, wake in loop.steps():
         tick = rate.read_tick(j)
@@ -129,12 +137,20 @@ def run(name: str, config_path: str) -> int:
                 inputs[input_name] = value
                 if value is not None:
                     applied[input_name].append((release_m.step, value.effective_tick))
-                    rt.event(f"{input_name}_applied", message.tick, step=release_m.step, source_step=value.step)
+                    if told[input_name]:
+                        rt.event(f"{input_name}_applied", message.tick, step=release_m.step, source_step=value.step)
                     if was_late:
                         late[input_name].append((release_m.step, value.effective_tick))
                         rt.event(f"{input_name}_late", message.tick, step=release_m.step,
                                  effective_tick=value.effective_tick)  # fmt: skip
-            state, produced = task.step(state, inputs)
+            try:
+                state, produced = stepped(task, name, state, inputs)
+            except TaskFailed as exc:  # the task's own code: the run ends, its files and summary are written
+                failure = str(exc)
+                rt.log(failure + (f"\n{exc.details}" if exc.details else ""))
+                rt.event("task_failed", message.tick, step=release_m.step, what=failure)
+                rt.tell_launcher({"failed": failure})
+                break
             if loop.rehearsal is not None:
                 rehearsed = {**inputs, **dict.fromkeys(latest)}
             for kind, event_tick, detail in produced.get("events", ()):
@@ -147,6 +163,8 @@ def run(name: str, config_path: str) -> int:
                 published[j] += 1
         rt.heartbeat.beat(rt.index, j + 1)
         loop.finished(j, wake, work_start)
+        if failure:
+            break
     # The loop is over: what follows (the last records' put, the task's report, the files)
     # is the node finishing, and is watched as such (WRITING_TIMEOUT_S), not as a loop that
     # must step every stall_s: an unpinned DMDc was once killed as hung more than a second
@@ -158,7 +176,7 @@ def run(name: str, config_path: str) -> int:
               f"missing_{trigger_signal}_ticks": np.array(missing, dtype=np.int64)}  # fmt: skip
     summary = {f"missing_{trigger_signal}s": len(missing), f"stale_{trigger_signal}s": mailbox.stale,
                f"first_missing_{trigger_signal}_tick": missing[0] if missing else None,
-               "report": task.report(state)}  # fmt: skip
+               "report": _report(rt, task, state), "failure": failure}  # fmt: skip
     if loop.rehearsal is not None:
         summary["rehearsals"], summary["rehearsals_late"] = loop.rehearsals, loop.rehearsals_late
     for input_name in latest:
@@ -166,4 +184,13 @@ def run(name: str, config_path: str) -> int:
     for out in task.outputs:
         summary[f"{out}s_published"] = outputs[out]
     rt.finish(arrays, summary)
-    return 0
+    return 1 if failure else 0
+
+
+def _report(rt, task, state):
+    """The task's report of its last state; None, said in its log, when its code fails."""
+    try:
+        return task.report(state)
+    except Exception as exc:  # noqa: BLE001 - the task's own code; the run's files come first
+        rt.log(f"its report failed: {type(exc).__name__}: {exc}")
+        return None
