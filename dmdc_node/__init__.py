@@ -1,4 +1,1 @@
-"""DMDc model discovery as deterministic step components (docs/dmdc.md).
-
-Kept import-free so that `rt_target.config.scenario` can read `dmdc_node.options` cheaply.
-"""
+"""DMDc model discovery as deterministic step components (docs/dmdc.md)."""

@@ -45,7 +45,7 @@ class MpcState:
     daqp_note: str | None = None
     rejected_models: int = 0
     note: str = "inactive: before the control phase"
-    # With [mpc] state_estimator = "kalman" (dmdc_node/estimator.py): the filter of the
+    # With [mpc] state_estimator = "kalman" (mpc_node/estimator.py): the filter of the
     # model in use, its estimate of the last step and the command held since.
     kalman: SteadyStateKalman | None = None
     estimate: np.ndarray | None = None

@@ -176,8 +176,8 @@ class TaskGraph:
 
 
 def load_factory(spec: str, base_dir: str = ".", key: str = "factory"):
-    """The class a factory names: "package.module:Class", or "path/to/file.py:Class"
-    (relative to the scenario file that names it)."""
+    """The class a factory names: "package.module:Class", or "FILE.py:Class" (FILE a path
+    relative to the scenario file that names it)."""
     module_name, _, class_name = spec.rpartition(":")
     if not module_name or not class_name:
         raise ScenarioError(f"{key} = {spec!r}: must be 'package.module:Class' or 'path/file.py:Class'")

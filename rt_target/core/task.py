@@ -92,7 +92,7 @@ class ClockTask(Task, Protocol):
     `sample(record)` is the reader's value at its release tick, `frame_row(record)` one row
     of a frame, `phase(record)` the flight phase code both carry. `departure(state)` ends a
     run when it says why (None: flying on). The real-time runtime uses the rest of its
-    contract (`rt_target.runtime.clock`): its record columns, a compiled tick where it has
+    contract (`rt_target.runtime.clock_node`, `plant_node/realtime.py`): its record columns, a compiled tick where it has
     one, and the messages built from the columns. The lockstep engine may use
     `lockstep_ticks(state, stop_tick)` where a clock task has it: (ticks, "") flying its
     ticks in batches, many a call, or (None, why not); rt_target.sim.engine

@@ -133,7 +133,7 @@ def markdown(plan, raw, cases, noises, methods, pictures, linear=None, sampling=
     lines += tables.margin_detail_table(cases, noises) + [""]
     if linear:
         lines += ["Cross-check: the classical law's loops linearised at trim (actuator and sensor dynamics in, "
-                  "position and rate limits out; `rt_target/study/linear_margins.py`):", "",
+                  "position and rate limits out; `rt_target/apps/study/linear_margins.py`):", "",
                   "| surface | GM upper [dB] | GM lower [dB] | DM [s] |", "|---|---|---|---|"]  # fmt: skip
         for surface, m in linear.items():
             lower = "-inf" if m["gm_lower_db"] is None else tables.cell(m["gm_lower_db"])
