@@ -81,6 +81,53 @@ def test_the_linearisation_has_the_thesis_modes_and_signs_and_is_the_dmdc_truth(
     assert dmdc.mode_references == label_modes(model.eigenvalues())
 
 
+def beta_dot_from_body_accelerations(fdm) -> float:
+    """d/dt asin(v / V) from JSBSim's body velocities and their derivatives (no wind): an
+    independent beta_dot, not JSBSim's aero/betadot-rad_sec."""
+    u, v, w = (fdm[f"velocities/{c}-aero-fps"] for c in "uvw")
+    du, dv, dw = (fdm[f"accelerations/{c}dot-ft_sec2"] for c in "uvw")
+    speed = math.sqrt(u * u + v * v + w * w)
+    speed_dot = (u * du + v * dv + w * dw) / speed
+    return (dv * speed - v * speed_dot) / (speed * speed * math.sqrt(1.0 - (v / speed) ** 2))
+
+
+def test_the_derivatives_are_of_these_surfaces_whatever_was_asked_before():
+    """beta_dot from one pass of JSBSim's models belongs to the pass before (its auxiliary
+    model runs before the accelerations): the derivatives must be of the surfaces asked for."""
+    from f16_plant import F16Jsbsim
+
+    f16 = F16Jsbsim(0.001)
+    surfaces = [(0.0, 0.0), (0.01, 0.0), (-0.01, 0.0), (0.0, 0.02), (0.01, -0.02), (0.0, 0.0)]
+    for da, dr in surfaces:
+        derivatives = f16.derivatives(da, dr)
+        assert derivatives[0] == pytest.approx(beta_dot_from_body_accelerations(f16.fdm), rel=1e-9, abs=1e-12), (da, dr)
+    for before in surfaces:  # the same surfaces give the same derivatives after any others
+        f16.derivatives(*before)
+        assert np.array_equal(f16.derivatives(0.01, -0.02), derivatives_at(f16, 0.01, -0.02))
+
+
+def derivatives_at(f16, da, dr):
+    f16.derivatives(0.0, 0.0)
+    return f16.derivatives(da, dr)
+
+
+def test_the_linearisations_b_is_the_central_difference_of_an_independent_beta_dot():
+    from f16_plant import F16Jsbsim
+
+    f16, step = F16Jsbsim(0.001), 1e-5
+    b = f16_linearization().B
+    for j in range(2):
+        du = np.zeros(2)
+        du[j] = step
+        f16.derivatives(*du)
+        plus = beta_dot_from_body_accelerations(f16.fdm)
+        f16.derivatives(*-du)
+        minus = beta_dot_from_body_accelerations(f16.fdm)
+        assert b[0, j] == pytest.approx((plus - minus) / (2 * step), rel=1e-6)
+    # The F-16's side force: +da (our sign) and +dr both push beta up at this trim.
+    assert b[0, 0] > 0.001 and b[0, 1] > 0.005
+
+
 def test_a_short_lockstep_run_flies_and_identifies_against_the_f16():
     scenario = load_scenario([F16, SHORT])
     assert scenario.graph.task_class("plant").__name__ == F16PlantTask.__name__
