@@ -113,7 +113,7 @@ class F16Jsbsim:
         # real-time loop's first tick flies the spare instance, and untouched it cost that
         # tick a millisecond (a miss of ours at step 0). Every instance does it, so every
         # flight stays the same bit for bit.
-        self.derivatives(0.0, 0.0)
+        self._run_models(passes=1)
 
     @staticmethod
     def _write(node, value: float) -> None:
@@ -145,13 +145,23 @@ class F16Jsbsim:
             raise RuntimeError("JSBSim stopped")
         return self.states()
 
+    def _run_models(self, passes: int) -> None:
+        """JSBSim's models run `passes` times with integration suspended: the state stays."""
+        self.fdm.suspend_integration()
+        for _ in range(passes):
+            self.fdm.run()
+        self.fdm.resume_integration()
+
     def derivatives(self, da_rad: float, dr_rad: float) -> np.ndarray:
         """[beta_dot, p_dot, r_dot, phi_dot] at the current state with these surfaces, the
-        state left where it is (JSBSim's models run with integration suspended)."""
+        state left where it is (JSBSim's models run with integration suspended).
+
+        Two passes: JSBSim's auxiliary model, which computes beta_dot from the body
+        accelerations, runs before the accelerations model in a pass, so after one pass
+        beta_dot is still the previous pass's (other surfaces). p_dot and r_dot are the
+        accelerations model's own and phi_dot comes from the state: both current after one."""
         self.set_surfaces(da_rad, dr_rad)
-        self.fdm.suspend_integration()
-        self.fdm.run()
-        self.fdm.resume_integration()
+        self._run_models(passes=2)
         return np.array([self.fdm[name] for name in DERIVATIVE_PROPERTIES])
 
 
