@@ -76,3 +76,18 @@ def test_a_run_that_fails_to_start_leaves_no_cyclictest_beside_behind(monkeypatc
     with pytest.raises(KeyboardInterrupt):
         cli._execute(launcher, SimpleNamespace(clear=lambda: None), 0, cli.StopSignals(), beside=True)
     assert stopped == [True]
+
+
+@pytest.mark.parametrize("rate_hz", [1000, 2000, 3000, 5000])
+def test_timeseries_csv_gives_each_tick_its_own_time_at_any_plant_rate(tmp_path, rate_hz):
+    """t_s is k / rate_hz, written with enough decimals that no two ticks share a time
+    (at 2 kHz, 3 decimals gave pairs of ticks the same t_s)."""
+    from plant_node.trace import CSV_COLUMNS, Trace
+
+    n = 50
+    trace = Trace(1.0 / rate_hz, np.arange(n), np.zeros(n, int), np.zeros((n, 16)), np.zeros((n, 6)), np.zeros((n, 2)),
+                  np.zeros(n), np.zeros(n))  # fmt: skip
+    rows = np.loadtxt(trace.save_csv(tmp_path / "timeseries.csv"), delimiter=",", skiprows=1)
+    t_s = rows[:, CSV_COLUMNS.index("t_s")]
+    assert np.unique(t_s).size == n
+    assert np.allclose(t_s, np.arange(n) / rate_hz, rtol=0, atol=1e-10)
