@@ -4,7 +4,7 @@ Both the lockstep simulator and the real-time run produce a `Trace`, so their
 trajectories can be compared element by element.
 
 CSV format (`timeseries.csv`, one row per plant tick, SI units, angles in radians):
-  tick, t_s, phase (0 training, 1 validation, 2 control),
+  tick, t_s (k * dt_s: as many decimals as the tick needs), phase (0 training, 1 validation, 2 control),
   beta_rad, p_rad_s, r_rad_s, phi_rad             true aircraft state x_k
   da_rad, da_rate_rad_s, dr_rad, dr_rate_rad_s     actual surface deflections and rates
   beta_m_rad, p_m_rad_s, r_m_rad_s, phi_m_rad,
@@ -69,9 +69,19 @@ class Trace:
             [self.tick, self.t_s, self.phase, self.x, self.plant_state[:, 4:8], self.measurement,
              self.command, self.p_com, self.beta_com]
         )  # fmt: skip
-        formats = ["%d", "%.3f", "%d"] + ["%.17g"] * (table.shape[1] - 3)
+        formats = ["%d", f"%.{time_decimals(self.dt_s)}f", "%d"] + ["%.17g"] * (table.shape[1] - 3)
         np.savetxt(path, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt=formats)
         return path
+
+
+def time_decimals(dt_s: float) -> int:
+    """Decimals that write every k * dt_s exactly (3 at 1 kHz, 4 at 2 kHz), or 12 where dt_s
+    has no short decimal form (3 kHz): always enough that no two ticks share a time."""
+    for decimals in range(10):
+        scaled = dt_s * 10**decimals
+        if abs(scaled - round(scaled)) < 1e-9 * max(1.0, scaled):
+            return decimals
+    return 12
 
 
 class TraceBuilder:
