@@ -91,3 +91,22 @@ def test_timeseries_csv_gives_each_tick_its_own_time_at_any_plant_rate(tmp_path,
     t_s = rows[:, CSV_COLUMNS.index("t_s")]
     assert np.unique(t_s).size == n
     assert np.allclose(t_s, np.arange(n) / rate_hz, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("args, typed, meant", [
+    (["sim", "--nosie", "clean"], "--nosie", "--noise"),
+    (["sim", "--cont", "classic"], "--cont", "--controller"),  # an abbreviation: refused, not guessed
+    (["bench", "--quik"], "--quik", "--quick"),
+    (["study", "--seed", "3"], "--seed", "--seeds"),
+])
+def test_a_misspelled_option_gets_its_commands_usage_and_a_suggestion(args, typed, meant):
+    code, out, err = run_cli(*args)
+    assert code == 2 and out == ""
+    assert f"usage: rt-target {args[0]} " in err, err  # the command's usage, not the top level's
+    assert f"unrecognized arguments: {typed}" in err and f"did you mean {meant}?" in err, err
+    assert "Traceback" not in err
+
+
+def test_an_abbreviated_top_level_option_is_refused():
+    code, _, err = run_cli("--vers")
+    assert code == 2 and "--vers" in err and "did you mean --version?" in err
