@@ -374,8 +374,46 @@ class _Version(argparse.Action):
         parser.exit()
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with abbreviations refused (an option is spelt out or it is unknown), and an
+    unknown option told in its own command's usage with the option it most likely meant."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+        self.commands: dict[str, "Parser"] = {}
+
+    def add_subparsers(self, **kwargs):
+        sub = super().add_subparsers(parser_class=Parser, **kwargs)
+        self.commands = sub.choices
+        return sub
+
+    def parse_args(self, args=None, namespace=None):
+        namespace, extra = self.parse_known_args(args, namespace)
+        if extra:
+            parser = self.commands.get(getattr(namespace, "command", None) or "", self)
+            parser.error(parser.unrecognized(extra))
+        return namespace
+
+    def unrecognized(self, extra: list[str]) -> str:
+        text = f"unrecognized arguments: {' '.join(extra)}"
+        typed = next((a.split("=", 1)[0] for a in extra if a.startswith("-")), None)
+        meant = self.meant(typed) if typed else None
+        return text + (f" (did you mean {meant}?)" if meant else "")
+
+    def meant(self, typed: str) -> str | None:
+        import difflib
+
+        options = [o for action in self._actions for o in action.option_strings if o.startswith("--")]
+        longer = [o for o in options if o.startswith(typed)]
+        if len(longer) == 1:
+            return longer[0]
+        close = difflib.get_close_matches(typed, options, n=1, cutoff=0.6)
+        return close[0] if close else None
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="rt-target",
         description="Open real-time target for data-driven flight control (DMDc + MPC).",
     )
