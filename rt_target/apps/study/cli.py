@@ -6,9 +6,11 @@ Wired into `rt_target.cli` by `add_parser(subparsers)`. User mistakes raise
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import dataclasses
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -49,7 +51,28 @@ def add_parser(subparsers) -> None:
     p.add_argument("--cluster", metavar="ADDRESS",
                    help="run the work units on the Dask scheduler at ADDRESS (tcp://HOST:PORT) instead of a local "
                         "process pool; every worker needs this rt-target installed (pip install 'rt-target[cluster]')")
-    p.set_defaults(func=cmd_study)
+    p.set_defaults(func=cmd_study, parser=p)
+
+
+def command_line(parser, args) -> str:
+    """`rt-target study` with every option of `args` that is not its default, in the
+    parser's order: the command that makes the same study again."""
+    words = ["rt-target", "study"]
+    for action in parser._actions:
+        if not action.option_strings or action.dest in ("help", "func", "parser"):
+            continue
+        value = getattr(args, action.dest, action.default)
+        if value == action.default or value is None:
+            continue
+        option = action.option_strings[-1]
+        values = [f"{v:g}" if isinstance(v, float) else str(v) for v in (value if isinstance(value, list) else [value])]
+        if isinstance(action, argparse._StoreTrueAction):
+            words.append(option)
+        elif isinstance(action, argparse._AppendAction):  # --scenario A --scenario B
+            words += [w for v in values for w in (option, v)]
+        else:
+            words += [option, *values]
+    return shlex.join(words)
 
 
 def plan_from_args(args):
@@ -75,8 +98,9 @@ def plan_from_args(args):
     margin_seeds = 0 if args.no_margins else args.margin_seeds
     kwargs = {"margin_cases": ()} if args.no_margins else {}
     sampling = sampling_from_args(args, scenario, methods)
+    command = command_line(args.parser, args) if getattr(args, "parser", None) else None
     return StudyPlan(args.scenario, seeds, noises, methods, margin_seeds, workers=args.workers, sampling=sampling,
-                     **kwargs)  # fmt: skip
+                     command=command, **kwargs)  # fmt: skip
 
 
 def sampling_from_args(args, scenario, methods):

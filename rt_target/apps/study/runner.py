@@ -38,6 +38,7 @@ class StudyPlan:
     noisy_margin_cases: tuple = (("classic", None), ("mpc", "robust"))
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     sampling: SamplingPlan | None = None  # the sampling-interval section (Appendix A), or none
+    command: str | None = None  # the command line that asked for it, for the report
 
     @property
     def sampling_methods(self) -> tuple[str, ...]:
