@@ -37,7 +37,7 @@ def test_bad_scenario_files_fail_before_anything_runs(tmp_path, text, fragment):
         assert proc.returncode == 2, proc.stderr
         assert fragment in proc.stderr and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "out" / "pids.json").exists()  # nothing was started
+    assert not (tmp_path / "out").exists()  # nothing was started, and no empty run directory is left behind
 
 
 @pytest.mark.realtime

@@ -72,3 +72,12 @@ def test_a_peer_without_the_runs_certificate_gets_nothing(pki, who):
     run, stranger = pki
     proc = exchange(run, stranger if who == "a certificate of another CA" else None, round_trips=3, link_timeout_s=2.0)
     assert proc.returncode != 0 and "pings answered" in proc.stderr, (proc.stdout, proc.stderr)
+
+
+def test_a_missing_certificate_names_the_command_that_makes_it(tmp_path):
+    from inprocess import cli
+
+    proc = cli("agent", "--name", "b", "--listen", "127.0.0.1:7499", "--tls", tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert f"{tmp_path / 'b.pem'}: missing" in proc.stderr and "`rt-target certs" in proc.stderr, proc.stderr
+    assert "make_run_ca" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
