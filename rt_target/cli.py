@@ -242,11 +242,17 @@ def run_duration(text: str | None) -> float | None:
 
 def cmd_run(args) -> int:
     args.duration = run_duration(args.duration)
+    made = bool(args.out) and not Path(args.out).exists()
     if args.out:
         _output_dir(args.out)
     status = report.StatusLine(sys.stderr)
     with StopSignals() as signals:
-        launcher = _make_launcher(args, status=status)
+        try:
+            launcher = _make_launcher(args, status=status)
+        except (UsageError, ScenarioError, RunError):  # nothing ran: no run directory of ours is left
+            if made:
+                shutil.rmtree(args.out, ignore_errors=True)
+            raise
         launcher.command = "run"
         result, summary, written = _execute(launcher, status, args.cyclictest, signals, beside=args.beside)
         print(dumps(summary) if args.json else report.run_table(summary))

@@ -77,7 +77,8 @@ def tls_section(directory: str | Path, node: str) -> dict:
     cert, key, ca = d / f"{node}.pem", d / f"{node}.key", d / "ca.pem"
     for path in (cert, key, ca):
         if not path.is_file():
-            raise TlsError(f"{path}: missing; make the run's certificates first (make_run_ca)")
+            raise TlsError(f"{path}: missing; make the certificates with `rt-target certs {node}=ADDRESS ...` (one "
+                           f"NAME=ADDRESS per host) and copy ca.pem, {node}.pem and {node}.key into {d}")  # fmt: skip
     return {
         "root_ca_certificate": str(ca),
         "listen_certificate": str(cert),
