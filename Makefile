@@ -13,7 +13,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
 
-$(STAMP): pyproject.toml plant_node/_plant_tick.c
+$(STAMP): pyproject.toml setup.py plant_node/_plant_tick.c
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
