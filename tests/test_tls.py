@@ -77,7 +77,9 @@ def test_a_peer_without_the_runs_certificate_gets_nothing(pki, who):
 def test_a_missing_certificate_names_the_command_that_makes_it(tmp_path):
     from inprocess import cli
 
-    proc = cli("agent", "--name", "b", "--listen", "127.0.0.1:7499", "--tls", tmp_path)
+    work = tmp_path / "work"
+    proc = cli("agent", "--name", "b", "--listen", "127.0.0.1:7499", "--tls", tmp_path, "--work", work)
     assert proc.returncode == 2, proc.stderr
+    assert not work.exists()  # nothing served, no work directory left behind
     assert f"{tmp_path / 'b.pem'}: missing" in proc.stderr and "`rt-target certs" in proc.stderr, proc.stderr
     assert "make_run_ca" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
