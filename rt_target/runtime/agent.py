@@ -81,12 +81,12 @@ class Agent:
     def __init__(self, name: str, listen: str, tls_dir: str | None, work_dir: str | Path):
         self.name = name
         self.work_dir = Path(work_dir)
-        self.work_dir.mkdir(parents=True, exist_ok=True)
         self.tls_dir = str(Path(tls_dir).resolve()) if tls_dir else None
         config = session_config([listen], [], lowlatency=False)
         if tls_dir:
             config.insert_json5("transport/link/tls", json.dumps(tls_section(tls_dir, name)))
         self.session = zenoh.open(config)
+        self.work_dir.mkdir(parents=True, exist_ok=True)  # once it serves: a refused start leaves nothing
         self.fingerprint = code_fingerprint()
         self.runs: dict[str, HostedRun] = {}
         self.lock = threading.Lock()
