@@ -158,3 +158,35 @@ def test_replay_mistakes_get_one_line_and_exit_2(recording, tmp_path):
     ]
     code, _, err = rt_target("replay", recording / "run.mcap", "--speed", "fast", "--save", tmp_path / "x.rrd")
     assert code == 2 and "'fast': a factor > 0" in err
+
+
+def _comparison_text(recorded, rerun, **facts):
+    from types import SimpleNamespace
+
+    from rt_target.recording.replay import Comparison, comparison_table
+
+    base = {"node": "mpc", "trigger": "sample", "samples_sent": 100, "samples_withheld": [], "recorded_skipped_steps": [],
+            "recorded_missing_samples": [], "rerun_skipped_steps": [], "rerun_missing_samples": 0,
+            "rerun_missing_sample_ticks": [], "rerun_tet_us": None, "rerun_misses": None, "out_dir": "OUT",
+            "period_ticks": 10, "tick_s": 0.001, "recording_end_tick": 70_000, "control_start_tick": 50_000}  # fmt: skip
+    result = Comparison(recorded, rerun, {**base, **facts}).result()
+    loaded = SimpleNamespace(run={}, path="run.mcap", clock_topic="/plant/tick")
+    return result, comparison_table(result, loaded)
+
+
+def test_a_long_list_of_skipped_steps_says_it_goes_on_and_names_the_one_before_the_difference():
+    recorded = {s: (0.1, 0.2, False) for s in range(5000, 5100)}
+    rerun = dict(recorded)
+    rerun[5090] = (0.3, 0.2, False)
+    skipped = list(range(100, 130)) + [5089, 6000]  # the re-run's own skips; 5089 explains the difference at 5090
+    result, text = _comparison_text(recorded, rerun, rerun_skipped_steps=skipped)
+    line = next(l for l in text.splitlines() if "skipped steps" in l)
+    assert "…" in line and f"{len(skipped)} in all" in line and "5089" in line, line
+    assert result["rerun_skipped_steps"] == skipped  # comparison.json keeps all of them
+
+
+def test_nothing_compared_on_a_recording_that_ends_before_the_control_phase_says_why():
+    _, text = _comparison_text({}, {}, recording_end_tick=12_300)
+    verdict = next(l for l in text.splitlines() if "result:" in l)
+    assert "NOTHING COMPARED" in verdict and "ends at 12.3 s" in verdict and "control phase" in verdict, verdict
+    assert "50 s" in verdict and "exit status 1" in verdict, verdict
