@@ -551,12 +551,17 @@ class TaskRerun:
             "node": self.node,
             "trigger": signal,
             f"{signal}s_sent": len(self.inputs) - len(self.withheld & set(self.inputs)),
-            f"{signal}s_withheld": sorted(self.withheld)[:50],
-            "recorded_skipped_steps": self.recorded_skipped[:50],
-            f"recorded_missing_{signal}s": self.recorded_missing[:50],
-            "rerun_skipped_steps": [] if arrays is None else np.flatnonzero(~arrays["timing_ran"]).tolist()[:50],
+            # Whole lists: the one step that explains a difference may be anywhere in them.
+            f"{signal}s_withheld": sorted(self.withheld),
+            "recorded_skipped_steps": self.recorded_skipped,
+            f"recorded_missing_{signal}s": self.recorded_missing,
+            "rerun_skipped_steps": [] if arrays is None else np.flatnonzero(~arrays["timing_ran"]).tolist(),
             f"rerun_missing_{signal}s": summary.get(f"missing_{signal}s"),
-            f"rerun_missing_{signal}_ticks": [] if arrays is None else arrays[f"missing_{signal}_ticks"].tolist()[:50],
+            f"rerun_missing_{signal}_ticks": [] if arrays is None else arrays[f"missing_{signal}_ticks"].tolist(),
+            "period_ticks": self.period_ticks,
+            "tick_s": self.scenario.tick_s,
+            "recording_end_tick": self.end_tick,
+            "control_start_tick": self.scenario.control_start_tick,
             "rerun_tet_us": None if timing is None else timing["tet_us"],
             "rerun_misses": None if timing is None else timing["misses"],
             "wire_errors": wire_errors,
@@ -638,6 +643,33 @@ def _tail(path: Path, lines: int = 6) -> str:
     return ("\n    " + "\n    ".join(tail)) if tail else ""
 
 
+def _listing(values: list, first_different: int | None = None, limit: int = 20) -> str:
+    """At most `limit` of `values` (steps, or ticks scaled to steps by the caller), "…" when
+    there are more, their count, and the last one at or before the first difference."""
+    shown = values[:limit]
+    text = "[" + ", ".join(map(str, shown)) + (", …]" if len(values) > limit else "]")
+    if len(values) > limit:
+        extra = f"{len(values)} in all"
+        before = [v for v in values if first_different is not None and v <= first_different]
+        if before and before[-1] not in shown:
+            extra += f"; the last before the first difference: {before[-1]}"
+        text += f" ({extra})"
+    return text
+
+
+def _nothing_compared(result: dict, node: str, signal: str) -> str:
+    end, start, tick_s = result.get("recording_end_tick"), result.get("control_start_tick"), result.get("tick_s")
+    why = f"neither the recording nor the re-run has a {signal} of {node}"
+    if end is not None and tick_s:
+        if start is not None and end <= start:
+            why = (f"the recording ends at {end * tick_s:g} s (tick {end}), before its control phase (from "
+                   f"{start * tick_s:g} s), and {node} wrote no {signal} before then, so neither the recording nor the "
+                   "re-run has one")  # fmt: skip
+        else:
+            why += f" (the recording ends at {end * tick_s:g} s)"
+    return f"NOTHING COMPARED: {why}; nothing compared proves nothing equal (exit status 1)"
+
+
 def comparison_table(result: dict, loaded: Loaded) -> str:
     run = loaded.run
     node, signal = result["node"], result["signal"]
@@ -651,9 +683,12 @@ def comparison_table(result: dict, loaded: Loaded) -> str:
             played.append(f"{what}s: " + (", ".join(f"{k.replace('_step', '')} step {m[k]} at tick {m['at_tick']}"
                                                      for m in sent for k in m if k.endswith('_step')) or "none"))  # fmt: skip
     lines.append("  inputs played: " + "; ".join(played))
+    period = result.get("period_ticks") or 1
+    first_different = result["first_different_step"]
+    first_tick = None if first_different is None else first_different * period
     if result[f"{trigger}s_withheld"]:
         lines.append(f"  withheld, as the recorded {node} never received them: the {trigger}s of ticks "
-                     f"{result[f'{trigger}s_withheld']}")  # fmt: skip
+                     f"{_listing(result[f'{trigger}s_withheld'], first_tick)}")  # fmt: skip
     span = f" (steps {result['first_step']}..{result['last_step']})" if result["first_step"] is not None else ""
     recorded_topic = f"recorded /{node}/{signal}"
     lines.append("")
@@ -669,13 +704,16 @@ def comparison_table(result: dict, loaded: Loaded) -> str:
     lines.append(f"  {'only re-run':<24}{len(result['only_rerun_steps']):>6}")
     lines.append("")
     if result["recorded_skipped_steps"]:
-        lines.append(f"  the recorded {node} skipped steps {result['recorded_skipped_steps']} (overrun policy 'skip'); "
-                     f"their {trigger}s were withheld, so the re-run leaves its state alone there too")  # fmt: skip
+        lines.append(f"  the recorded {node} skipped steps {_listing(result['recorded_skipped_steps'], first_different)} "
+                     f"(overrun policy 'skip'); their {trigger}s were withheld, so the re-run leaves its state alone "
+                     "there too")  # fmt: skip
     extra = sorted(set(result[f"rerun_missing_{trigger}_ticks"]) - set(result[f"{trigger}s_withheld"]))
-    if extra or result["rerun_skipped_steps"]:
-        lines.append(f"  the re-run itself lacked the {trigger}s of ticks {extra[:20]} and skipped steps "
-                     f"{result['rerun_skipped_steps'][:20]} (a loaded machine): a difference from there on is the "
-                     "re-run's, not the recording's")  # fmt: skip
+    lacked = [f"lacked the {trigger}s of ticks {_listing(extra, first_tick)}"] if extra else []
+    if result["rerun_skipped_steps"]:
+        lacked.append(f"skipped steps {_listing(result['rerun_skipped_steps'], first_different)}")
+    if lacked:
+        lines.append(f"  the re-run itself {' and '.join(lacked)} (a loaded machine): a difference from there on is "
+                     "the re-run's, not the recording's")  # fmt: skip
     tet = result.get("rerun_tet_us") or {}
     if tet:
         lines.append(f"  re-run {node}: TET p50 {tet['p50']:.0f} us, p99 {tet['p99']:.0f} us, max {tet['max']:.0f} us, "
@@ -683,7 +721,7 @@ def comparison_table(result: dict, loaded: Loaded) -> str:
     if result["equal"]:
         verdict = f"EQUAL: the re-run {node}'s {signal}s equal the recorded ones bit for bit"
     elif not result[f"recorded_{signal}s"] and not result[f"rerun_{signal}s"]:
-        verdict = f"NOTHING COMPARED: neither the recording nor the re-run has a {signal} of {node}"
+        verdict = _nothing_compared(result, node, signal)
     else:
         verdict = f"DIFFERENT: the re-run {node}'s {signal}s do not all equal the recorded ones"
     lines.append(f"  result: {verdict}")
