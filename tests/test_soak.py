@@ -73,3 +73,44 @@ def test_a_short_soak_reports_and_gates_on_misses(tmp_path):
         assert told["miss_episodes"] == report["tasks"][task]["miss_episodes"]
         assert told["machine"] + told["ours"] == told["miss_episodes"] and len(told["ours_at_s"]) == told["ours"]
     assert "with cyclictest stalled on CPU" in (out / "soak.md").read_text()
+
+
+def _report(**changes):
+    task = {"steps": 1000, "misses": 0, "miss_episodes": 0, "late_wakeups": 0, "late_wakeup_episodes": 0,
+            "tet_us_max": 50.0, "tet_us_p99": 20.0, "latency_us_max": 30.0, "latency_us_p99": 10.0, "miss_times_s": []}  # fmt: skip
+    report = {"duration_s": 600.0, "run_dir": "RUN", "load": None, "what_ran": "one real-time run",
+              "tasks": {"plant": task}, "cyclictest": None,
+              "machine": {"loadavg_start": [9.1, 8.0, 7.5], "loadavg_end": [8.7, 8.4, 7.9], "cpus": 2,
+                          "busy_fraction": 0.74, "other_fraction": 0.41, "steal_fraction": 0.06},
+              "control": {"ok": True, "why": [], "flown_by": "mpc"}}  # fmt: skip
+    report.update(changes)
+    return report
+
+
+def test_the_soak_report_gives_the_load_measured_not_an_idle_machine():
+    from rt_target.apps.soak import soak_markdown
+
+    text = soak_markdown(_report())
+    line = next(l for l in text.splitlines() if l.startswith("- Load"))
+    assert "idle" not in line and "none added" in line, line
+    machine = next(l for l in text.splitlines() if l.startswith("- The machine"))
+    assert "9.10" in machine and "8.70" in machine and "74 %" in machine and "41 %" in machine and "6 %" in machine, machine
+
+
+def test_the_soak_report_says_whether_the_control_phase_was_flown_ok():
+    from rt_target.apps.soak import soak_markdown
+
+    assert "- Control phase: OK, flown by mpc throughout." in soak_markdown(_report())
+    bad = soak_markdown(_report(control={"ok": False, "why": ["the aircraft departed at 70.000 s (tick 70000): |beta| > 20 deg"]}))
+    assert "- Control phase: NOT OK: the aircraft departed at 70.000 s" in bad
+
+
+def test_the_soak_help_and_the_readme_give_its_shortest_duration():
+    from inprocess import cli
+
+    start = load_scenario().phases.validation_end_s
+    help_text = " ".join(cli("soak", "--help").stdout.split())
+    assert f"longer than {start:g} s" in help_text, help_text
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    row = next(l for l in readme.splitlines() if l.startswith("| `rt-target soak"))
+    assert f"longer than {start:g} s" in row, row
