@@ -261,6 +261,7 @@ def cmd_run(args) -> int:
 
 def cmd_soak(args) -> int:
     from rt_target.apps import soak
+    from rt_target.apps.bench.machine import LoadOver
 
     try:
         duration_s = soak.parse_duration(args.duration)
@@ -297,13 +298,14 @@ def cmd_soak(args) -> int:
                     shutil.rmtree(out, ignore_errors=True)
                 raise
             launcher.command = "soak"
-            result, summary, written = _execute(launcher, status, args.cyclictest, signals, compare=False,
-                                                beside=args.beside)  # fmt: skip
+            with LoadOver() as machine:
+                result, summary, written = _execute(launcher, status, args.cyclictest, signals, compare=False,
+                                                    beside=args.beside)  # fmt: skip
         finally:
             if load is not None:
                 load.terminate()
                 load.wait(10)
-        soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"))
+        soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"), machine.result)
         path = soak.write_report(soak_report, out)
         print(soak.soak_markdown(soak_report))
         misses = sum(t["misses"] for t in soak_report["tasks"].values())
@@ -476,7 +478,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_certs)
 
     p = sub.add_parser("soak", help="the real-time target for a long time; exit non-zero on too many misses")
-    p.add_argument("--duration", default="30m", metavar="D", help="how long: 30m, 1h, 600s ... (default 30m)")
+    p.add_argument("--duration", default="30m", metavar="D",
+                   help="how long: 30m, 1h, 600s ... (default 30m); longer than the scenario's training and "
+                        "validation (longer than 50 s by default), since a soak flies its control phase")  # fmt: skip
     p.add_argument("--max-misses", type=int, default=0, metavar="N", help="fail when all tasks miss more than N deadlines in all (default 0)")
     p.add_argument("--load", action="store_true", help="run stress-ng on every CPU meanwhile")
     p.add_argument("--scenario", metavar="FILE", help="scenario whose control phase is repeated (default: the built-in one)")

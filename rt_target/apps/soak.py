@@ -85,7 +85,8 @@ def miss_times(run_dir: Path, task: str) -> list[float]:
     return (steps * (period / 1e9)).tolist()
 
 
-def soak_report(summary: dict, run_dir: Path, load_command: str | None, cyclictest: dict | None) -> dict:
+def soak_report(summary: dict, run_dir: Path, load_command: str | None, cyclictest: dict | None,
+                machine: dict | None = None) -> dict:  # fmt: skip
     tasks = {}
     for task, t in summary["tasks"].items():
         times = miss_times(run_dir, task)
@@ -101,7 +102,28 @@ def soak_report(summary: dict, run_dir: Path, load_command: str | None, cyclicte
         "what_ran": "one real-time run; the control phase's roll manoeuvres repeated after the validation phase",
         "tasks": tasks, "cores": summary.get("cores"), "cyclictest": cyclictest, "transfers": summary.get("transfers"),
         "interrupted": summary.get("interrupted"), "failure": summary.get("failure"),
+        "machine": machine, "control": summary.get("control"),
     }  # fmt: skip
+
+
+def machine_lines(machine: dict | None) -> list[str]:
+    """What the machine was doing over the soak, as measured (rt_target.apps.bench.machine.LoadOver)."""
+    if not machine:
+        return []
+    start, end = machine["loadavg_start"][0], machine["loadavg_end"][0]
+    return [f"- The machine over the soak: load average {start:.2f} at the start and {end:.2f} at the end (1 min, "
+            f"{machine['cpus']} CPUs); all CPUs {100 * machine['busy_fraction']:.0f} % busy, "
+            f"{100 * machine['other_fraction']:.0f} % of them with work other than the soak's processes; the "
+            f"hypervisor's steal {100 * machine['steal_fraction']:.0f} %."]  # fmt: skip
+
+
+def control_line(control: dict | None) -> str:
+    if not control or control.get("ok") is None:
+        why = "; ".join((control or {}).get("why") or ["no verdict"])
+        return f"Control phase: not flown ({why})."
+    if control["ok"]:
+        return f"Control phase: OK, flown by {control.get('flown_by', 'its controller')} throughout."
+    return "Control phase: NOT OK: " + "; ".join(control["why"]) + "."
 
 
 def soak_markdown(report: dict) -> str:
@@ -109,7 +131,9 @@ def soak_markdown(report: dict) -> str:
         f"# Soak report: {report['duration_s'] / 60:.1f} min",
         "",
         f"- What ran: {report['what_ran']}.",
-        f"- Load: {'`' + report['load'] + '`' if report['load'] else 'none (an otherwise idle machine)'}.",
+        f"- Load: {'`' + report['load'] + '` (`--load`)' if report['load'] else 'none added (no `--load`)'}.",
+        *machine_lines(report.get("machine")),
+        f"- {control_line(report.get('control'))}",
         f"- Run directory: `{report['run_dir']}` (run.mcap, summary.json, soak.json).",
         "",
         "| task | steps | misses (steps) | miss episodes | wake-ups later than a period (episodes) | TET p99 / max [us] | latency p99 / max [us] |",

@@ -150,3 +150,34 @@ class OtherWork:
         cpus = os.cpu_count() or 1
         other = max(0.0, busy - own) / (wall * cpus) if wall > 0 else 0.0
         self.result = {"wall_s": wall, "other_fraction": other, "busy": other > BUSY_FRACTION}
+
+
+def _loadavg() -> list[float]:
+    with open("/proc/loadavg") as f:
+        return [float(v) for v in f.read().split()[:3]]
+
+
+class LoadOver:
+    """How loaded the machine was over a `with` block (a soak): the load averages at its
+    start and end, the share of all CPUs busy (user, nice, system, irq, softirq) and of the
+    hypervisor's steal, and the share of work other than this process and the children it
+    waited for (stress-ng of `--load` included in those)."""
+
+    def __enter__(self) -> "LoadOver":
+        self._start = (time.monotonic(), _cpu_times(), _busy_s(), _own_s(), _loadavg())
+        self.result = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        wall0, cpu0, busy0, own0, load0 = self._start
+        wall, cpu, busy, own = time.monotonic() - wall0, _cpu_times(), _busy_s() - busy0, _own_s() - own0
+        delta = [b - a for a, b in zip(cpu0, cpu)]
+        total = sum(delta[:8]) or 1
+        cpus = os.cpu_count() or 1
+        steal = (delta + [0] * 8)[7]
+        self.result = {
+            "wall_s": wall, "cpus": cpus, "loadavg_start": load0, "loadavg_end": _loadavg(),
+            "busy_fraction": busy / (wall * cpus) if wall > 0 else 0.0,
+            "other_fraction": max(0.0, busy - own) / (wall * cpus) if wall > 0 else 0.0,
+            "steal_fraction": steal / total,
+        }  # fmt: skip
