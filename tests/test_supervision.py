@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from plant_node.supervision import CommandSupervisor, SupervisionConfig
@@ -136,3 +137,48 @@ def test_the_mpc_plans_from_the_command_in_effect_when_it_was_not_its_own():
     assert abs(after_held.command[0] - 0.0) <= step + 1e-12  # re-planned from 0, within one step of it
     assert abs(after_ours.command[0] - first.command[0]) <= step + 1e-12
     assert after_held.command != after_ours.command
+
+
+def _oscillation(t_s, p_dps, p_com_dps):
+    from plant_node.metrics import sustained_oscillation
+
+    return sustained_oscillation(t_s, np.radians(p_dps), np.radians(p_com_dps), np.ones(t_s.size, bool))
+
+
+def test_the_oscillation_criterion_on_a_limit_cycle_a_damped_one_and_a_step_response():
+    t = np.arange(0.0, 30.0, 0.001)
+    p_com = np.where((t % 8.0) < 2.0, 30.0, np.where((t % 8.0) < 4.0, -30.0, 0.0))  # doublets
+    # Sustained: +-120 deg/s at 0.31 Hz about the commands (the classical law's with half an aileron).
+    cycle = _oscillation(t, p_com + 120.0 * np.sin(2 * np.pi * 0.31 * t), p_com)
+    assert cycle is not None and cycle["half_cycles"] >= 6 and cycle["from_s"] < 5.0
+    assert cycle["period_s"] == pytest.approx(1 / 0.31, rel=0.1) and "sustained oscillation" in cycle["why"]
+    # Damped: swings of 60 deg/s across the command that die out within two cycles: not sustained.
+    damped = p_com + 60.0 * np.exp(-t / 1.5) * np.sin(2 * np.pi * 0.5 * t)
+    assert _oscillation(t, damped, p_com) is None
+    # A first-order response to the doublets with 20 % overshoot crosses no band of 30 deg/s.
+    step = np.zeros_like(t)
+    for k in range(1, t.size):
+        step[k] = step[k - 1] + 0.001 / 0.1 * (1.2 * p_com[k] - step[k - 1])
+    assert _oscillation(t, step, p_com) is None
+
+
+def test_a_limit_cycle_after_the_damage_is_a_control_phase_not_flown_as_asked(tmp_path):
+    """The classical law with half an aileron swings +-150 deg/s and never departs: its
+    control phase was not flown as asked, and sim says so and exits 3."""
+    proc = cli("sim", "--scenario", "aileron_damage", "--controller", "classic", "--json")
+    data = json.loads(proc.stdout)
+    assert proc.returncode == 3 and data["control"]["ok"] is False and data["control"]["departure"] is None
+    oscillation = data["metrics"]["sustained_oscillation"]
+    assert oscillation and 60.0 < oscillation["from_s"] < 90.0 and oscillation["half_cycles"] >= 10
+    assert any("sustained oscillation" in why for why in data["control"]["why"])
+    assert "NOT OK: a sustained oscillation" in sim_table(data)
+
+
+@pytest.mark.parametrize("args", [["--controller", "mpc"], ["--controller", "classic"],
+                                  ["--scenario", "aileron_damage", "--controller", "mpc"],
+                                  ["--scenario", "airspeed_change", "--controller", "classic"],
+                                  ["--scenario", "bank_to_bank", "--controller", "classic"]])  # fmt: skip
+def test_good_flights_have_no_sustained_oscillation(args):
+    proc = cli("sim", *args, "--json")
+    data = json.loads(proc.stdout)
+    assert data["metrics"]["sustained_oscillation"] is None and data["control"]["ok"] is True, data["control"]
