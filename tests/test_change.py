@@ -149,3 +149,16 @@ def test_the_sim_table_sets_no_thesis_figures_beside_an_aircraft_the_thesis_did_
     assert "0.590" not in table  # the thesis's classical-law tau_r
     default = sim_table(sim_json(simulate(load_scenario(SHORT).with_run_options(controller="classic"), "classic")))
     assert "thesis" in default and "0.590" in default
+
+
+def test_an_airspeed_change_says_it_holds_alpha():
+    """The changed aircraft keeps the trim's alpha (no longitudinal re-trim): level flight at
+    120 m/s would need about 31 deg, outside the one condition Table 4.2 is given at."""
+    from plant_node.aircraft import AircraftParams
+    from rt_target.core.flight import AircraftChange
+
+    params = AircraftParams()
+    assert params.changed(airspeed_m_s=120.0).alpha_rad == params.alpha_rad
+    text = AircraftChange(60.0, airspeed_m_s=120.0).describe()
+    assert "airspeed 120 m/s" in text and "alpha held" in text and "no longitudinal re-trim" in text, text
+    assert "alpha" not in AircraftChange(60.0, aileron_effectiveness=0.5).describe()
