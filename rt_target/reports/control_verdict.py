@@ -5,8 +5,11 @@ clock task's report (the plant's supervision, plant_node/supervision.py: missing
 rejected commands, reversions, hand-backs, a departure) and the controller's report
 (control steps without a model).
 Not ok when the flight departed, when the MPC had no model for part of the control phase,
-when the plant reverted, or when more than `tolerated_missing_pct` of the control phase's
-MPC commands were missing or rejected. `ok` is None when the run ended before its control
+when the plant reverted, when more than `tolerated_missing_pct` of the control phase's
+MPC commands were missing or rejected, or when the clock task's control-phase metrics
+report a sustained oscillation (`"sustained_oscillation"`, with its own `why`: for the
+plant, the roll rate swinging about its command, plant_node/metrics.py), which a flight
+can keep up under its departure limits. `ok` is None when the run ended before its control
 phase. A run whose control phase is not ok exits with CONTROL_NOT_OK.
 """
 
@@ -16,11 +19,12 @@ CONTROL_NOT_OK = 3  # the exit status of `rt-target run`, `sim` and `soak` (READ
 
 
 def control_verdict(scenario, controller: str, ticks_run: int, clock_report: dict, controller_report: dict | None,
-                    identification: dict | None = None) -> dict:  # fmt: skip
+                    identification: dict | None = None, metrics: dict | None = None) -> dict:  # fmt: skip
     """The `control` object of summary.json and of `rt-target sim --json`.
 
     `clock_report`: the clock task's report (its "supervision" and "departure"); the
-    controller's report says how many of its steps had no model."""
+    controller's report says how many of its steps had no model; `metrics`: the clock
+    task's figures of the control phase (its "sustained_oscillation", if it reports one)."""
     supervision = clock_report.get("supervision") or {"missing": 0, "rejected": 0, "reversions": [], "reengagements": []}
     departure = clock_report.get("departure")
     departure = None if departure is None else tuple(departure)
@@ -50,6 +54,9 @@ def control_verdict(scenario, controller: str, ticks_run: int, clock_report: dic
         if bad and bad > tolerated:
             why.append(f"{sup['missing']} commands of {controller} missing and {sup['rejected']} rejected of {commands_due} "
                        f"(more than the tolerated {scenario.supervision.tolerated_missing_pct:g} %)")  # fmt: skip
+    oscillation = (metrics or {}).get("sustained_oscillation")
+    if oscillation:
+        why.append(oscillation["why"])
     return {
         "ok": not why,
         "why": why,
@@ -60,6 +67,7 @@ def control_verdict(scenario, controller: str, ticks_run: int, clock_report: dic
         "reversions": [{"tick": t, "t_s": t * dt_s, "why": r} for t, r in sup["reversions"]],
         "reengagements": [{"tick": t, "t_s": t * dt_s} for t in sup["reengagements"]],
         "departure": _departure(departure, dt_s),
+        "sustained_oscillation": oscillation or None,
     }
 
 

@@ -173,13 +173,14 @@ def build_summary(result, compare: bool = True, should_stop=None) -> dict:
     if clock_arrays is not None:
         trace = clock_cls.trace_from_columns(clock_arrays, scenario.tick_s)
         clock_done = result.nodes.get(clock) or {}
-        if "supervision" in clock_done:
-            controller_report = (result.nodes.get(controller) or {}).get("report")
-            summary["control"] = control_verdict(scenario, controller, len(trace), clock_done, controller_report, ident)
         if hasattr(clock_cls, "metrics") and np.count_nonzero(trace.phase == 2) > 1:
             summary["metrics"] = clock_cls.metrics(trace)
             if scenario.change is not None:
                 summary["change"] = change_report(scenario, trace)
+        if "supervision" in clock_done:
+            controller_report = (result.nodes.get(controller) or {}).get("report")
+            summary["control"] = control_verdict(scenario, controller, len(trace), clock_done, controller_report, ident,
+                                                 summary.get("metrics"))  # fmt: skip
         if compare:
             try:
                 summary.update(lockstep_comparison(scenario, clock_cls, trace, should_stop))

@@ -125,17 +125,18 @@ def sim_json(result) -> dict:
     scenario = result.scenario
     trace = result.trace
     clock_report = result.reports.get(result.clock)
+    metrics = clock_metrics(scenario, trace)
     control = None
     if clock_report is not None:
         ticks_run = int(trace.tick[-1]) + 1 if len(trace) else 0  # a study case's trace starts at its checkpoint
         control = control_verdict(scenario, result.controller, ticks_run, clock_report, result.controller_report,
-                                  result.identification)  # fmt: skip
+                                  result.identification, metrics)  # fmt: skip
     data = {
         "scenario": scenario.name,
         "controller": result.controller,
         "noise": {"case": scenario.noise.case, "seed": scenario.noise.seed},
         "control": control,
-        "metrics": clock_metrics(scenario, trace),
+        "metrics": metrics,
         "thesis": thesis_results(scenario, result.controller),
         "wall_s": result.wall_s,
         "sim_s": result.sim_s,
