@@ -79,7 +79,8 @@ class AircraftParams:
     def changed(self, airspeed_m_s: float | None = None, aileron_effectiveness: float = 1.0) -> "AircraftParams":
         """The aircraft after a change in flight (rt_target.core.flight.AircraftChange): the
         airspeed replaced (the coefficients stay, the dynamic pressure and b/2V scale with
-        it), the aileron's three derivatives C_Y,da, C_l,da, C_n,da scaled by its effectiveness."""
+        it; alpha stays 20 deg: no longitudinal re-trim), the aileron's three derivatives
+        C_Y,da, C_l,da, C_n,da scaled by its effectiveness."""
         scale = lambda c: replace(c, da=c.da * aileron_effectiveness)  # noqa: E731
         return replace(self, airspeed_m_s=self.airspeed_m_s if airspeed_m_s is None else airspeed_m_s,
                        cy=scale(self.cy), cl=scale(self.cl), cn=scale(self.cn))  # fmt: skip

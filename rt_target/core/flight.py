@@ -67,9 +67,10 @@ class RollCommand:
 @dataclass(frozen=True)
 class AircraftChange:
     """The aircraft changes at `at_s` and flies on so ([change]): a new airspeed (the dynamic
-    pressure, and with it every aerodynamic derivative, changes) and/or a fraction of the
-    aileron's effectiveness left (a damaged surface: its derivatives scaled). A step change,
-    an idealisation: the scenario asks what each controller does with an aircraft it was not
+    pressure, and with it every aerodynamic derivative, changes; the angle of attack stays
+    the trim's, with no longitudinal re-trim) and/or a fraction of the aileron's
+    effectiveness left (a damaged surface: its derivatives scaled). A step change, an
+    idealisation: the scenario asks what each controller does with an aircraft it was not
     identified on."""
 
     at_s: float
@@ -77,7 +78,9 @@ class AircraftChange:
     aileron_effectiveness: float = 1.0  # 1: unchanged
 
     def describe(self) -> str:
-        parts = [f"airspeed {self.airspeed_m_s:g} m/s"] if self.airspeed_m_s is not None else []
+        # The angle of attack stays the trim's: the plant is lateral-directional only.
+        parts = ([f"airspeed {self.airspeed_m_s:g} m/s (alpha held, no longitudinal re-trim)"]
+                 if self.airspeed_m_s is not None else [])  # fmt: skip
         if self.aileron_effectiveness != 1.0:
             parts.append(f"aileron effectiveness {self.aileron_effectiveness:.0%}")
         return f"at {self.at_s:g} s: " + ", ".join(parts)
