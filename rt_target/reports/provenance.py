@@ -18,7 +18,7 @@ from importlib import metadata
 from pathlib import Path
 
 REPOSITORY = Path(__file__).resolve().parents[2]
-BUILD_COMMIT = Path(__file__).resolve().parents[1] / "BUILD_COMMIT"  # rt_target/BUILD_COMMIT, in a built package
+BUILD_COMMIT = Path(__file__).resolve().parents[1] / "BUILD_COMMIT"  # beside rt_target's __init__, once built
 
 
 def version() -> str:
@@ -70,7 +70,7 @@ def git_commit() -> str | None:
 
 def write_build_commit(package_dir: Path, source_root: Path) -> str | None:
     """At build time: the source's commit (its checkout's, or the one an sdist carries in
-    rt_target/BUILD_COMMIT) written into the built package at `package_dir`."""
+    its rt_target package's BUILD_COMMIT) written into the built package at `package_dir`."""
     commit = checkout_commit(source_root) or _built_commit(source_root / "rt_target" / BUILD_COMMIT.name)
     if commit:
         package_dir.mkdir(parents=True, exist_ok=True)

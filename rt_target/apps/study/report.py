@@ -166,8 +166,8 @@ def _sampling(section, pictures) -> list[str]:
     seeds = section["seeds"]
     flight_seeds = section["flight_seeds"]
     out = [
-        "The thesis chose its DMDc interval, 0.1 s, from the mean eigenvalue error against the interval "
-        "(Appendix A, Figure A.1). Here each method's DMDc is run at each interval on each seed's training data "
+        "The thesis chose its DMDc interval, 0.1 s, as \"a suitable choice\" from the mean eigenvalue error against "
+        "the interval (Appendix A, Figure A.1, a plot of which the text gives no number). Here each method's DMDc is run at each interval on each seed's training data "
         "(the open-loop 0-25 s: the same 1 kHz measurements for every interval), the errors taken on the continuous "
         f"eigenvalues (ln z / dt) against {section['truth']}. Seeds: "
         + "; ".join(f"{n} {_seed_span(v)}" for n, v in seeds.items()) + ".",
