@@ -44,25 +44,28 @@ def test_skip_drops_the_releases_that_passed_and_keeps_phase():
 
 
 def _cpu_and_blocked_steps() -> list[str]:
-    """One loop whose step 1 burns 2 ms of CPU and step 2 sleeps 2 ms; what its log got wrong."""
+    """One loop whose step 1 burns 2 ms of its thread's CPU time and step 2 sleeps 2 ms; what
+    its log got wrong. The burn is counted in CPU time, not wall time, so that a machine that
+    takes the CPU from it meanwhile (a loaded one) does not make it burn less; the period
+    (20 ms) leaves room for it to take longer without overrunning into step 2's release."""
 
     def work(step):
-        if step == 1:  # on the CPU for 2 ms
-            end = time.monotonic_ns() + 2_000_000
-            while time.monotonic_ns() < end:
+        if step == 1:  # on the CPU for 2 ms of its own time
+            end = time.thread_time_ns() + 2_000_000
+            while time.thread_time_ns() < end:
                 pass
         elif step == 2:  # off it for 2 ms, blocked
             time.sleep(0.002)
 
     t0 = time.monotonic_ns() + 5_000_000
-    loop = FixedRateLoop(t0, 5_000_000, 4, spin_ns=200_000)
+    loop = FixedRateLoop(t0, 20_000_000, 4, spin_ns=200_000)
     for step, _release, wake in loop.steps():
         work(step)
         loop.finished(step, wake)
     log = loop.log.arrays()
     tet_ns = log["end_ns"] - log["start_ns"]
     wrong = []
-    if not (log["cpu_ns"][1] > 0.5 * tet_ns[1] and tet_ns[1] >= 2_000_000):
+    if not (log["cpu_ns"][1] >= 2_000_000 and tet_ns[1] >= log["cpu_ns"][1]):
         wrong.append(f"step 1: cpu {log['cpu_ns'][1]} ns of TET {tet_ns[1]} ns")
     if not (log["cpu_ns"][2] < 0.25 * tet_ns[2] and tet_ns[2] >= 2_000_000):
         wrong.append(f"step 2: cpu {log['cpu_ns'][2]} ns of TET {tet_ns[2]} ns")
