@@ -110,3 +110,8 @@ def test_a_misspelled_option_gets_its_commands_usage_and_a_suggestion(args, type
 def test_an_abbreviated_top_level_option_is_refused():
     code, _, err = run_cli("--vers")
     assert code == 2 and "--vers" in err and "did you mean --version?" in err
+
+
+def test_a_misspelled_command_gets_a_suggestion():
+    code, _, err = run_cli("smi", "--json")
+    assert code == 2 and "invalid choice: 'smi'" in err and "did you mean sim?" in err, err
