@@ -403,6 +403,16 @@ class Parser(argparse.ArgumentParser):
             parser.error(parser.unrecognized(extra))
         return namespace
 
+    def error(self, message: str):
+        import difflib
+        import re
+
+        bad = re.search(r"invalid choice: '([^']*)'", message)
+        if bad and self.commands:
+            close = difflib.get_close_matches(bad.group(1), list(self.commands), n=1, cutoff=0.5)
+            message += f" (did you mean {close[0]}?)" if close else ""
+        super().error(message)
+
     def unrecognized(self, extra: list[str]) -> str:
         text = f"unrecognized arguments: {' '.join(extra)}"
         typed = next((a.split("=", 1)[0] for a in extra if a.startswith("-")), None)
