@@ -116,7 +116,8 @@ def _check_keep(path: str | None) -> Path | None:
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("bench", help="benchmarks: what the target costs on this machine and how it grows")
     p.add_argument("--quick", action="store_true",
-                   help="every figure with fewer steps and repeats and a 6 s real run (under a minute)")
+                   help="every figure with fewer steps and repeats and a 6 s real run (about a minute: 50 s measured on "
+                        "a 2-core machine with other work on it; its report gives its own wall time)")
     p.add_argument("--out", metavar="FILE", help="write the Markdown (BENCHMARKS.md as committed) to FILE; "
                                                  "without it the Markdown is printed")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print every figure as JSON")
