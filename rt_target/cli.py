@@ -408,16 +408,19 @@ class Parser(argparse.ArgumentParser):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
         self.commands: dict[str, "Parser"] = {}
+        self.command_dest: str | None = None
 
     def add_subparsers(self, **kwargs):
         sub = super().add_subparsers(parser_class=Parser, **kwargs)
-        self.commands = sub.choices
+        self.commands, self.command_dest = sub.choices, sub.dest
         return sub
 
     def parse_args(self, args=None, namespace=None):
         namespace, extra = self.parse_known_args(args, namespace)
         if extra:
-            parser = self.commands.get(getattr(namespace, "command", None) or "", self)
+            parser = self  # the command's own parser, however deep (rt-target fmu export)
+            while parser.commands and getattr(namespace, parser.command_dest, None) in parser.commands:
+                parser = parser.commands[getattr(namespace, parser.command_dest)]
             parser.error(parser.unrecognized(extra))
         return namespace
 
