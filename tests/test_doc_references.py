@@ -4,9 +4,10 @@ Scanned: docs/*.md, README.md, BENCHMARKS.md, the examples' READMEs, and the doc
 comments of every Python file of the packages, the examples, the tools and the tests.
 Named there:
 - a path under one of the repository's own folders (`rt_target/core/task.py`,
-  `docs/study/sampling.png`), a `.py` file anywhere with a folder in its name
+  `docs/study/sampling.png`) or under a folder beside the text (`study/sampling.png` in
+  docs/study.md), or a `.py` file anywhere with a folder in its name
   (`apps/study/change.py`, found under one of the packages, beside the text or from the
-  root), or a file beside a doc (`study/sampling.png` in docs/study.md);
+  root);
 - a dotted name that starts with one of the packages (`rt_target.sim.engine.simulate`,
   `plant_node.linearize.trim_linearization`), or a path with an attribute
   (`rt_target/core/modes.label_modes`, `examples/lqr/lqr.py:LqrTask`): the longest module
@@ -97,7 +98,8 @@ def _attribute_problem(path: Path, attributes: str) -> str | None:
 def path_problem(token: str, attribute: str | None, beside: Path) -> str | None:
     """Why the path `token` (with ":attribute") named in a file of folder `beside` does not
     resolve, or None; also None for a path that is not the repository's (runs/RUN/run.mcap)."""
-    own = token.split("/", 1)[0] in FOLDERS
+    first = token.split("/", 1)[0]
+    own = first in FOLDERS or (beside / first).is_dir()  # docs/study.md's study/sampling.png
     bases = [ROOT, beside, *(ROOT / p for p in PACKAGES)]
     if own or token.endswith(".py"):
         candidates = [token]
@@ -113,12 +115,10 @@ def path_problem(token: str, attribute: str | None, beside: Path) -> str | None:
                         return _attribute_problem(found, attr) if found.suffix == ".py" else f"{name} is not a module"
                     return None
         return f"no file {token}"
-    if token.endswith(SUFFIXES) and (beside / token).exists():
-        return None
-    return None  # a path of the user's machine or of a run: not the repository's
+    return None  # a path of the user's machine or of a run (runs/RUN/run.mcap): not the repository's
 
 
-def references(text: str, where: Path, first_line: int = 1):
+def references(text: str, first_line: int = 1):
     """(line, kind, name) of every repository path and dotted name in `text`."""
     for offset, line in enumerate(text.splitlines()):
         for match in PATH.finditer(line):
@@ -133,7 +133,7 @@ def references(text: str, where: Path, first_line: int = 1):
 
 def problems_in(text: str, where: Path, first_line: int = 1) -> list[str]:
     out = []
-    for line, kind, name, attribute in references(text, where, first_line):
+    for line, kind, name, attribute in references(text, first_line):
         if kind == "path":
             problem = path_problem(name, attribute, where.parent)
         else:
@@ -179,7 +179,7 @@ def test_every_path_and_module_named_in_docstrings_and_comments_exists():
 
 
 PLANTED = """\
-The clock's contract (`rt_target.runtime.clock`), the filter (dmdc_node/estimator.py),
+![a figure](study/no_such.png) beside docs/study.md; the clock's contract (`rt_target.runtime.clock`), the filter (dmdc_node/estimator.py),
 `rt_target.lockstep.simulate`, the mode labels (`dmdc_node/modes.py`), `apps/study/segments.py`,
 `rt_target/study/linear_margins.py`, `plant_node.linearize.no_such_function`,
 `rt_target/core/modes.no_such_name`, `examples/lqr/lqr.py:NoSuchTask`, docs/images/none.png.
@@ -189,7 +189,7 @@ GOOD = """\
 `rt_target.sim.engine.simulate`, `plant_node/linearize.py`, `apps/study/change.py`,
 `rt_target/core/modes.label_modes`, `plant_node.linearize.trim_linearization`,
 `examples/lqr/lqr.py`, docs/images/live.png, `runs/RUN/run.mcap`, `DIR/summary.json`,
-https://example.org/a/b.py, `rt_target/config/scenarios/default.toml`.
+https://example.org/a/b.py, `rt_target/config/scenarios/default.toml`, ![a figure](study/sampling.png).
 """
 
 
@@ -199,7 +199,7 @@ def test_a_planted_bad_reference_is_found_and_a_good_one_is_not():
     for name in ("rt_target.runtime.clock", "dmdc_node/estimator.py", "rt_target.lockstep.simulate",
                  "dmdc_node/modes.py", "apps/study/segments.py", "rt_target/study/linear_margins.py",
                  "plant_node.linearize.no_such_function", "rt_target/core/modes.no_such_name",
-                 "examples/lqr/lqr.py:NoSuchTask", "docs/images/none.png"):  # fmt: skip
+                 "examples/lqr/lqr.py:NoSuchTask", "docs/images/none.png", "study/no_such.png"):  # fmt: skip
         assert any(f": {name}:" in line for line in found), (name, found)
     assert problems_in(GOOD, where) == []
 
