@@ -263,11 +263,17 @@ def run_duration(text: str | None) -> float | None:
 
 def cmd_run(args) -> int:
     args.duration = run_duration(args.duration)
+    made = bool(args.out) and not Path(args.out).exists()
     if args.out:
         _output_dir(args.out)
     status = report.StatusLine(sys.stderr)
     with StopSignals() as signals:
-        launcher = _make_launcher(args, status=status)
+        try:
+            launcher = _make_launcher(args, status=status)
+        except (UsageError, ScenarioError, RunError):  # nothing ran: no run directory of ours is left
+            if made:
+                shutil.rmtree(args.out, ignore_errors=True)
+            raise
         launcher.command = "run"
         result, summary, written = _execute(launcher, status, args.cyclictest, signals, beside=args.beside)
         print(dumps(summary) if args.json else report.run_table(summary))
@@ -276,6 +282,7 @@ def cmd_run(args) -> int:
 
 def cmd_soak(args) -> int:
     from rt_target.apps import soak
+    from rt_target.apps.bench.machine import LoadOver
 
     try:
         duration_s = soak.parse_duration(args.duration)
@@ -312,13 +319,14 @@ def cmd_soak(args) -> int:
                     shutil.rmtree(out, ignore_errors=True)
                 raise
             launcher.command = "soak"
-            result, summary, written = _execute(launcher, status, args.cyclictest, signals, compare=False,
-                                                beside=args.beside)  # fmt: skip
+            with LoadOver() as machine:
+                result, summary, written = _execute(launcher, status, args.cyclictest, signals, compare=False,
+                                                    beside=args.beside)  # fmt: skip
         finally:
             if load is not None:
                 load.terminate()
                 load.wait(10)
-        soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"))
+        soak_report = soak.soak_report(summary, out, load_command, summary.get("cyclictest"), machine.result)
         path = soak.write_report(soak_report, out)
         print(soak.soak_markdown(soak_report))
         misses = sum(t["misses"] for t in soak_report["tasks"].values())
@@ -395,8 +403,59 @@ class _Version(argparse.Action):
         parser.exit()
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with abbreviations refused (an option is spelt out or it is unknown), and an
+    unknown option told in its own command's usage with the option it most likely meant."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+        self.commands: dict[str, "Parser"] = {}
+        self.command_dest: str | None = None
+
+    def add_subparsers(self, **kwargs):
+        sub = super().add_subparsers(parser_class=Parser, **kwargs)
+        self.commands, self.command_dest = sub.choices, sub.dest
+        return sub
+
+    def parse_args(self, args=None, namespace=None):
+        namespace, extra = self.parse_known_args(args, namespace)
+        if extra:
+            parser = self  # the command's own parser, however deep (rt-target fmu export)
+            while parser.commands and getattr(namespace, parser.command_dest, None) in parser.commands:
+                parser = parser.commands[getattr(namespace, parser.command_dest)]
+            parser.error(parser.unrecognized(extra))
+        return namespace
+
+    def error(self, message: str):
+        import difflib
+        import re
+
+        bad = re.search(r"invalid choice: '([^']*)'", message)
+        if bad and self.commands:
+            close = difflib.get_close_matches(bad.group(1), list(self.commands), n=1, cutoff=0.5)
+            message += f" (did you mean {close[0]}?)" if close else ""
+        super().error(message)
+
+    def unrecognized(self, extra: list[str]) -> str:
+        text = f"unrecognized arguments: {' '.join(extra)}"
+        typed = next((a.split("=", 1)[0] for a in extra if a.startswith("-")), None)
+        meant = self.meant(typed) if typed else None
+        return text + (f" (did you mean {meant}?)" if meant else "")
+
+    def meant(self, typed: str) -> str | None:
+        import difflib
+
+        options = [o for action in self._actions for o in action.option_strings if o.startswith("--")]
+        longer = [o for o in options if o.startswith(typed)]
+        if len(longer) == 1:
+            return longer[0]
+        close = difflib.get_close_matches(typed, options, n=1, cutoff=0.6)
+        return close[0] if close else None
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="rt-target",
         description="Open real-time target for data-driven flight control (DMDc + MPC).",
     )
@@ -453,7 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_certs)
 
     p = sub.add_parser("soak", help="the real-time target for a long time; exit non-zero on too many misses")
-    p.add_argument("--duration", default="30m", metavar="D", help="how long: 30m, 1h, 600s ... (default 30m)")
+    p.add_argument("--duration", default="30m", metavar="D",
+                   help="how long: 30m, 1h, 600s ... (default 30m); longer than the scenario's training and "
+                        "validation (longer than 50 s by default), since a soak flies its control phase")  # fmt: skip
     p.add_argument("--max-misses", type=int, default=0, metavar="N", help="fail when all tasks miss more than N deadlines in all (default 0)")
     p.add_argument("--load", action="store_true", help="run stress-ng on every CPU meanwhile")
     p.add_argument("--scenario", metavar="FILE", help="scenario whose control phase is repeated (default: the built-in one)")
