@@ -35,7 +35,7 @@ class MpcConfig:
     integral_gain_p: float
     integral_gain_beta: float
     state_estimator: str = "none"  # or "kalman": the MPC filters its measurements with the model
-    solver: str = "clarabel"  # or "daqp"
+    solver: str = "daqp"  # or "clarabel"
 
 
 def parse_mpc(mp) -> MpcConfig:

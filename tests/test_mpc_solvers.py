@@ -4,6 +4,7 @@ what it flew before the step was made cheaper, bit for bit."""
 
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,9 @@ from rt_target.core.config_reader import ScenarioError
 from rt_target.core.signals import ModelUpdate, MpcSample
 from rt_target.reports.tables import sim_json
 from rt_target.sim.engine import simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import qp_optimality  # noqa: E402
 
 START = 50_000  # control_start_tick of the default scenario
 SHORT = str(Path(__file__).parent / "scenarios" / "short.toml")
@@ -67,10 +71,8 @@ def daqp_flight(default_scenario):
 
 
 def kkt_residual(qp, f, b, solution) -> float:
-    """The largest violation of the KKT conditions of A du <= b at a solution and its duals."""
-    du, z = solution.du, solution.z
-    slack = b - qp.A @ du
-    return max(np.max(np.abs(qp.H @ du + f + qp.A.T @ z)), -np.min(slack), -np.min(z), np.max(np.abs(z * slack)))
+    """The largest of the four KKT residuals of A du <= b at a solution and its duals (tools/qp_optimality.py)."""
+    return max(qp_optimality.kkt_residuals(qp.H, f, qp.A, b, solution.du, solution.z).values())
 
 
 def test_daqp_finds_the_optimum_of_every_qp_and_stays_within_clarabels_accuracy_of_clarabel(daqp_flight):
@@ -138,7 +140,7 @@ def test_daqp_duals_satisfy_the_kkt_conditions_of_a_bound_problem():
 
 
 def test_daqp_at_its_iteration_limit_falls_back_to_clarabel_and_is_counted(default_scenario):
-    daqp_task, clarabel_task = MpcTask(with_solver(default_scenario, "daqp")), MpcTask(default_scenario)
+    daqp_task, clarabel_task = MpcTask(with_solver(default_scenario, "daqp")), MpcTask(with_solver(default_scenario, "clarabel"))
     update = ModelUpdate(250, 25_100, true_discrete_model(0.1), {})
     d_state = daqp_task.take_model(daqp_task.initial_state(), update)
     c_state = clarabel_task.take_model(clarabel_task.initial_state(), update)
@@ -171,7 +173,7 @@ def test_an_infeasible_qp_goes_from_daqp_to_clarabel_and_then_holds_the_command(
 
 
 def test_the_solver_is_read_from_the_scenario_and_a_bad_name_is_refused(tmp_path, default_scenario):
-    assert default_scenario.config_of("mpc").solver in ("clarabel", "daqp")
+    assert default_scenario.config_of("mpc").solver == "daqp"  # Clarabel its fallback (docs/mpc.md, "QP solver")
     path = tmp_path / "s.toml"
     path.write_text('[mpc]\nsolver = "daqp"\n')
     assert load_scenario([str(path)]).config_of("mpc").solver == "daqp"

@@ -26,6 +26,12 @@ def with_mpc(scenario, **changes):
     return scenario.with_config("mpc", dataclasses.replace(scenario.config_of("mpc"), **changes))
 
 
+@pytest.fixture(params=("daqp", "clarabel"))
+def scenario_of_each_solver(request, default_scenario):
+    """The default scenario with each QP solver: DAQP (the default) and Clarabel, its fallback."""
+    return with_mpc(default_scenario, solver=request.param)
+
+
 def linear_loop(task, n_steps, p_com_of_step, model_tick=25_100):
     """The task against the true linear aircraft at 10 ms (no actuators, no sensors), with
     the rate transition's one-period delay: step j reads x at 10j, its command acts from 10j+10."""
@@ -43,8 +49,8 @@ def linear_loop(task, n_steps, p_com_of_step, model_tick=25_100):
     return state, commands
 
 
-def test_no_command_before_the_step_whose_command_starts_the_control_phase(default_scenario):
-    task = MpcTask(default_scenario)
+def test_no_command_before_the_step_whose_command_starts_the_control_phase(scenario_of_each_solver):
+    task = MpcTask(scenario_of_each_solver)
     state, _ = task.decide(task.initial_state(), sample(25_100), update())
     state, command = task.decide(state, sample(START - 20))
     assert command is None and state.memory is None
@@ -84,9 +90,9 @@ def test_the_qp_is_built_when_the_model_arrives_not_in_control_steps(default_sce
     assert state.controller is controller
 
 
-def test_unconstrained_first_command_is_the_first_move_of_minus_h_inverse_f(default_scenario):
+def test_unconstrained_first_command_is_the_first_move_of_minus_h_inverse_f(scenario_of_each_solver):
     loose = with_mpc(
-        default_scenario, input_limits_deg=(1e6, 1e6), rate_limits_dps=(1e9, 1e9),
+        scenario_of_each_solver, input_limits_deg=(1e6, 1e6), rate_limits_dps=(1e9, 1e9),
         integral_gain_p=0.0, integral_gain_beta=0.0,
     )  # fmt: skip
     task = MpcTask(loose)
@@ -103,8 +109,8 @@ def test_unconstrained_first_command_is_the_first_move_of_minus_h_inverse_f(defa
     np.testing.assert_allclose(command.command, expected, rtol=1e-6, atol=1e-9)
 
 
-def test_commands_and_their_10_ms_changes_stay_within_the_limits(default_scenario):
-    task = MpcTask(default_scenario)
+def test_commands_and_their_10_ms_changes_stay_within_the_limits(scenario_of_each_solver):
+    task = MpcTask(scenario_of_each_solver)
     p_com = lambda j: 1.5 if (j // 40) % 2 == 0 else -1.5  # noqa: E731  hard, rate-limited demand
     state, commands = linear_loop(task, 240, p_com)
     u = np.array([c.command for c in commands])
@@ -119,8 +125,8 @@ def test_commands_and_their_10_ms_changes_stay_within_the_limits(default_scenari
     assert state.limiter_acts == 0  # the QP's shifted bounds already held MPC + integral in limits
 
 
-def test_an_infeasible_qp_falls_back_to_holding_the_last_command(default_scenario, monkeypatch):
-    task = MpcTask(default_scenario)
+def test_an_infeasible_qp_falls_back_to_holding_the_last_command(scenario_of_each_solver, monkeypatch):
+    task = MpcTask(scenario_of_each_solver)
     state, commands = linear_loop(task, 5, lambda j: 0.5)
     last = commands[-1]
     controller = state.controller
@@ -151,8 +157,8 @@ def test_the_task_step_is_decide_on_its_inputs_and_reports_a_fallback_as_an_even
     assert command.fallback and out["events"] == [("qp_fallback", START - 10, {"status": "NonFiniteInput"})]
 
 
-def test_a_non_finite_measurement_holds_the_command_and_spares_the_integral(default_scenario):
-    task = MpcTask(default_scenario)
+def test_a_non_finite_measurement_holds_the_command_and_spares_the_integral(scenario_of_each_solver):
+    task = MpcTask(scenario_of_each_solver)
     state, commands = linear_loop(task, 5, lambda j: 0.5)
     u_int_before = state.memory.u_int.copy()
     state, held = task.decide(state, sample(START + 40, (np.nan, 0.1, 0.0, 0.0), commands[-1].command, 0.5))
@@ -214,9 +220,9 @@ def test_integral_gains_take_their_signs_from_the_delivered_model(default_scenar
     assert MpcTask.report(state)["integral_gains"] == {"p->da": 0.25, "beta->dr": -0.25}
 
 
-def test_same_inputs_give_the_same_commands_bit_for_bit(default_scenario):
+def test_same_inputs_give_the_same_commands_bit_for_bit(scenario_of_each_solver):
     p_com = lambda j: 0.52 if 20 <= j < 120 else 0.0  # noqa: E731
-    _, a = linear_loop(MpcTask(default_scenario), 200, p_com)
-    _, b = linear_loop(MpcTask(default_scenario), 200, p_com)
+    _, a = linear_loop(MpcTask(scenario_of_each_solver), 200, p_com)
+    _, b = linear_loop(MpcTask(scenario_of_each_solver), 200, p_com)
     assert [c.command for c in a] == [c.command for c in b]
     assert a == b
