@@ -158,7 +158,11 @@ def run(repeats: int, n_steps: int, warmup_steps: int, cells=None, progress=None
     """The grid: every cell `repeats` times, repeats interleaved across cells so that a
     noisy spell of the machine spreads over the grid instead of landing on one cell."""
     cells = cells or grid_cells()
-    scenario = load_scenario()
+    default = load_scenario()
+    name = default.controller
+    # The grid times Clarabel's step and solve (the reference; its solve beside the closed
+    # form), whatever the default solver; the default, DAQP, flies the Table 5.7 cell below.
+    scenario = default.with_config(name, replace(default.config_of(name), solver="clarabel"))
     results: dict[tuple[int, int], list[dict]] = {cell: [] for cell in cells}
     for r in range(repeats):
         for i, (P, M) in enumerate(cells):
@@ -179,8 +183,7 @@ def run(repeats: int, n_steps: int, warmup_steps: int, cells=None, progress=None
     table = next((c for c in summaries if (c["P"], c["M"]) == TABLE_5_7), None)
     if table is not None:
         out["table_5_7"] = table
-    # The same cell with the other solver the MPC offers ([mpc] solver), for the headline.
-    name = scenario.controller
+    # The same cell with the default solver, DAQP ([mpc] solver), for the headline.
     daqp = scenario.with_config(name, replace(scenario.config_of(name), solver="daqp"))
     if progress:
         progress(f"mpc: P={TABLE_5_7[0]} M={TABLE_5_7[1]} with solver = daqp")

@@ -160,13 +160,13 @@ def headline_rows(results: dict) -> list[tuple[str, str, str]]:
     P, M = TABLE_5_7
     c = _cell(results, P, M)
     if c:
-        rows.append((f"MPC step, QP included (Table 5.7: P {P}, M {M}; {c['variables']} variables, "
+        rows.append((f"MPC step on Clarabel, QP included (Table 5.7: P {P}, M {M}; {c['variables']} variables, "
                      f"{c['inequalities']} inequalities)",
                      f"median {sp(c['step_us']['median'], unit=' us')}, p99 {sp(c['step_us']['p99'], unit=' us')}",
                      f"{pct(c['step_us']['median']['median'] / 1e4)} of the 10 ms MPC period"))  # fmt: skip
         d = results["mpc"].get("table_5_7_daqp")
         if d:
-            rows.append((f"MPC step with `[mpc] solver = \"daqp\"` (P {P}, M {M}; not the default: docs/mpc.md)",
+            rows.append((f"MPC step with `[mpc] solver = \"daqp\"` (P {P}, M {M}; the default: docs/mpc.md)",
                          f"median {sp(d['step_us']['median'], unit=' us')}, p99 {sp(d['step_us']['p99'], unit=' us')}",
                          f"{pct(d['step_us']['median']['median'] / 1e4)} of the 10 ms MPC period; the aim: p99 "
                          "at most 150 us"))  # fmt: skip
