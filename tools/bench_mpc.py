@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +38,10 @@ WARMUP_STEPS = 200
 
 
 def bench(n_steps: int) -> dict:
-    """The Table 5.7 cell of `rt-target bench`'s MPC grid (rt_target/apps/bench/mpc.py), one repeat."""
-    scenario = load_scenario()
+    """The Table 5.7 cell of `rt-target bench`'s MPC grid (rt_target/apps/bench/mpc.py), one repeat:
+    on Clarabel, as the grid is."""
+    default = load_scenario()
+    scenario = default.with_config("mpc", replace(default.config_of("mpc"), solver="clarabel"))
     config = scenario.config_of("mpc")
     P, M = config.prediction_horizon, config.control_horizon
     r = bench_mpc.fly(P, M, n_steps, WARMUP_STEPS, scenario)
