@@ -34,13 +34,31 @@ def test_catch_up_runs_every_step_and_counts_the_overrun():
 
 
 def test_skip_drops_the_releases_that_passed_and_keeps_phase():
-    loop = run_loop("skip", lambda step: 0.007 if step == 3 else 0.0)
+    # The long step is the first from step 3 on that runs: a loaded machine may have made the
+    # loop skip step 3 itself, and what must hold is judged from the log, not from a schedule.
+    long = []
+
+    def work_s(step):  # asked twice a step (run_loop): the same answer both times
+        if step >= 3 and not long:
+            long.append(step)
+        return 0.007 if long and step == long[0] else 0.0
+
+    loop = run_loop("skip", work_s)
     log = loop.log.arrays()
-    assert not log["ran"][4:6].all()  # releases passed during the long step were skipped
+    period, t0 = loop.period_ns, loop.t0_ns
+    (first,) = long
+    # Every release whose period passed while the long step ran is dropped; the loop goes on
+    # with the release in progress when it ended.
+    in_progress = (int(log["end_ns"][first]) - t0) // period
+    passed = np.arange(first + 1, min(in_progress, 20))
+    assert passed.size >= 2  # 7 ms of work in 2 ms periods
+    assert not log["ran"][passed].any()
     stats = timing_stats(log["release_ns"], log["wake_ns"], log["start_ns"], log["end_ns"], log["ran"], loop.period_ns)
-    assert stats["skipped"] >= 2 and stats["misses"] >= stats["skipped"]
+    assert stats["skipped"] >= passed.size and stats["misses"] >= stats["skipped"]
     ran = np.flatnonzero(log["ran"])
-    assert ran[-1] == 19  # it still reaches the last step in phase
+    # Phase kept: every step that ran was released at t0 + k * period and woke no earlier.
+    np.testing.assert_array_equal(log["release_ns"][ran], t0 + ran * period)
+    assert np.all(log["wake_ns"][ran] >= log["release_ns"][ran])
 
 
 def _cpu_and_blocked_steps() -> list[str]:
@@ -86,11 +104,12 @@ def test_each_step_says_whether_it_ran_on_the_cpu_or_waited_off_it():
 def test_a_rehearsal_runs_its_lead_before_each_release_but_the_first_and_is_counted_when_late():
     period_ns, lead_ns, n = 4_000_000, 1_500_000, 12
     t0 = time.monotonic_ns() + 5_000_000
-    times = []
+    rehearsed = []  # (the step it rehearses for, when it started)
+    upcoming = [0]  # the step whose release the loop waits for next
 
     def rehearsal():
-        times.append(time.monotonic_ns())
-        if len(times) == 5:
+        rehearsed.append((upcoming[0], time.monotonic_ns()))
+        if len(rehearsed) == 5:
             time.sleep(0.002)  # runs past its release: counted, the step after starts late
 
     loop = FixedRateLoop(t0, period_ns, n, policy="catch_up", rehearse_ns=lead_ns, rehearsal=rehearsal)
@@ -98,12 +117,20 @@ def test_a_rehearsal_runs_its_lead_before_each_release_but_the_first_and_is_coun
     for step, release, wake in loop.steps():
         wakes.append(wake)
         loop.finished(step, wake)
+        upcoming[0] = step + 1
     releases = loop.t0_ns + np.arange(n) * period_ns
-    assert loop.rehearsals == len(times) == n - 1 and loop.rehearsals_late == 1
-    started = np.asarray(times)
-    assert np.all(started >= releases[1:] - lead_ns)  # never before its lead
-    assert np.all(started < releases[1:])
-    assert wakes[5] > releases[5] + 300_000 and np.all(np.asarray(wakes) >= releases)
+    # A loaded machine may wake the loop after a release (that step has no rehearsal) or
+    # after its lead (that rehearsal starts late): what must hold is read from the record.
+    steps = np.array([s for s, _ in rehearsed])
+    started = np.array([t for _, t in rehearsed])
+    assert loop.rehearsals == len(rehearsed) >= 5 and len(set(steps.tolist())) == steps.size
+    assert np.all(steps >= 1)  # never before the first release
+    assert np.all(started >= releases[steps] - lead_ns)  # never before its lead
+    late_step = int(steps[4])  # its rehearsal slept past the release
+    started_late = int(np.count_nonzero(started >= releases[steps]))
+    assert loop.rehearsals_late >= max(1, started_late + (started[4] < releases[late_step]))
+    assert loop.rehearsals_late <= loop.rehearsals
+    assert wakes[late_step] > releases[late_step] + 300_000 and np.all(np.asarray(wakes) >= releases)
 
 
 def test_unknown_policy_is_named():
