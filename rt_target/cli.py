@@ -128,6 +128,17 @@ def _faults(specs: list[str]) -> dict:
     return faults
 
 
+def _agent_key(path: str | None) -> bytes | None:
+    from rt_target.transport.agent_auth import AgentAuthError, load_agent_key
+
+    if path is None:
+        return None
+    try:
+        return load_agent_key(path)
+    except AgentAuthError as exc:
+        raise UsageError(f"--agent-key {exc}") from None
+
+
 def _make_launcher(args, scenario=None, duration_s=None, status=None):
     from rt_target.runtime.launch import Launcher
 
@@ -139,6 +150,7 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
             out_dir=args.out, realtime=not args.no_realtime, transport=args.transport,
             record=not args.no_record, live=getattr(args, "live", None), status=status,
             faults=_faults(getattr(args, "fault", None) or []), tls_dir=getattr(args, "tls", None),
+            agent_key=_agent_key(getattr(args, "agent_key", None)),
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -321,7 +333,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_agent(args) -> int:
-    from rt_target.runtime.agent import Agent
+    from rt_target.config.code_policy import is_module_name
+    from rt_target.runtime.agent import Agent, CodePolicy
     from rt_target.transport.tls import TlsError, link_policy
 
     scheme = "tcp" if args.insecure else "tls"
@@ -331,15 +344,45 @@ def cmd_agent(args) -> int:
         raise UsageError(refusal)
     if not args.insecure and not args.tls:
         raise UsageError("--tls DIR is needed (this host's certificates from `rt-target certs`), or --insecure")
+    if args.insecure and not args.agent_key:
+        raise UsageError("--insecure needs --agent-key FILE (a key the launcher holds too, `rt-target agent-key`): "
+                         "in the clear, the key is what proves a launcher")  # fmt: skip
+    host, _, port = args.listen.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--listen {args.listen}: must be ADDRESS:PORT, e.g. 192.168.1.11:7447")
+    for module in args.allow_module or []:
+        if not is_module_name(module):
+            raise UsageError(f"--allow-module {module}: must be a module's dotted name (PKG.MOD), installed on this host")
+    key = _agent_key(args.agent_key)
+    policy = CodePolicy(tuple(args.allow_module or ()), args.accept_code)
     if args.insecure:
-        print(f"rt-target agent: warning: listening on {args.listen} in the clear (--insecure)", file=sys.stderr)
+        print(f"rt-target agent: warning: listening on {args.listen} in the clear (--insecure): anyone on that network "
+              "can read the runs' traffic and cut them off; launches and requests are taken only when sealed with "
+              f"the agent key ({args.agent_key})", file=sys.stderr)  # fmt: skip
+    if args.accept_code:
+        print("rt-target agent: warning: --accept-code: this agent imports the task modules a launcher holding its "
+              "credentials sends, and runs them as this user", file=sys.stderr)  # fmt: skip
     try:
-        agent = Agent(args.name, locator, None if args.insecure else args.tls, args.work)
+        agent = Agent(args.name, locator, None if args.insecure else args.tls, args.work, key=key, policy=policy)
     except TlsError as exc:
         raise UsageError(str(exc)) from None
-    except Exception as exc:  # noqa: BLE001 - zenoh says why it cannot listen
+    except Exception as exc:  # noqa: BLE001 - the reason it cannot listen
         raise RunError(f"cannot listen on {locator}: {exc}") from None
     agent.serve()
+    return 0
+
+
+def cmd_agent_key(args) -> int:
+    from rt_target.transport.agent_auth import AgentAuthError, write_agent_key
+
+    try:
+        path = write_agent_key(args.out)
+    except AgentAuthError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise RunError(f"{args.out}: cannot write the key ({exc.strerror or exc})") from None
+    print(f"rt-target agent-key: a new agent key in {path} (mode 600); copy it to the launcher's host and to every "
+          "agent's, and give it to both as --agent-key")  # fmt: skip
     return 0
 
 
@@ -416,15 +459,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", metavar="KIND:VALUE", help=argparse.SUPPRESS)  # tools/faults.py
     p.add_argument("--tls", metavar="DIR", help="this host's certificates (`rt-target certs`), for a scenario "
                                                 "with tasks on other hosts")  # fmt: skip
+    p.add_argument("--agent-key", metavar="FILE", help="the key the other hosts' agents take launches with "
+                                                       "(`rt-target agent-key`; needed with hosts.insecure = true)")  # fmt: skip
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("agent", help="serve this host's part of runs whose scenario puts tasks here ([hosts])")
     p.add_argument("--name", required=True, help="this host's name in the scenario's [hosts]")
     p.add_argument("--listen", required=True, metavar="ADDRESS:PORT", help="where the launcher reaches this agent")
     p.add_argument("--tls", metavar="DIR", help="this host's certificates: ca.pem, NAME.pem, NAME.key (`rt-target certs`)")
-    p.add_argument("--insecure", action="store_true", help="listen in the clear (for a scenario with hosts.insecure = true)")
+    p.add_argument("--insecure", action="store_true", help="listen in the clear, unencrypted (for a scenario with "
+                   "hosts.insecure = true); launchers are still authenticated, by --agent-key")  # fmt: skip
+    p.add_argument("--agent-key", metavar="FILE", help="take launches only from a launcher that proves this key "
+                                                       "(`rt-target agent-key`); needed with --insecure")  # fmt: skip
+    p.add_argument("--allow-module", action="append", metavar="PKG.MOD",
+                   help="also import this task module, from this host's installation (repeatable); by default only "
+                        "the target's built-in task modules are imported")  # fmt: skip
+    p.add_argument("--accept-code", action="store_true", help="also write and import the task files a launcher's "
+                                                              "scenario carries (its code runs here as this user)")  # fmt: skip
     p.add_argument("--work", metavar="DIR", default="agent-runs", help="where the runs' files go (default ./agent-runs)")
     p.set_defaults(func=cmd_agent)
+
+    p = sub.add_parser("agent-key", help="make a key for launchers to prove themselves to agents (for --insecure)")
+    p.add_argument("--out", default="rt-target-agent.key", metavar="FILE", help="where (default ./rt-target-agent.key)")
+    p.set_defaults(func=cmd_agent_key)
 
     p = sub.add_parser("certs", help="make a CA and a certificate per host for runs across hosts (needs openssl)")
     p.add_argument("hosts", nargs="+", metavar="NAME=ADDRESS[,ADDRESS...]", help="each host and the addresses it is dialled at")
@@ -469,7 +526,10 @@ EXAMPLES = {
             "rt-target sim --scenario my-scenario.toml --json"],
     "run": ["rt-target run", "rt-target run --duration 2m --live", "rt-target run --beside --cyclictest 30",
             "rt-target run --scenario two-hosts.toml --tls rt-target-tls   # across machines (docs/hosts.md)"],
-    "agent": ["rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls"],
+    "agent": ["rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls",
+              "rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls --allow-module my_tasks.lqr",
+              "rt-target agent --name b --listen 192.168.1.11:7447 --insecure --agent-key rt-target-agent.key"],
+    "agent-key": ["rt-target agent-key --out rt-target-agent.key"],
     "certs": ["rt-target certs a=192.168.1.10 b=192.168.1.11", "rt-target certs --out tls a=10.0.0.1 b=10.0.0.2,10.0.0.3"],
     "soak": ["rt-target soak --duration 30m --beside", "rt-target soak --duration 2h --load --max-misses 10"],
     "tet": ["rt-target tet runs/RUN/run.mcap"],

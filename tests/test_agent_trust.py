@@ -62,30 +62,118 @@ def intrude(agent: Agent, *args, user=as_nobody, scheme="tcp") -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def agent_key(tmp_path: Path) -> Path:
+    from rt_target.transport.agent_auth import write_agent_key
+
+    return write_agent_key(tmp_path / "agent.key")  # 0600, the test's own: the intruder cannot read it
+
+
+def insider(argv: list[str]) -> list[str]:
+    return argv  # the test's own user, who may read the key
+
+
 @needs_root
 def test_an_intruder_at_an_insecure_agents_port_runs_no_code_there(tmp_path):
     mark = tmp_path / "mark"
     os.chmod(tmp_path, 0o777)  # the intruder's module would write here as whoever imports it
-    agent = Agent(tmp_path, "--insecure")
+    agent = Agent(tmp_path, "--insecure", "--agent-key", str(agent_key(tmp_path)))
     try:
         got = intrude(agent, "--code", mark)
         time.sleep(3.0)  # a node the agent started would have imported the module by now
     finally:
-        agent.stop()
+        err = agent.stop()
     assert not mark.exists(), f"the intruder's code ran on the agent as uid {mark.read_text()}"
-    assert got["launch"] and "error" in got["launch"], got
+    assert got["hello"] is not None and "error" in got["launch"], got
+    assert "refused" in got["launch"]["error"] and "\n" not in got["launch"]["error"], got
     assert not list(agent.work.glob("*/run.json"))  # nothing was started
+    assert "refused a launch" in err
 
 
 @needs_root
 def test_a_run_id_that_climbs_out_of_the_work_directory_writes_nothing_outside_it(tmp_path):
-    agent = Agent(tmp_path, "--insecure")
+    key = agent_key(tmp_path)
+    agent = Agent(tmp_path, "--insecure", "--agent-key", str(key))
     try:
-        got = intrude(agent, "--run-id", "../escaped")
+        got = intrude(agent, "--run-id", "../escaped", "--key", key, user=insider)  # even from one with the key
     finally:
         agent.stop()
     assert not (tmp_path / "escaped").exists()
-    assert got["launch"] and "error" in got["launch"], got
+    assert "run_id '../escaped'" in got["launch"]["error"], got
+    assert not list(agent.work.iterdir()) if agent.work.exists() else True
+
+
+def test_an_insecure_agent_without_a_key_is_refused_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "agent", "--name", "b", "--listen", "127.0.0.1:7999",
+                           "--insecure", "--work", str(tmp_path)], capture_output=True, text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "--insecure needs --agent-key" in proc.stderr
+
+
+def test_the_launch_of_a_launcher_with_another_key_is_refused(tmp_path):
+    from rt_target.transport.agent_auth import write_agent_key
+
+    agent = Agent(tmp_path, "--insecure", "--agent-key", str(agent_key(tmp_path)))
+    try:
+        got = intrude(agent, "--code", tmp_path / "mark", "--key", write_agent_key(tmp_path / "other.key"), user=insider)
+        time.sleep(1.0)
+    finally:
+        agent.stop()
+    assert got["hello"] is None  # the agent's answer is sealed with its key: this launcher cannot even read it
+    assert not (tmp_path / "mark").exists()
+
+
+@pytest.mark.parametrize("accept", [False, True])
+def test_code_from_the_wire_is_imported_only_with_accept_code(tmp_path, accept):
+    key = agent_key(tmp_path)
+    mark = tmp_path / "mark"
+    agent = Agent(tmp_path, "--insecure", "--agent-key", str(key), *(["--accept-code"] if accept else []))
+    try:
+        got = intrude(agent, "--code", mark, "--key", key, user=insider)  # a launcher with the key
+        deadline = time.monotonic() + 30.0
+        while accept and not mark.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        agent.stop()
+    if accept:
+        assert got["launch"].get("ok") and mark.exists(), got
+        return
+    error = got["launch"]["error"]
+    assert "tasks.evil.factory = 'evil.py:Evil'" in error and "--accept-code" in error and "\n" not in error, error
+    assert not mark.exists()
+    assert not list(agent.work.glob("*/run.json"))
+
+
+def test_a_sealed_launch_counts_once(tmp_path):
+    """A recorded launch sent again (its challenge taken) is refused."""
+    import zenoh
+
+    from rt_target.runtime.remote import AgentClient
+    from rt_target.transport.agent_auth import load_agent_key
+    from rt_target.transport.sessions import session_config
+
+    key = agent_key(tmp_path)
+    agent = Agent(tmp_path, "--insecure", "--agent-key", str(key))
+    session = zenoh.open(session_config([], [f"tcp/127.0.0.1:{agent.port}"], lowlatency=False))
+    sent = []
+    try:
+        client = AgentClient(session, "b", load_agent_key(key))
+        real_get = session.get
+        recording = type("S", (), {"get": lambda self, k, payload, timeout: (sent.append((k, payload)),
+                                                                             real_get(k, payload=payload, timeout=timeout))[1]})()  # fmt: skip
+        client.session = recording
+        deadline = time.monotonic() + 10
+        while client.hello() is None and time.monotonic() < deadline:
+            pass
+        from agent_intruder import launch_request
+
+        first = client.launch(launch_request("b", "", "c0ffee00", None, "mpc_node.task:MpcTask"))
+        key_expr, payload = [(k, p) for k, p in sent if k.endswith("/launch")][-1]
+        again = [r.ok.payload.to_bytes() for r in real_get(key_expr, payload=payload, timeout=10) if r.ok is not None]
+    finally:
+        session.close()
+        agent.stop()
+    assert first and "other code" in first["error"], first  # taken, and refused for its fingerprint
+    assert again and b"challenge is not one this agent issued" in again[0], again
 
 
 def test_a_flood_of_junk_connections_at_an_agents_tls_port_costs_the_agent_nothing(tmp_path):
@@ -115,6 +203,6 @@ def test_a_flood_of_junk_connections_at_an_agents_tls_port_costs_the_agent_nothi
         fds = agent.fds()
     finally:
         agent.stop()
-    assert result["connections"] > 500, result  # it was a flood
+    assert result["connections"] + result["timed_out"] > 500, result  # it was a flood
     assert during is not None and after is not None, (during, after)
     assert fds <= baseline, (fds, baseline)  # every junk connection's descriptor closed again

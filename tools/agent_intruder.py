@@ -86,24 +86,20 @@ def main(argv=None) -> int:
 
         config.insert_json5("transport/link/tls", json.dumps(tls_section(args.tls, args.node)))
     session = zenoh.open(config)
-
-    def ask(what: str, payload: dict, timeout_s: float):
-        for reply in session.get(f"rt-agent/{args.host}/{what}", payload=json.dumps(payload).encode(), timeout=timeout_s):
-            if reply.ok is not None:
-                return json.loads(reply.ok.payload.to_bytes())
-        return None
-
     try:
+        from rt_target.runtime.remote import AgentClient
+        from rt_target.transport.agent_auth import load_agent_key
+
+        agent = AgentClient(session, args.host, load_agent_key(args.key) if args.key else None)
         deadline = time.monotonic() + args.seconds
         hello = None
         while hello is None and time.monotonic() < deadline:
-            hello = ask("hello", {}, 0.5)
+            hello = agent.hello()
         if hello is None or args.hello_only:
             print(json.dumps({"hello": hello, "launch": None}))
             return 0
         request = launch_request(args.host, hello.get("fingerprint", ""), args.run_id, args.code, args.factory)
-        answer = ask("launch", request, 30.0)
-        print(json.dumps({"hello": hello, "launch": answer}))
+        print(json.dumps({"hello": hello, "launch": agent.launch(request, timeout_s=30.0)}))
     finally:
         session.close()
     return 0

@@ -25,20 +25,41 @@ def bundle(path) -> list[dict]:
     return out
 
 
-def unpack(layers: list[dict], directory: Path) -> list[str] | None:
-    """Write a bundle under `directory`; the scenario path to load (None: the default)."""
+def _layer_name(layer: dict) -> str:
+    name = layer.get("name") if isinstance(layer, dict) else None
+    if layer.get("builtin") if isinstance(layer, dict) else False:
+        if name not in builtin_scenarios():
+            raise ValueError(f"scenario layer {name!r}: not a built-in scenario ({', '.join(builtin_scenarios())})")
+        return name
+    if not isinstance(name, str) or not name.endswith(".toml") or Path(name).name != name or name.startswith("."):
+        raise ValueError(f"scenario layer {name!r}: must be a file name ending in .toml, with no directory")
+    if not isinstance(layer.get("text"), str):
+        raise ValueError(f"scenario layer {name!r}: has no text")
+    return name
+
+
+def layer_texts(layers: list[dict]) -> list[str]:
+    """The TOML text of every layer of a bundle, built-in ones from this host's copy."""
+    return [scenario_layer_text(_layer_name(layer))[1] if layer.get("builtin") else layer["text"]
+            for layer in layers]  # fmt: skip
+
+
+def unpack(layers: list[dict], directory: Path, accept_code: bool = True) -> list[str] | None:
+    """Write a bundle under `directory`; the scenario path to load (None: the default). The
+    task modules it carries are written only with `accept_code` (an agent's --accept-code)."""
     paths = []
     for i, layer in enumerate(layers):
+        name = _layer_name(layer)
         if layer.get("builtin"):
-            paths.append(layer["name"])
+            paths.append(name)
             continue
         d = Path(directory) / f"layer{i + 1}"
         d.mkdir(parents=True, exist_ok=True)
-        name = Path(layer["name"]).name
         (d / name).write_text(layer["text"])
-        for module, text in layer.get("modules", {}).items():
-            if ".." in Path(module).parts or Path(module).is_absolute():
-                raise ValueError(f"task module {module!r}: must be a path inside its layer's folder")
+        for module, text in (layer.get("modules") or {}).items() if accept_code else ():
+            if (".." in Path(module).parts or Path(module).is_absolute() or not str(module).endswith(".py")
+                    or not isinstance(text, str)):  # fmt: skip
+                raise ValueError(f"task module {module!r}: must be a .py file inside its layer's folder")
             target = d / module
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_text(text)

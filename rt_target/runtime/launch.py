@@ -200,7 +200,9 @@ class Launcher:
                  noise: str | None = None, seed: int | None = None, duration_s: float | None = None,
                  out_dir: str | Path | None = None, realtime: bool = True, transport: str = "unix",
                  record: bool = True, live: str | None = None, stall_s: float = 1.0, status=None,
-                 faults: dict | None = None, tls_dir: str | None = None):  # fmt: skip
+                 faults: dict | None = None, tls_dir: str | None = None, agent_key: bytes | None = None):  # fmt: skip
+        """`agent_key`: the key the other hosts' agents take launches with
+        (rt_target.transport.agent_auth; needed with hosts.insecure)."""
         self.scenario = load_scenario(scenario_path).with_run_options(controller, noise, seed)
         self.status = status or (lambda text: None)
         self.links = None  # the agents of the other hosts, when the scenario places tasks there
@@ -224,7 +226,7 @@ class Launcher:
             raise RunError(f"cannot make the run directory {self.run_dir} ({exc.strerror or exc})") from None
         self.private_dir = make_private_dir(f"rt-{self.run_id}-")
         try:
-            self._reach_hosts(tls_dir)
+            self._reach_hosts(tls_dir, agent_key)
             self._prepare(scenario_path, end_tick, realtime, transport, record, live, faults or {}, tls_dir)
         except OSError as exc:
             shutil.rmtree(self.private_dir, ignore_errors=True)
@@ -246,27 +248,35 @@ class Launcher:
         self.departure: dict | None = None
         self.phase_stopped: str | None = None
 
-    def _reach_hosts(self, tls_dir: str | None) -> None:
+    def _reach_hosts(self, tls_dir: str | None, agent_key: bytes | None = None) -> None:
         """With tasks on other hosts: the links to their agents (TLS unless the scenario says
-        insecure), and each host's clock, refused when it is known too poorly."""
+        insecure, and then the agent key proves us), each agent's code policy checked against
+        the scenario's factories, and each host's clock, refused when it is known too poorly."""
         hosts = self.scenario.hosts
         names = [e.name for e in self.scenario.graph.active()]
         away = sorted({h for n, h in placement(self.scenario, names).items() if h != hosts.master.name}) if hosts else []
         if not away:
             return
+        if hosts.insecure and agent_key is None:
+            raise RunError(f"the links to {', '.join(away)} are in the clear (hosts.insecure = true): their agents take "
+                           "launches only from a launcher that holds their key; give --agent-key FILE")  # fmt: skip
         if hosts.insecure:
             print(f"rt-target run: warning: the links to {', '.join(away)} are in the clear (hosts.insecure = true): "
-                  "anyone on that network can read and inject into the run", file=sys.stderr)  # fmt: skip
+                  "anyone on that network can read the run and cut it off; the agent key keeps its launches and "
+                  "requests to the agents authentic, the run's passwords and tags its messages", file=sys.stderr)  # fmt: skip
         elif not tls_dir:
             raise RunError(f"the scenario puts tasks on {', '.join(away)}: links off this host must be TLS; "
                            "give --tls DIR (the certificates `rt-target certs` made) or set hosts.insecure = true")  # fmt: skip
-        from rt_target.runtime.remote import AgentLinks, AgentError
+        from rt_target.runtime.remote import AgentError, AgentLinks, AgentRefusal
 
         self.status(f"reaching the agents of {', '.join(away)}")
+        factories = {f"tasks.{e.name}.factory": e.factory for e in self.scenario.graph.entries}
         try:
-            self.links = AgentLinks(hosts, None if hosts.insecure else tls_dir)
+            self.links = AgentLinks(hosts, None if hosts.insecure else tls_dir, agent_key=agent_key, factories=factories)
             self.status("measuring the hosts' clocks")
             self.clocks = self.links.measure_clocks()
+        except AgentRefusal as exc:
+            raise ValueError(str(exc)) from None
         except AgentError as exc:
             raise RunError(str(exc)) from None
         for host, est in self.clocks.items():

@@ -17,6 +17,7 @@ from __future__ import annotations
 import ipaddress
 import os
 import shutil
+import ssl
 import subprocess
 from pathlib import Path
 
@@ -87,6 +88,26 @@ def tls_section(directory: str | Path, node: str) -> dict:
         "enable_mtls": True,
         "verify_name_on_connect": True,
     }
+
+
+def server_context(directory: str | Path, node: str) -> ssl.SSLContext:
+    """The same mutual TLS as `tls_section`'s listener, for a listener of our own
+    (rt_target.transport.guard): `node`'s certificate, TLS 1.3, and a peer certificate of
+    the run's CA required."""
+    d = Path(directory)
+    cert, key, ca = d / f"{node}.pem", d / f"{node}.key", d / "ca.pem"
+    for path in (cert, key, ca):
+        if not path.is_file():
+            raise TlsError(f"{path}: missing; make the run's certificates first (make_run_ca)")
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    context.minimum_version = ssl.TLSVersion.TLSv1_3
+    context.verify_mode = ssl.CERT_REQUIRED
+    try:
+        context.load_cert_chain(cert, key)
+        context.load_verify_locations(cafile=str(ca))
+    except (ssl.SSLError, OSError) as exc:
+        raise TlsError(f"{d}: the certificates of {node} do not load ({exc})") from None
+    return context
 
 
 def off_loopback(locator: str) -> bool:
