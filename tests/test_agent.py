@@ -186,3 +186,48 @@ def test_an_agent_does_not_answer_a_launcher_of_another_ca(hosts, tmp_path):
     assert proc.returncode == 1
     assert "host b: no agent answers" in proc.stderr, proc.stderr
     assert not list((tmp_path / "agent").glob("*/run.json"))  # nothing was started there
+
+
+def test_a_flood_of_junk_connections_at_the_agents_port_while_the_launcher_connects_costs_the_run_nothing(hosts, tmp_path):
+    """The issue's flood (3 s of junk TCP connections at the agent's TLS port, no
+    credentials) from the launcher's own host, as the launcher reaches the agent: the run
+    flies, and the agent's descriptors come back to what they were."""
+    made, master, other, tls = hosts
+    agent = Agent(other, tls, tmp_path / "agent")
+    pid = agent_pid(agent)
+    intruder = master.command([sys.executable, str(ROOT / "tools" / "agent_intruder.py"), "--connect",
+                               f"tls/{other.address}:7447", "--host", "b", "--hello-only", "--tls", str(tls)])  # fmt: skip
+    out = tmp_path / "run"
+    try:
+        assert json.loads(subprocess.run(intruder, capture_output=True, text=True, timeout=60).stdout)["hello"]
+        baseline = len(os.listdir(f"/proc/{pid}/fd"))
+        flood = subprocess.Popen(master.command([sys.executable, str(ROOT / "tools" / "tcp_flood.py"),
+                                                 f"{other.address}:7447", "--seconds", "3", "--mode", "churn"]),
+                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
+        proc = launch(master, "--scenario", SHORT, "--scenario", placement(tmp_path / "split.toml", master, other),
+                      "--tls", tls, "--out", out)  # fmt: skip
+        flooded = json.loads(flood.communicate(timeout=60)[0])
+        deadline = time.monotonic() + 20.0
+        while len(os.listdir(f"/proc/{pid}/fd")) > baseline and time.monotonic() < deadline:
+            time.sleep(0.2)
+        fds = len(os.listdir(f"/proc/{pid}/fd"))
+    finally:
+        agent.stop()
+    assert flooded["connections"] + flooded["timed_out"] > 500, flooded
+    assert ended_well(proc.returncode, out), proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["hosts"]["hosts"]["b"]["agent"] == "ok"
+    assert fds <= baseline, (fds, baseline)
+
+
+def agent_pid(agent: Agent) -> int:
+    """The agent's own process inside `ip netns exec` (and unshare, with an offset)."""
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        found = subprocess.run(["pgrep", "-f", "-g", str(agent.process.pid), "rt_target.cli agent"], capture_output=True,
+                               text=True).stdout.split()  # fmt: skip
+        found = [int(p) for p in found if int(p) != agent.process.pid] or [int(p) for p in found]
+        if found:
+            return max(found)
+        time.sleep(0.1)
+    raise AssertionError("the agent's process was not found")

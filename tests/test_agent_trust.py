@@ -206,3 +206,32 @@ def test_a_flood_of_junk_connections_at_an_agents_tls_port_costs_the_agent_nothi
     assert result["connections"] + result["timed_out"] > 500, result  # it was a flood
     assert during is not None and after is not None, (during, after)
     assert fds <= baseline, (fds, baseline)  # every junk connection's descriptor closed again
+
+
+def test_the_launcher_refuses_in_one_line_a_scenario_whose_code_the_agent_does_not_import(tmp_path):
+    from rt_target.transport.tls import make_run_ca
+
+    tls = make_run_ca(tmp_path / "tls", {"a": ["127.0.0.1"], "b": ["127.0.0.1"]})
+    agent = Agent(tmp_path, "--tls", str(tls))
+    placement = tmp_path / "placement.toml"
+    placement.write_text(f"""
+[hosts.a]
+address = "127.0.0.1"
+[hosts.b]
+address = "127.0.0.1"
+agent = "127.0.0.1:{agent.port}"
+[tasks.mpc]
+host = "b"
+""")
+    try:
+        proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", "tests/scenarios/short.toml",
+                               "--scenario", "examples/plain_dmd/scenario.toml", "--scenario", str(placement),
+                               "--tls", str(tls), "--out", str(tmp_path / "run")],
+                              capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
+    finally:
+        agent.stop()
+    errors = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert proc.returncode == 2 and len(errors) == 1, proc.stderr
+    assert "tasks.plain_dmd.factory" in errors[0] and "host b's agent does not import it" in errors[0], errors
+    assert "--allow-module" in errors[0] and "--accept-code" in errors[0]
+    assert not agent.work.exists() or not list(agent.work.iterdir())  # nothing reached the agent's work directory
