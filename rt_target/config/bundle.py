@@ -40,8 +40,8 @@ def _layer_name(layer: dict) -> str:
 
 def layer_texts(layers: list[dict]) -> list[str]:
     """The TOML text of every layer of a bundle, built-in ones from this host's copy."""
-    return [scenario_layer_text(_layer_name(layer))[1] if layer.get("builtin") else layer["text"]
-            for layer in layers]  # fmt: skip
+    names = [_layer_name(layer) for layer in layers]
+    return [scenario_layer_text(name)[1] if layer.get("builtin") else layer["text"] for name, layer in zip(names, layers)]
 
 
 def unpack(layers: list[dict], directory: Path, accept_code: bool = True) -> list[str] | None:
