@@ -176,7 +176,10 @@ def test_a_sealed_launch_counts_once(tmp_path):
     assert again and b"challenge is not one this agent issued" in again[0], again
 
 
-def test_a_flood_of_junk_connections_at_an_agents_tls_port_costs_the_agent_nothing(tmp_path):
+@pytest.mark.parametrize("mode", ["churn", "hold"])
+def test_a_flood_of_junk_connections_at_an_agents_tls_port_costs_the_agent_nothing(tmp_path, mode):
+    """churn: each connection sends junk and closes (the issue's flood); hold: each stays
+    open and silent, from the launcher's own address, so only a handshake's speed tells them apart."""
     from tcp_flood import flood
 
     from rt_target.transport.tls import make_run_ca
@@ -191,7 +194,7 @@ def test_a_flood_of_junk_connections_at_an_agents_tls_port_costs_the_agent_nothi
         assert hello() is not None
         baseline = agent.fds()
         result = {}
-        flooder = threading.Thread(target=lambda: result.update(flood("127.0.0.1", agent.port, 3.0, "churn")))
+        flooder = threading.Thread(target=lambda: result.update(flood("127.0.0.1", agent.port, 3.0, mode)))
         flooder.start()
         time.sleep(1.0)
         during = hello()  # a launcher that connects during the flood

@@ -33,6 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 SHORT = str(ROOT / "tests" / "scenarios" / "short.toml")
 INTRUDER = str(ROOT / "tools" / "intruder.py")
+AGENT_INTRUDER = str(ROOT / "tools" / "agent_intruder.py")
+FLOOD = str(ROOT / "tools" / "tcp_flood.py")
 STRANGER = "rt-target-stranger"
 
 
@@ -351,6 +353,196 @@ def full_disk(before_start: bool) -> Callable[[Path], Outcome]:
     return act
 
 
+# ------------------------------------------------------- another host's agent
+
+
+def free_ports(n: int) -> int:
+    """A loopback port p with p .. p + n - 1 all free."""
+    import socket
+
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + n >= 65000:
+            continue
+        try:
+            held = []
+            for port in range(base, base + n):
+                sock = socket.socket()
+                held.append(sock)
+                sock.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for sock in held:
+                sock.close()
+
+
+@dataclass
+class LoopbackAgent:
+    """`rt-target agent` for host b on 127.0.0.1 (the launcher's host is a, also 127.0.0.1)."""
+
+    out: Path
+    args: tuple = ()
+
+    def __post_init__(self):
+        self.port = free_ports(1)
+        self.work = self.out / "agent-runs"
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.process = subprocess.Popen(cli("agent", "--name", "b", "--listen", f"127.0.0.1:{self.port}", "--work",
+                                            str(self.work), *self.args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True, cwd=ROOT)  # fmt: skip
+        line = self.process.stdout.readline()
+        if '"serving": true' not in line:
+            raise RuntimeError(f"the agent did not start: {self.process.stderr.read()[-300:]}")
+
+    def fds(self) -> int:
+        return len(os.listdir(f"/proc/{self.process.pid}/fd"))
+
+    def placement(self) -> Path:
+        path = self.out / f"placement-{self.port}.toml"
+        path.write_text(f"""
+[hosts.a]
+address = "127.0.0.1"
+ports = {free_ports(4)}
+[hosts.b]
+address = "127.0.0.1"
+agent = "127.0.0.1:{self.port}"
+ports = {free_ports(4)}
+[tasks.mpc]
+host = "b"
+[tasks.dmdc]
+host = "b"
+""")
+        return path
+
+    def stop(self) -> str:
+        self.process.terminate()
+        try:
+            return self.process.communicate(timeout=30)[1]
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            return self.process.communicate()[1]
+
+
+def agent_key_file(out: Path) -> Path:
+    from rt_target.transport.agent_auth import write_agent_key
+
+    out.mkdir(parents=True, exist_ok=True)
+    return write_agent_key(out / "agent.key")
+
+
+def intrude_agent(agent: LoopbackAgent, *args, as_user=None) -> dict:
+    command = [sys.executable, AGENT_INTRUDER, "--connect", f"tcp/127.0.0.1:{agent.port}", "--host", "b", *map(str, args)]
+    if as_user is not None:
+        uid, gid = as_user()
+        command = ["setpriv", f"--reuid={uid}", f"--regid={gid}", "--clear-groups", *command]
+    seen = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd="/")
+    try:
+        return json.loads(seen.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
+        return {"error": seen.stderr.strip()[-200:]}
+
+
+def agent_code_from_stranger(out: Path) -> Outcome:
+    mark = out / "mark"
+    out.mkdir(parents=True, exist_ok=True)
+    os.chmod(out, 0o777)  # where the stranger's module would write, as whoever imported it
+    agent = LoopbackAgent(out, ("--insecure", "--agent-key", str(agent_key_file(out))))
+    try:
+        got = intrude_agent(agent, "--code", mark, as_user=stranger_user)
+        time.sleep(3.0)
+    finally:
+        agent.stop()
+    error = str((got.get("launch") or {}).get("error"))
+    started = list(agent.work.glob("*/run.json"))
+    ok = not mark.exists() and "refused" in error and not started
+    return Outcome(f"the launch answered: \"{error[:110]}\"; its module {'RAN as uid ' + mark.read_text() if mark.exists() else 'never imported'}; "
+                   f"{len(started)} runs started", "nothing", ok)  # fmt: skip
+
+
+def agent_run_id_escape(out: Path) -> Outcome:
+    key = agent_key_file(out)
+    agent = LoopbackAgent(out, ("--insecure", "--agent-key", str(key)))
+    try:
+        got = intrude_agent(agent, "--run-id", "../escaped", "--key", key)
+    finally:
+        agent.stop()
+    error = str((got.get("launch") or {}).get("error"))
+    ok = not (out / "escaped").exists() and "run_id '../escaped'" in error
+    return Outcome(f"\"{error[:120]}\"; {'a directory made outside the work directory' if (out / 'escaped').exists() else 'nothing written outside the work directory'}",
+                   "nothing", ok)  # fmt: skip
+
+
+def agent_foreign_code(out: Path) -> Outcome:
+    from rt_target.transport.tls import make_run_ca
+
+    tls = make_run_ca(out / "tls", {"a": ["127.0.0.1"], "b": ["127.0.0.1"]})
+    agent = LoopbackAgent(out, ("--tls", str(tls)))
+    try:
+        proc = subprocess.run(cli("run", "--scenario", SHORT, "--scenario", str(ROOT / "examples/plain_dmd/scenario.toml"),
+                                  "--scenario", str(agent.placement()), "--tls", str(tls), "--out", str(out / "run")),
+                              capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
+    finally:
+        agent.stop()
+    errors = [line for line in proc.stderr.splitlines() if "error" in line]
+    reached = agent.work.exists() and list(agent.work.iterdir())
+    ok = proc.returncode == 2 and len(errors) == 1 and "does not import it" in errors[0] and not reached
+    line = errors[0].replace(str(ROOT) + "/", "").split(" (a file")[0] if errors else ""
+    return Outcome(f"exit {proc.returncode}; \"{line[:150]}\"; the agent's work directory {'got files' if reached else 'untouched'}",
+                   "the run (it never started)", ok)  # fmt: skip
+
+
+def agent_flood(out: Path) -> Outcome:
+    """The issue's flood: 3 s of junk TCP connections (sent 64 random bytes, closed) at the
+    agent's TLS port, while a launcher connects and right before one does; 3 tries."""
+    from rt_target.transport.tls import make_run_ca
+
+    tls = make_run_ca(out / "tls", {"a": ["127.0.0.1"], "b": ["127.0.0.1"]})
+    agent = LoopbackAgent(out, ("--tls", str(tls)))
+    results, floods = [], []
+    try:
+        subprocess.run([sys.executable, AGENT_INTRUDER, "--connect", f"tls/127.0.0.1:{agent.port}", "--host", "b",
+                        "--hello-only", "--tls", str(tls)], capture_output=True, timeout=60)  # fmt: skip
+        baseline = agent.fds()
+        for i in range(3):
+            for when in ("during", "right after"):
+                flood = subprocess.Popen([sys.executable, FLOOD, f"127.0.0.1:{agent.port}", "--seconds", "3",
+                                          "--mode", "churn"], stdout=subprocess.PIPE, text=True)  # fmt: skip
+                if when == "right after":
+                    floods.append(json.loads(flood.communicate(timeout=60)[0]))
+                else:
+                    time.sleep(0.5)
+                run_out = out / f"run-{i}-{when.replace(' ', '-')}"
+                proc = subprocess.run(cli("run", "--scenario", SHORT, "--scenario", str(agent.placement()), "--tls", str(tls),
+                                          "--out", str(run_out)), capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+                if when == "during":
+                    floods.append(json.loads(flood.communicate(timeout=60)[0]))
+                try:
+                    s = json.loads((run_out / "summary.json").read_text())
+                except (OSError, json.JSONDecodeError):
+                    s = {}
+                results.append((proc.returncode, s, first_line(proc.stderr)))
+            deadline = time.monotonic() + 20
+            while agent.fds() > baseline and time.monotonic() < deadline:
+                time.sleep(0.2)
+        fds = agent.fds()
+    finally:
+        agent.stop()
+    flown = [code in (0, 3) and s.get("failure") is None and (s.get("hosts") or {}).get("hosts", {}).get("b", {}).get("agent") == "ok"
+             for code, s, _ in results]  # fmt: skip
+    exact = sum(1 for _, s, _ in results if lockstep_ok(s))
+    made = [f["connections"] + f["timed_out"] for f in floods]
+    failed = [line for (code, s, line), good in zip(results, flown) if not good]
+    ok = all(flown) and fds <= baseline and exact == len(results)
+    return Outcome(f"{sum(flown)} of {len(results)} launches flew (3 tries, a flood during each launcher's connect and one "
+                   f"right before); {exact} equal their lockstep; floods of {min(made)}-{max(made)} connections; "
+                   f"the agent's descriptors {baseline} before, {fds} after" + (f"; {failed[0]}" if failed else ""),
+                   "nothing" if ok else "the runs that did not fly", ok)  # fmt: skip
+
+
 CASES = [
     *[Case(f"kill-{n}", f"SIGKILL the {n} mid-run",
            "the run goes on unrecorded to its end, exit 0, a warning line" if n == "recorder" else
@@ -399,6 +591,15 @@ CASES = [
                   "--forge", "malformed-event", node="recorder", judge=judge_malformed("recorder"))),
     Case("lost-frame", "one DMDc frame lost in transport (--fault lose-frame:2000)",
          "the model is discovered from the pairs left and flown; the loss reported", lost_frame),
+    Case("agent-code-from-stranger", "another user reaches an --insecure agent's port and sends a launch carrying a "
+         "task module of its own", "refused in one line without the agent key; no code of it runs, nothing starts",
+         agent_code_from_stranger, needs_root=True),
+    Case("agent-run-id-escape", "a launcher holding the agent key sends a run id that climbs out of the agent's work "
+         "directory (../escaped)", "refused in one line naming the run id; nothing written outside", agent_run_id_escape),
+    Case("agent-foreign-code", "a scenario whose task file the agent was not started to import (no --accept-code)",
+         "the launcher refuses in one line, exit 2, before anything reaches the agent", agent_foreign_code),
+    Case("agent-flood", "3 s of junk TCP connections at the agent's TLS port, while a launcher connects and right "
+         "before one does (3 tries)", "every launch flies; the agent's descriptors come back", agent_flood),
     Case("disk-full-before", "a full disk before the start", "one line, exit 1, nothing in /dev/shm",
          full_disk(True), needs_root=True),
     Case("disk-full-during", "a disk that fills during the run", "one line, exit 1, the summary kept, nothing in /dev/shm",
