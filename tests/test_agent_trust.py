@@ -238,3 +238,44 @@ host = "b"
     assert "tasks.plain_dmd.factory" in errors[0] and "host b's agent does not import it" in errors[0], errors
     assert "--allow-module" in errors[0] and "--accept-code" in errors[0]
     assert not agent.work.exists() or not list(agent.work.iterdir())  # nothing reached the agent's work directory
+
+
+@pytest.mark.realtime
+def test_a_run_split_over_two_hosts_in_the_clear_flies_with_every_message_to_its_agent_sealed(tmp_path):
+    """On loopback, hosts a and b both 127.0.0.1, hosts.insecure = true: the launcher and the
+    agent hold the same key, and the run (launch, start lines, keepalives, status, files)
+    goes through with every message sealed with the run's key."""
+    from rt_target.transport.sessions import _free_loopback_port as free
+
+    key = agent_key(tmp_path)
+    agent = Agent(tmp_path, "--insecure", "--agent-key", str(key))
+    placement = tmp_path / "placement.toml"
+    placement.write_text(f"""
+[hosts]
+insecure = true
+[hosts.a]
+address = "127.0.0.1"
+ports = {free()}
+[hosts.b]
+address = "127.0.0.1"
+agent = "127.0.0.1:{agent.port}"
+ports = {free()}
+[tasks.mpc]
+host = "b"
+[tasks.dmdc]
+host = "b"
+""")
+    out = tmp_path / "run"
+    try:
+        proc = subprocess.run([sys.executable, "-m", "rt_target.cli", "run", "--scenario", "tests/scenarios/short.toml",
+                               "--scenario", str(placement), "--agent-key", str(key), "--out", str(out)],
+                              capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    finally:
+        agent.stop()
+    from realrun import ended_well
+
+    assert ended_well(proc.returncode, out), proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["hosts"]["hosts"]["b"]["agent"] == "ok" and summary["failure"] is None
+    assert (out / "mpc.npz").stat().st_size > 0 and (out / "dmdc.npz").stat().st_size > 0  # brought back, sealed
+    assert "in the clear" in proc.stderr and "agent key" in proc.stderr

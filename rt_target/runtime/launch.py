@@ -424,6 +424,7 @@ class Launcher:
                 self.nodes[name] = self._spawn(name)
         pids = {"launcher": os.getpid(), **{n: p.process.pid for n, p in self.nodes.items()}}
         (self.run_dir / "pids.json").write_text(json.dumps(pids) + "\n")
+        broke = False
         try:
             self._launch_remote()
             try:
@@ -448,10 +449,13 @@ class Launcher:
             pass
         except BaseException:
             self._stop_all(grace_s=2.0)
+            broke = True
             raise
         finally:
             shutil.rmtree(self.private_dir, ignore_errors=True)
             self._collect_remote()
+            if broke and self.links is not None:
+                self.links.close()  # its session's callback threads would keep this process from ending
         for node in self.nodes.values():
             self._take_messages(node)
         return LaunchResult(

@@ -55,14 +55,15 @@ class AgentClient:
         self._seq_lock = threading.Lock()
         self.statuses = SequenceWindow()
 
-    def _get(self, key: str, payload: bytes, timeout_s: float, purpose_of, quiet: bool = True):
-        """The body of the first reply that unseals for its purpose, else None."""
+    def _get(self, key_expr: str, payload: bytes, timeout_s: float, purpose: str, key: bytes | None,
+             quiet: bool = True):  # fmt: skip
+        """The body of the first reply sealed for `purpose` with `key`, else None."""
         try:
-            for reply in self.session.get(key, payload=payload, timeout=timeout_s):
+            for reply in self.session.get(key_expr, payload=payload, timeout=timeout_s):
                 if reply.ok is None:
                     continue
                 try:
-                    _, body = unseal(self.key, purpose_of, reply.ok.payload.to_bytes())
+                    _, body = unseal(key, purpose, reply.ok.payload.to_bytes())
                 except AgentAuthError:
                     continue  # not the agent's: a forgery, or an answer to someone else
                 return body
@@ -83,7 +84,7 @@ class AgentClient:
     def hello(self, timeout_s: float = 0.5) -> dict | None:
         mine = agent_auth.nonce()
         answer = self._json(self._get(f"{prefix(self.host)}/hello", json.dumps({"nonce": mine}).encode(), timeout_s,
-                                      f"hello {mine}"))  # fmt: skip
+                                      f"hello {mine}", self.key))  # fmt: skip
         return answer if isinstance(answer, dict) else None
 
     def launch(self, request: dict, timeout_s: float = 30.0) -> dict | None:
@@ -94,7 +95,7 @@ class AgentClient:
         challenge = str(hello.get("challenge", ""))
         body = challenge.encode() + json.dumps(request).encode()
         answer = self._json(self._get(f"{prefix(self.host)}/launch", seal(self.key, "launch", 0, body), timeout_s,
-                                      f"launch-reply {challenge}"))  # fmt: skip
+                                      f"launch-reply {challenge}", self.key))  # fmt: skip
         if isinstance(answer, dict) and answer.get("ok"):
             self.run_id = request["run_id"]
             self.run_key = agent_auth.run_key(self.key, challenge, self.run_id)
@@ -112,7 +113,7 @@ class AgentClient:
         seq = self.next_seq()
         data = seal(self.run_key, f"{what} {self.run_id}", seq, json.dumps(payload).encode())
         return self._json(self._get(f"{prefix(self.host)}/run/{self.run_id}/{what}", data, timeout_s,
-                                    f"{what}-reply {self.run_id} {seq}", quiet))  # fmt: skip
+                                    f"{what}-reply {self.run_id} {seq}", self.run_key, quiet))  # fmt: skip
 
     def alive(self) -> bytes:
         return seal(self.run_key, f"alive {self.run_id}", self.next_seq(), b"1")
