@@ -527,7 +527,7 @@ EXAMPLES = {
     "run": ["rt-target run", "rt-target run --duration 2m --live", "rt-target run --beside --cyclictest 30",
             "rt-target run --scenario two-hosts.toml --tls rt-target-tls   # across machines (docs/hosts.md)"],
     "agent": ["rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls",
-              "rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls --allow-module my_tasks.lqr",
+              "rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls --allow-module my_tasks.controller",
               "rt-target agent --name b --listen 192.168.1.11:7447 --insecure --agent-key rt-target-agent.key"],
     "agent-key": ["rt-target agent-key --out rt-target-agent.key"],
     "certs": ["rt-target certs a=192.168.1.10 b=192.168.1.11", "rt-target certs --out tls a=10.0.0.1 b=10.0.0.2,10.0.0.3"],

@@ -63,7 +63,7 @@ def launch_request(host: str, fingerprint: str, run_id: str, mark: str | None, f
               "endpoints": {"evil": "unixsock-stream//nonexistent/evil.sock"}, "nodes": {"evil": node},
               "node_hosts": {"evil": host}}  # fmt: skip
     return {"run_id": run_id, "code": fingerprint, "config": config, "credentials": {}, "scenario": [layer],
-            "nodes": ["evil"], "stall_s": 1.0, "link_timeout_s": 2.0}  # fmt: skip
+            "nodes": ["evil"], "stall_s": 1.0, "link_timeout_s": 60.0}  # fmt: skip
 
 
 def main(argv=None) -> int:
