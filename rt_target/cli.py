@@ -352,7 +352,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 def cmd_agent(args) -> int:
     from rt_target.config.code_policy import is_module_name
-    from rt_target.runtime.agent import Agent, CodePolicy
+    from rt_target.config.code_policy import CodePolicy
+    from rt_target.runtime.agent import Agent
     from rt_target.transport.tls import TlsError, link_policy
 
     scheme = "tcp" if args.insecure else "tls"

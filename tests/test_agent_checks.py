@@ -1,11 +1,11 @@
 """What an agent checks before it runs anything, one rule at a time: the seal of every
 message (rt_target.transport.agent_auth), which task modules it imports
-(rt_target.config.code_policy), and every name and path of a launch."""
+(rt_target.config.code_policy), and every name and path of a launch
+(rt_target.runtime.launch_checks)."""
 
 import copy
 import os
 import sys
-import threading
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -13,7 +13,8 @@ import pytest
 
 from rt_target.config.bundle import unpack
 from rt_target.config.code_policy import layer_factories, refusal, refused_factories
-from rt_target.runtime.agent import Agent, CodePolicy, LaunchRefused
+from rt_target.config.code_policy import CodePolicy
+from rt_target.runtime.launch_checks import LaunchRefused, check_launch
 from rt_target.transport.agent_auth import (AgentAuthError, SequenceWindow, load_agent_key, run_key, seal, unseal,
                                             write_agent_key)  # fmt: skip
 
@@ -81,9 +82,8 @@ def test_every_factory_of_the_laid_layers_is_found_without_importing_it():
     assert found["tasks.claw.factory"] == "plant_node.claw:ClassicalLawTask"  # disabled ones too: loading imports them
 
 
-def agent_like(tmp_path, policy=CodePolicy(), tls=True):
-    return SimpleNamespace(name="b", runs={}, lock=threading.Lock(), tls_dir=str(tmp_path) if tls else None,
-                           policy=policy)  # fmt: skip
+def check(request, hosted=(), policy=CodePolicy()):
+    check_launch(request, "b", set(hosted), True, policy)
 
 
 def good_request() -> dict:
@@ -117,19 +117,16 @@ def bad(request, change):
     (lambda r: r["scenario"][0].update(text='[tasks.evil]\nfactory = "os:system"\n'), "tasks.evil.factory = 'os:system'"),
 ])  # fmt: skip
 def test_a_launch_with_a_bad_name_or_path_is_refused_in_one_line_before_anything_is_written(tmp_path, change, says):
-    fake = agent_like(tmp_path)
-    Agent._check(fake, good_request())  # the request as the launcher makes it passes
+    check(good_request())  # the request as the launcher makes it passes
     with pytest.raises(LaunchRefused) as refused:
-        Agent._check(fake, bad(good_request(), change))
+        check(bad(good_request(), change))
     assert says in str(refused.value) and "\n" not in str(refused.value), str(refused.value)
     assert not list(tmp_path.iterdir())
 
 
 def test_a_run_id_already_hosted_is_refused(tmp_path):
-    fake = agent_like(tmp_path)
-    fake.runs["a1b2c3d4"] = object()
     with pytest.raises(LaunchRefused, match="already runs"):
-        Agent._check(fake, good_request())
+        check(good_request(), hosted={"a1b2c3d4"})
 
 
 def test_the_carried_task_files_are_written_only_with_accept_code_and_only_inside_their_layer(tmp_path):
@@ -142,3 +139,41 @@ def test_the_carried_task_files_are_written_only_with_accept_code_and_only_insid
         with pytest.raises(ValueError, match="must be a .py file inside its layer's folder"):
             unpack([{**layers[0], "modules": {module: ""}}], tmp_path / "c", accept_code=True)
     assert not (tmp_path / "up.py").exists() and not (tmp_path / "c" / "up.py").exists()
+
+
+class FakeSession:
+    """Enough of a zenoh session for the clock exchange's two sides, wired to each other."""
+
+    def __init__(self):
+        self.subscribers, self.sent = {}, []
+
+    def declare_subscriber(self, key, callback):
+        self.subscribers[key] = callback
+        return SimpleNamespace(undeclare=lambda: None)
+
+    def declare_publisher(self, key, express=False):
+        return SimpleNamespace(put=lambda data: self.sent.append((key, bytes(data))), undeclare=lambda: None)
+
+    def deliver(self, key, data):
+        self.subscribers[key](SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: data)))
+
+
+def test_with_an_agent_key_only_the_agents_pong_to_our_own_ping_counts():
+    from rt_target.transport.clock_sync import PONG, ClockProbe, ClockServer
+
+    ours, theirs = FakeSession(), FakeSession()
+    probe = ClockProbe(ours, "rt-agent/b/clock", secret=KEY)
+    server = ClockServer(theirs, "rt-agent/b/clock", secret=KEY)
+    probe.ping(0.0)
+    (_, ping), = ours.sent
+    theirs.deliver("rt-agent/b/clock/ping", ping)
+    theirs.deliver("rt-agent/b/clock/ping", PONG.pack(0, 1, 2, 3)[:16])  # an unsealed ping: not answered
+    (_, pong), = theirs.sent
+    ours.deliver("rt-agent/b/clock/pong", PONG.pack(0, probe.sent[0], 10**12, 10**12))  # a forger's, unsealed
+    assert probe.samples == {}
+    ours.deliver("rt-agent/b/clock/pong", pong)
+    assert list(probe.samples) == [0]
+    probe.samples.clear()
+    probe.sent[0] += 1  # a later ping of the same number: the recorded pong is a replay
+    ours.deliver("rt-agent/b/clock/pong", pong)
+    assert probe.samples == {} and server.answered == 1

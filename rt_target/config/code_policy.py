@@ -14,9 +14,21 @@ from __future__ import annotations
 
 import re
 import tomllib
+from dataclasses import dataclass
 
 BUILTIN_PACKAGES = ("rt_target", "plant_node", "mpc_node", "dmdc_node")
 MODULE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+@dataclass(frozen=True)
+class CodePolicy:
+    """Which task modules an agent imports besides the built-in ones."""
+
+    allow: tuple[str, ...] = ()  # --allow-module
+    accept_code: bool = False  # --accept-code
+
+    def as_dict(self) -> dict:
+        return {"allow": list(self.allow), "accept_code": self.accept_code}
 
 
 def factory_module(spec: str) -> str:

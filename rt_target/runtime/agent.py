@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
-import re
 import shutil
 import signal
 import subprocess
@@ -49,24 +47,21 @@ from pathlib import Path
 
 import zenoh
 
-from rt_target.config.bundle import layer_texts, unpack
-from rt_target.config.code_policy import layer_factories, refusal
+from rt_target.config.bundle import unpack
+from rt_target.config.code_policy import CodePolicy
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.launch import ProgressWatch
+from rt_target.runtime.launch_checks import LaunchRefused, check_launch
 from rt_target.runtime.run_config import NodeSettings, RunConfig, make_private_dir, write_private
 from rt_target.runtime.spawn import code_fingerprint, json_lines, spawn_node
 from rt_target.transport import agent_auth
 from rt_target.transport.agent_auth import AgentAuthError, SequenceWindow, seal, unseal
 from rt_target.transport.clock_sync import ClockServer, time_sync_service
-from rt_target.transport.credentials import SECRET_FILE, USERS_FILE
 from rt_target.transport.guard import Guard
 from rt_target.transport.sessions import session_config
 from rt_target.transport.tls import server_context
 
 STATUS_PERIOD_S = 0.1
-RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # a directory name and a key chunk: no / . * $ #
-NODE_NAME = re.compile(r"[A-Za-z0-9_]{1,64}")
-MAX_NODES = 64
 CHALLENGES = 256  # outstanding at once: a flood of hellos only ages out its own
 CHALLENGE_TTL_S = 60.0
 FORGET_RUN_S = 60.0  # after its nodes ended and the launcher went quiet: nobody will ask for its files
@@ -74,10 +69,6 @@ FORGET_RUN_S = 60.0  # after its nodes ended and the launcher went quiet: nobody
 
 def prefix(host: str) -> str:
     return f"rt-agent/{host}"
-
-
-class LaunchRefused(ValueError):
-    """A launch that is not run (one line, for the launcher)."""
 
 
 @dataclass
@@ -111,17 +102,6 @@ class HostedRun:
     released: bool = False
 
 
-@dataclass(frozen=True)
-class CodePolicy:
-    """Which task modules this agent imports (rt_target.config.code_policy)."""
-
-    allow: tuple[str, ...] = ()
-    accept_code: bool = False
-
-    def as_dict(self) -> dict:
-        return {"allow": list(self.allow), "accept_code": self.accept_code}
-
-
 class Agent:
     def __init__(self, name: str, listen: str, tls_dir: str | None, work_dir: str | Path, key: bytes | None = None,
                  policy: CodePolicy = CodePolicy()):  # fmt: skip
@@ -143,7 +123,7 @@ class Agent:
         self.lock = threading.Lock()
         self.challenges: OrderedDict[str, float] = OrderedDict()
         p = prefix(name)
-        self.clock = ClockServer(self.session, f"{p}/clock")
+        self.clock = ClockServer(self.session, f"{p}/clock", secret=key)
         self.status_publishers = {}
         self._queryables = [
             self.session.declare_queryable(f"{p}/hello", self._on_hello),
@@ -202,62 +182,13 @@ class Agent:
             answer = {"error": f"{type(exc).__name__}: {exc}"}
         query.reply(query.key_expr, seal(self.key, f"launch-reply {challenge}", 0, json.dumps(answer).encode()))
 
-    def _check(self, request) -> None:
-        """Every name and path of a launch, before anything is written (LaunchRefused)."""
-        if not isinstance(request, dict):
-            raise LaunchRefused("a launch must be a JSON object")
-        run_id = request.get("run_id")
-        if not isinstance(run_id, str) or not RUN_ID.fullmatch(run_id):
-            raise LaunchRefused(f"run_id {run_id!r}: must be 1-64 letters, digits, - and _ (no path, no key chunk)")
-        config = request.get("config")
-        if not isinstance(config, dict) or config.get("run_id") != run_id:
-            raise LaunchRefused(f"run {run_id}: its config is not the run's")
-        with self.lock:
-            if run_id in self.runs:
-                raise LaunchRefused(f"run {run_id}: this agent already runs (or ran) it")
-        nodes = config.get("nodes")
-        if not isinstance(nodes, dict) or not 0 < len(nodes) <= MAX_NODES:
-            raise LaunchRefused(f"run {run_id}: config.nodes must name 1..{MAX_NODES} nodes")
-        for name in nodes:
-            if not NODE_NAME.fullmatch(str(name)):
-                raise LaunchRefused(f"node {name!r}: a node's name is 1-64 letters, digits and _")
-        mine = request.get("nodes")
-        hosts = config.get("node_hosts") or {}
-        if not isinstance(mine, list) or not mine:
-            raise LaunchRefused(f"run {run_id}: names no node to start here")
-        for name in mine:
-            if name not in nodes or hosts.get(name) != self.name:
-                raise LaunchRefused(f"node {name!r}: not a node the run puts on host {self.name}")
-            if not isinstance(nodes[name], dict) or nodes[name].get("role") != "task":
-                raise LaunchRefused(f"node {name!r}: only task nodes run on another host (role {nodes[name].get('role')!r})")
-        for name in mine:
-            public = (config.get("public_endpoints") or {}).get(name)
-            scheme = "tcp" if self.tls_dir is None else "tls"
-            if public is not None and not re.fullmatch(rf"{scheme}/[\w.:\[\]-]+:\d+", str(public)):
-                raise LaunchRefused(f"node {name}: public endpoint {public!r}: must be {scheme}/ADDRESS:PORT")
-        credentials = request.get("credentials")
-        if not isinstance(credentials, dict) or set(credentials) - {SECRET_FILE, USERS_FILE}:
-            raise LaunchRefused(f"run {run_id}: credentials must be the files {SECRET_FILE} and {USERS_FILE} only")
-        for value in ("stall_s", "link_timeout_s"):
-            number = request.get(value)
-            if not isinstance(number, (int, float)) or not math.isfinite(number) or not 0 < number <= 600:
-                raise LaunchRefused(f"{value} = {number!r}: must be a number of seconds in (0, 600]")
-        layers = request.get("scenario") or []
-        if not isinstance(layers, list):
-            raise LaunchRefused(f"run {run_id}: its scenario must be a list of layers")
-        try:
-            factories = layer_factories(layer_texts(layers))
-        except Exception as exc:  # noqa: BLE001 - a layer that is no scenario: its reason, in one line
-            raise LaunchRefused(f"run {run_id}: its scenario does not load ({exc})") from None
-        why = refusal(factories, self.policy.allow, self.policy.accept_code, self.name)
-        if why:
-            raise LaunchRefused(why)
-
     def launch(self, request: dict, challenge: str = "") -> dict:
         if isinstance(request, dict) and request.get("code") != self.fingerprint:
             return {"error": f"host {self.name} runs other code (fingerprint {self.fingerprint}, the launcher's "
                              f"{request.get('code')}): install the same version on both"}  # fmt: skip
-        self._check(request)
+        with self.lock:
+            hosted = set(self.runs)
+        check_launch(request, self.name, hosted, self.tls_dir is not None, self.policy)
         run_id = request["run_id"]
         run_dir = self.work_dir / run_id
         try:

@@ -190,7 +190,8 @@ class AgentLinks:
         wait_for_peer(self.session, 5.0)
         estimates = {}
         for host in self.hosts.agents:
-            probe = self.probes[host.name] = ClockProbe(self.session, f"{prefix(host.name)}/clock")
+            probe = self.probes[host.name] = ClockProbe(self.session, f"{prefix(host.name)}/clock",
+                                                        secret=self.clients[host.name].key)  # fmt: skip
             time.sleep(0.1)
             probe.ping_until(round_trips, interval_s, 0.5)
             if len(probe.samples) < 2:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from rt_target.config.code_policy import BUILTIN_PACKAGES
+
 REPOSITORY = Path(__file__).resolve().parents[2]  # where rt_target and the task packages are
 
 
@@ -20,7 +22,7 @@ def child_env(**extra: str) -> dict[str, str]:
     return env
 
 
-PACKAGES = ("rt_target", "plant_node", "mpc_node", "dmdc_node")
+PACKAGES = BUILTIN_PACKAGES  # the code both hosts must share is what an agent imports unasked
 
 
 def json_lines(stream):

@@ -118,22 +118,46 @@ def time_sync_service() -> str:
     return ", ".join(sorted(found)) or "none found"
 
 
-class ClockServer:
-    """The master's side: answers every ping on `key`/ping with its stamps on `key`/pong."""
+def _open(secret: bytes | None, purpose: str, data: bytes) -> bytes | None:
+    """A ping's or pong's bytes: as they came without `secret`, else unsealed (None if
+    they are not sealed with it: rt_target.transport.agent_auth)."""
+    if secret is None:
+        return data
+    from rt_target.transport.agent_auth import AgentAuthError, unseal
 
-    def __init__(self, session, key: str, clock=time.monotonic_ns):
-        self.clock = clock
+    try:
+        return unseal(secret, purpose, data)[1]
+    except AgentAuthError:
+        return None
+
+
+def _close(secret: bytes | None, purpose: str, data: bytes) -> bytes:
+    if secret is None:
+        return data
+    from rt_target.transport.agent_auth import seal
+
+    return seal(secret, purpose, 0, data)
+
+
+class ClockServer:
+    """The master's side: answers every ping on `key`/ping with its stamps on `key`/pong.
+    With `secret` (an agent key) it answers only pings sealed with it and seals its pongs,
+    so that nobody else on the link can answer for it and skew the offset."""
+
+    def __init__(self, session, key: str, clock=time.monotonic_ns, secret: bytes | None = None):
+        self.clock, self.key, self.secret = clock, key, secret
         self.publisher = session.declare_publisher(f"{key}/pong", express=True)
         self.subscriber = session.declare_subscriber(f"{key}/ping", self._on_ping)
         self.answered = 0
 
     def _on_ping(self, sample) -> None:
         t2 = self.clock()
+        data = _open(self.secret, f"ping {self.key}", sample.payload.to_bytes())
         try:
-            seq, t1 = PING.unpack(sample.payload.to_bytes())
-        except struct.error:
-            return  # not a ping: ignored
-        self.publisher.put(PONG.pack(seq, t1, t2, self.clock()))
+            seq, t1 = PING.unpack(data)
+        except (struct.error, TypeError):
+            return  # not a ping (or not ours): ignored
+        self.publisher.put(_close(self.secret, f"pong {self.key}", PONG.pack(seq, t1, t2, self.clock())))
         self.answered += 1
 
     def close(self) -> None:
@@ -146,8 +170,11 @@ class ClockProbe:
     that came back. `ping_until` sends them one at a time; `watch` keeps pinging in a
     thread (a run's whole length: the drift over minutes, good to a fraction of a ppm)."""
 
-    def __init__(self, session, key: str, clock=time.monotonic_ns):
-        self.clock = clock
+    def __init__(self, session, key: str, clock=time.monotonic_ns, secret: bytes | None = None):
+        """`secret`: the agent key both sides hold; then only a pong sealed with it, for a
+        ping we sent (its t1 echoed), counts."""
+        self.clock, self.key, self.secret = clock, key, secret
+        self.sent: dict[int, int] = {}  # sequence -> t1
         self.samples: dict[int, tuple] = {}
         self._got = threading.Condition()
         self._seq = 0
@@ -158,18 +185,24 @@ class ClockProbe:
 
     def _on_pong(self, sample) -> None:
         t4 = self.clock()
+        data = _open(self.secret, f"pong {self.key}", sample.payload.to_bytes())
         try:
-            seq, t1, t2, t3 = PONG.unpack(sample.payload.to_bytes())
-        except struct.error:
+            seq, t1, t2, t3 = PONG.unpack(data)
+        except (struct.error, TypeError):
             return
         with self._got:
+            if self.secret is not None and (self.sent.get(seq) != t1 or seq in self.samples):
+                return  # not the answer to a ping of ours (a replay)
             self.samples[seq] = (t1, t2, t3, t4)
             self._got.notify_all()
 
     def ping(self, timeout_s: float) -> bool:
         """One round trip; whether it came back within `timeout_s`."""
         seq, self._seq = self._seq, self._seq + 1
-        self.publisher.put(PING.pack(seq, self.clock()))
+        t1 = self.clock()
+        with self._got:
+            self.sent[seq] = t1
+        self.publisher.put(_close(self.secret, f"ping {self.key}", PING.pack(seq, t1)))
         with self._got:
             return self._got.wait_for(lambda: seq in self.samples, timeout=timeout_s)
 
