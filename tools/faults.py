@@ -1,7 +1,7 @@
 """Fault injection: every way a real-time run can be hurt, driven against real runs, each
 observed and written up as a row of docs/faults.md.
 
-    python tools/faults.py                 every case (about 15 minutes; some need root)
+    python tools/faults.py                 every case (about 18 minutes; some need root)
     python tools/faults.py --list          the cases' ids
     python tools/faults.py --case ID ...   some of them
     python tools/faults.py --out docs/faults.md
