@@ -6,7 +6,7 @@ For `--seconds` it opens connections as fast as the listener takes them: `hold` 
 open and silent (a handshake that never starts), `junk` sends 64 random bytes on each and
 keeps it open (a handshake that never parses), `churn` sends junk and closes at once. The
 held ones are closed `--hold-s` seconds after the flood ends (default: at once). It prints
-one JSON line: connections made, refused or timed out. tests/test_agent_flood.py and
+one JSON line: connections made, refused or timed out. tests/test_agent.py and
 tools/faults.py aim it at an agent's port; it needs nothing of the run it floods.
 """
 

@@ -71,15 +71,19 @@ def make_run_ca(directory: str | Path, nodes: dict[str, list[str]]) -> Path:
     return d
 
 
+def _check_present(d: Path, node: str, paths) -> None:
+    for path in paths:
+        if not path.is_file():
+            raise TlsError(f"{path}: missing; make the certificates with `rt-target certs {node}=ADDRESS ...` (one "
+                           f"NAME=ADDRESS per host) and copy ca.pem, {node}.pem and {node}.key into {d}")  # fmt: skip
+
+
 def tls_section(directory: str | Path, node: str) -> dict:
     """zenoh's transport.link.tls for `node`: its certificate both ways, the run's CA as the
     only root, the peer's certificate required (mTLS)."""
     d = Path(directory)
     cert, key, ca = d / f"{node}.pem", d / f"{node}.key", d / "ca.pem"
-    for path in (cert, key, ca):
-        if not path.is_file():
-            raise TlsError(f"{path}: missing; make the certificates with `rt-target certs {node}=ADDRESS ...` (one "
-                           f"NAME=ADDRESS per host) and copy ca.pem, {node}.pem and {node}.key into {d}")  # fmt: skip
+    _check_present(d, node, (cert, key, ca))
     return {
         "root_ca_certificate": str(ca),
         "listen_certificate": str(cert),
@@ -97,9 +101,7 @@ def server_context(directory: str | Path, node: str) -> ssl.SSLContext:
     the run's CA required."""
     d = Path(directory)
     cert, key, ca = d / f"{node}.pem", d / f"{node}.key", d / "ca.pem"
-    for path in (cert, key, ca):
-        if not path.is_file():
-            raise TlsError(f"{path}: missing; make the run's certificates first (make_run_ca)")
+    _check_present(d, node, (cert, key, ca))
     context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
     context.minimum_version = ssl.TLSVersion.TLSv1_3
     context.verify_mode = ssl.CERT_REQUIRED
