@@ -23,6 +23,7 @@ from mpc_node.prediction import prediction_matrices
 from mpc_node.qp import MpcQp
 from mpc_node.schedule import move_limits
 from rt_target.core.linear_model import LinearModel
+from rt_target.core.phases import UNTIMED
 
 
 @dataclass(frozen=True)
@@ -141,15 +142,18 @@ class ModelController:
             b[3 * n + i : 4 * n : nu] = -(((-u_max) - u_int) - u_prev)  # -T du <= -(u_lo - u_prev)
         return b
 
-    def step(self, memory: ControlMemory, x, reference) -> tuple[ControlMemory, StepOutcome]:
-        """x: the measured state [beta, p, r, phi] at the release (rad); reference (ny,)."""
+    def step(self, memory: ControlMemory, x, reference, timer=UNTIMED) -> tuple[ControlMemory, StepOutcome]:
+        """x: the measured state [beta, p, r, phi] at the release (rad); reference (ny,);
+        `timer`: the task's phase timer, around the QP solve (rt_target.core.phases)."""
         if not (all(map(math.isfinite, x)) and all(map(math.isfinite, reference))):
             return self._hold(memory, "NonFiniteInput")  # never let a NaN into the integral
         x = np.asarray(x, dtype=float)
         reference = np.asarray(reference, dtype=float)
         u_int_new = self.integral.step_values(memory.u_int, reference, x)
         f = self.qp.gradient(x, memory.u_mpc, reference)
-        solution = self.qp.solve(f, self.bounds(memory, u_int_new), memory.active_set)
+        b = self.bounds(memory, u_int_new)
+        with timer("solve"):
+            solution = self.qp.solve(f, b, memory.active_set)
         if solution.ok:
             du = solution.du
             wanted = [(float(memory.u_mpc[i]) + float(du[i])) + u_int_new[i] for i in range(self.n_inputs)]

@@ -21,6 +21,7 @@ from mpc_node.controller import ControlMemory, ModelController
 from mpc_node.estimator import EstimatorUnavailable, SteadyStateKalman
 from plant_node.noise import NoiseSpec
 from rt_target.core.linear_model import discrete_model_problem
+from rt_target.core.phases import UNTIMED
 from rt_target.core.signals import ModelUpdate, MpcCommand, MpcSample
 from rt_target.core.rate_transition import RateTransition
 from rt_target.core.task import Input, Release, entry_of
@@ -71,6 +72,10 @@ class MpcTask:
     outputs = {"command": "command"}
     config_table = "mpc"
     thesis_counterpart = "MPC"
+    # The QP solve, inside the step, in the execution profile: timed by the real-time node
+    # only (rt_target.core.phases); UNTIMED everywhere else.
+    timed_phases = ("solve",)
+    phase_timer = UNTIMED
 
     @staticmethod
     def parse_config(reader, entry, graph) -> MpcConfig:
@@ -171,7 +176,8 @@ class MpcTask:
             memory = controller.start(sample.applied_command)
         else:  # the plant may have flown something else since: plan from what is in effect
             memory = controller.follow(state.memory, sample.applied_command)
-        memory, outcome = controller.step(memory, x, controller.reference(sample.p_com, sample.beta_com))
+        memory, outcome = controller.step(memory, x, controller.reference(sample.p_com, sample.beta_com),
+                                          self.phase_timer)  # fmt: skip
         changes = {
             "memory": memory,
             "solved": state.solved + (not outcome.fallback),

@@ -42,7 +42,8 @@ from rt_target.recording.foxglove import CHANNEL_NOTES, FoxgloveChannels
 from rt_target.recording.messages import TASK_FILE_PREFIX
 from rt_target.reports.provenance import provenance, version
 from rt_target.core.flight import PHASE_NAMES
-from rt_target.runtime.records import TASK_COLUMNS, clock_columns, decode_batch
+from rt_target.core.phases import timed_phases
+from rt_target.runtime.records import clock_columns, decode_batch, task_columns
 from rt_target.runtime.shared_columns import SharedColumns
 from rt_target.transport.wire import KIND_EVENT, KIND_RECORD, SIGNAL_KINDS, WireError, decode
 
@@ -166,6 +167,9 @@ class Recorder:
         self.offsets_ns = {name: config.nodes[name].offset_us * 1000 for name in tasks}
         # What each task but the clock writes (the clock task's samples and frames are its ticks).
         self.outputs = {name: dict(graph.task_class(name).outputs) for name in tasks if name != self.clock}
+        # Each task's record batch layout: its timing, accounting and timed phases (the MPC's solve).
+        self.phases = {name: timed_phases(graph.task_class(name)) for name in tasks if name != self.clock}
+        self.layouts = {name: task_columns(phases) for name, phases in self.phases.items()}
         self.epoch_offset_ns = time.time_ns() - time.monotonic_ns()
         # A node on another host stamps with that host's clock: made master time on arrival.
         self.to_master_ns = {name: config.to_master_ns(name) for name in config.node_names}
@@ -238,7 +242,7 @@ class Recorder:
             if kind == KIND_RECORD:
                 if owner not in self.periods or owner == self.clock:
                     raise WireError(f"a record batch from {owner}, which is no task of this run that sends them")
-                self.on_rows(owner, decode_batch(message, TASK_COLUMNS))
+                self.on_rows(owner, decode_batch(message, self.layouts[owner]))
             elif kind == KIND_EVENT:
                 self.event(message)
             elif message.effective_tick >= 0:  # tick -1: warm-up traffic
@@ -283,7 +287,7 @@ class Recorder:
             if "phase" in rows:
                 self._phase_events(node, rows)
             self.foxglove.clock_rows(rows, self.tick_time)
-        for i, message in schemas.timing_messages(node, rows, period_ns, ticks_per_step):
+        for i, message in schemas.timing_messages(node, rows, period_ns, ticks_per_step, self.phases.get(node, ())):
             self.write(f"/{node}/timing", self.epoch(int(rows["release_ns"][i])), message, self.epoch(int(rows["end_ns"][i])))
         if self.live is not None:
             self.live.on_rows(node, rows)

@@ -41,7 +41,20 @@ SCHEMAS = {
         "response_us": _f("number", "response time: end - release (a miss when over the period)", "us"),
         "input_wait_us": _f("number", "waiting for the trigger input: start - wake", "us"),
         "missed": _f("boolean", "the step ended after its next release (a deadline miss)"),
-    }, description="One step of a task on its fixed-rate loop"),
+        "cpu_ns": _f("integer", "its thread's CPU time from wake-up to the end of its work (wake to end less "
+                                "this: the time it was off the CPU, preempted or blocked)", "ns"),
+        "involuntary_switches": _f("integer", "how often something outranked its thread since the end of the "
+                                              "step before (preemptions)"),
+        "phases": {"type": "object", "description": "the spans of the task's timed phases in this step (the MPC's "
+                   "QP solve: \"solve\"), measured by its node; a phase the step never entered is absent",
+                   "additionalProperties": _object({
+                       "start_ns": _f("integer", "the phase's first entry in the step", "ns"),
+                       "end_ns": _f("integer", "its last exit", "ns"),
+                       "total_ns": _f("integer", "the time inside it, summed over its entries", "ns"),
+                   }, description="one phase's span")},
+    }, required=("task", "step", "tick", "release_ns", "wake_ns", "start_ns", "end_ns", "latency_us", "tet_us",
+                 "response_us", "input_wait_us", "missed", "cpu_ns", "involuntary_switches"),
+       description="One step of a task on its fixed-rate loop"),
     "rt_target.MpcCommand": _object({
         "step": _f("integer", "the controller's step that computed it"),
         "read_tick": _f("integer", "the clock task's tick whose sample it read"),
@@ -104,26 +117,36 @@ OUTPUT_SCHEMAS = {"command": "rt_target.MpcCommand", "model": "rt_target.Model"}
 
 _TIMING = (
     '{"task":"%s","step":%d,"tick":%d,"release_ns":%d,"wake_ns":%d,"start_ns":%d,"end_ns":%d,'
-    '"latency_us":%.3f,"tet_us":%.3f,"response_us":%.3f,"input_wait_us":%.3f,"missed":%s}'
+    '"latency_us":%.3f,"tet_us":%.3f,"response_us":%.3f,"input_wait_us":%.3f,"missed":%s,'
+    '"cpu_ns":%d,"involuntary_switches":%d%s}'
 )
+_PHASE = '"%s":{"start_ns":%d,"end_ns":%d,"total_ns":%d}'
 _COMMAND = '{"step":%d,"read_tick":%d,"effective_tick":%d,"da":%r,"dr":%r,"fallback":%s}'
 _TF = ("false", "true")
 
 
-def timing_messages(task: str, rows: dict, period_ns: int, tick_of_step: int) -> list[tuple[int, bytes]]:
-    """(row index, /<task>/timing message) for every step of the batch that ran."""
+def timing_messages(task: str, rows: dict, period_ns: int, tick_of_step: int,
+                    phases: tuple[str, ...] = ()) -> list[tuple[int, bytes]]:  # fmt: skip
+    """(row index, /<task>/timing message) for every step of the batch that ran; `phases`:
+    the task's timed phases, whose columns the rows hold (records.task_columns)."""
     n = len(rows["step"])
     ran = rows["ran"] if "ran" in rows else np.ones(n, dtype=bool)
+    zeros = np.zeros(n, dtype=np.int64)
+    spans = [(phase, *(rows[f"phase_{phase}_{what}"].tolist() for what in ("start_ns", "end_ns", "total_ns")))
+             for phase in phases]  # fmt: skip
     out = []
-    for i, step, rel, wake, start, end, did in zip(
+    for i, step, rel, wake, start, end, did, cpu, switches in zip(
         range(n), rows["step"].tolist(), rows["release_ns"].tolist(), rows["wake_ns"].tolist(),
         rows["start_ns"].tolist(), rows["end_ns"].tolist(), ran.tolist(),
+        rows.get("cpu_ns", zeros).tolist(), rows.get("involuntary_switches", zeros).tolist(),
     ):  # fmt: skip
         if not did:
             continue
+        timed = [_PHASE % (phase, s[i], e[i], t[i]) for phase, s, e, t in spans if s[i]]
         out.append((i, (_TIMING % (
             task, step, step * tick_of_step, rel, wake, start, end, (wake - rel) / 1e3, (end - start) / 1e3,
-            (end - rel) / 1e3, (start - wake) / 1e3, _TF[end > rel + period_ns],
+            (end - rel) / 1e3, (start - wake) / 1e3, _TF[end > rel + period_ns], cpu, switches,
+            ',"phases":{' + ",".join(timed) + "}" if timed else "",
         )).encode()))  # fmt: skip
     return out
 

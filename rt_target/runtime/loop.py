@@ -46,9 +46,10 @@ class TimingLog:
         # The thread's CPU time from wake-up to the end of the step; its context switches and
         # page faults from the end of the step before to the end of this one (the sleep is one
         # voluntary switch).
-        self.cpu_ns = np.zeros(n_steps, dtype=np.int64)
+        # Those the recording keeps (records.ACCOUNT_COLUMNS) go into the shared record when it has them.
+        self.cpu_ns = columns.get("cpu_ns", np.zeros(n_steps, dtype=np.int64))
         self.voluntary_switches = np.zeros(n_steps, dtype=np.int32)
-        self.involuntary_switches = np.zeros(n_steps, dtype=np.int32)
+        self.involuntary_switches = columns.get("involuntary_switches", np.zeros(n_steps, dtype=np.int32))
         self.page_faults = np.zeros(n_steps, dtype=np.int32)
         self.steps_run = 0
 

@@ -2,7 +2,8 @@
 
 A node keeps its per-step data in column arrays anyway. Every task but the clock task
 publishes the new slice of each of its columns (`TASK_COLUMNS`: its timing, whether its
-trigger was missing, how many outputs it published) every few steps, back to back, as raw
+trigger was missing, how many outputs it published, its CPU time and preemptions; then the
+spans of its timed phases, `task_columns`) every few steps, back to back, as raw
 bytes: one memory copy per column, a few microseconds a batch. The clock task does not
 publish: its columns (its own rows, `record_columns` of its class, and its timing) are a
 file mapping the recorder reads (shared_columns.py), because even a batch every 50 ticks
@@ -22,13 +23,24 @@ import struct
 import numpy as np
 
 TIMING_COLUMNS = [("release_ns", "<i8", ()), ("wake_ns", "<i8", ()), ("start_ns", "<i8", ()), ("end_ns", "<i8", ())]
-TASK_COLUMNS = [("ran", "?", ()), *TIMING_COLUMNS, ("trigger_missing", "?", ()), ("published", "<i4", ())]
+# Where a step's wall time went (rt_target.runtime.loop.ACCOUNTING): its thread's CPU time from
+# wake-up to end, and how often something outranked it (an execution profile's preemptions).
+ACCOUNT_COLUMNS = [("cpu_ns", "<i8", ()), ("involuntary_switches", "<i4", ())]
+TASK_COLUMNS = [("ran", "?", ()), *TIMING_COLUMNS, ("trigger_missing", "?", ()), ("published", "<i4", ()),
+                *ACCOUNT_COLUMNS]
 _HEADER = struct.Struct("<qI")
 
 
 def clock_columns(clock_cls) -> list:
-    """The clock task's shared columns: its own rows, then its timing."""
-    return [*clock_cls.record_columns, *TIMING_COLUMNS]
+    """The clock task's shared columns: its own rows, then its timing and accounting."""
+    return [*clock_cls.record_columns, *TIMING_COLUMNS, *ACCOUNT_COLUMNS]
+
+
+def task_columns(phases=()) -> list:
+    """A task's batch layout: TASK_COLUMNS, then the first start, last end and total time
+    (ns) of each of its timed phases per step (rt_target.runtime.phase_timer)."""
+    return [*TASK_COLUMNS, *((f"phase_{phase}_{what}", "<i8", ()) for phase in phases
+                             for what in ("start_ns", "end_ns", "total_ns"))]  # fmt: skip
 
 
 def encode_batch(first_step: int, columns: list[np.ndarray], layout=TASK_COLUMNS) -> bytes:

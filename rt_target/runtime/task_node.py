@@ -21,13 +21,15 @@ import time
 
 import numpy as np
 
+from rt_target.core.phases import timed_phases
 from rt_target.core.rate_transition import LatestInput, RateTransition
 from rt_target.core.task_failure import TaskFailed, stepped
 from rt_target.runtime.heartbeat import Heartbeat
 from rt_target.runtime.loop import FixedRateLoop
 from rt_target.runtime.mailbox import Mailbox
 from rt_target.runtime.node import NodeRuntime
-from rt_target.runtime.records import BatchPublisher
+from rt_target.runtime.phase_timer import PhaseTimer
+from rt_target.runtime.records import BatchPublisher, task_columns
 from rt_target.transport.wire import SIGNAL_KINDS, encode
 
 SAMPLE_MARGIN_NS = 200_000  # a sample is waited for until this long before the next release
@@ -88,11 +90,16 @@ def run(name: str, config_path: str) -> int:
 
     def rehearse():
         if rehearsed is not None:
+            timer.step = None  # a rehearsal's phases are booked to no step
             task.step(state, rehearsed)  # a step is state in, state out: dropping its result undoes it
 
     loop = rt.loop = FixedRateLoop(t0_ns, period_ns, n_steps, offset_ns=rt.settings.offset_us * 1000,
                                    policy=entry.policy, rehearse_ns=rt.settings.rehearse_us * 1000,
                                    rehearsal=rehearse if rt.settings.rehearse_us else None)  # fmt: skip
+    # The task's timed phases (the MPC's solve), measured here and never seen by the task's results.
+    timer = PhaseTimer(timed_phases(task), n_steps)
+    if timer.phases:
+        task.phase_timer = timer
     trigger_missing = np.zeros(n_steps, dtype=bool)
     published = np.zeros(n_steps, dtype=np.int32)
     missing: list[int] = []
@@ -105,12 +112,14 @@ def run(name: str, config_path: str) -> int:
     late = {input_name: [] for input_name in latest}
     outputs = {out: [] for out in task.outputs}
 
-    def columns(a, b):  # records.TASK_COLUMNS order
+    def columns(a, b):  # records.task_columns order
         t = loop.log
         return [t.ran[a:b], t.release_ns[a:b], t.wake_ns[a:b], t.start_ns[a:b], t.end_ns[a:b],
-                trigger_missing[a:b], published[a:b]]  # fmt: skip
+                trigger_missing[a:b], published[a:b], t.cpu_ns[a:b], t.involuntary_switches[a:b],
+                *timer.columns(a, b)]  # fmt: skip
 
-    records = BatchPublisher(pub_record, columns, every=max(1, 100 // entry.period_ticks), key=rt.key)
+    records = BatchPublisher(pub_record, columns, every=max(1, 100 // entry.period_ticks), key=rt.key,
+                             layout=task_columns(timer.phases))  # fmt: skip
     state = task.initial_state()
     failure = None  # the step that failed, in a line
     margin = FRAME_MARGIN_NS if frames else SAMPLE_MARGIN_NS
@@ -123,6 +132,7 @@ def run(name: str, config_path: str) -> int:
             last = None if last is not None and last.tick in lose else last
         work_start = time.monotonic_ns()
         records.maybe_publish(j)
+        timer.step = j
         if last is None:
             missing.append(tick)
             trigger_missing[j] = True
@@ -173,6 +183,7 @@ def run(name: str, config_path: str) -> int:
     records.publish(loop.log.steps_run and int(np.flatnonzero(loop.log.ran)[-1]) + 1)
 
     arrays = {**{f"timing_{k}": v for k, v in loop.log.arrays().items()},
+              **timer.arrays(loop.log.arrays()["ran"].size),
               f"missing_{trigger_signal}_ticks": np.array(missing, dtype=np.int64)}  # fmt: skip
     summary = {f"missing_{trigger_signal}s": len(missing), f"stale_{trigger_signal}s": mailbox.stale,
                f"first_missing_{trigger_signal}_tick": missing[0] if missing else None,
