@@ -165,9 +165,11 @@ def _make_launcher(args, scenario=None, duration_s=None, status=None):
         raise UsageError(str(exc)) from None
 
 
-def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compare: bool = True, beside: bool = False):
-    """Run a launcher, with an optional cyclictest baseline before and after and an optional
-    cyclictest beside the tasks; returns (result, summary, summary written)."""
+def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compare: bool = True, beside: bool = False,
+             trace: bool = False):  # fmt: skip
+    """Run a launcher, with an optional cyclictest baseline before and after, an optional
+    cyclictest beside the tasks and an optional capture of the scheduler's events on their
+    CPUs; returns (result, summary, summary written)."""
     from rt_target.reports.summary import build_summary, write_summary
 
     for warning in launcher.warnings:
@@ -190,6 +192,7 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
             print(f"rt-target {launcher.command}: cyclictest failed: {baseline['before'].get('reason')}", file=sys.stderr)
     signals.attach(launcher)
     witnesses = {}
+    tracer = _sched_trace(launcher) if trace else None
     try:
         if beside:
             from rt_target.witness.beside import start_beside
@@ -200,8 +203,18 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
         # A cyclictest left running would keep waking above the next run's tasks.
         for witness in witnesses.values():
             witness.stop()
+        if tracer is not None:
+            tracer.abandon()
         raise
     status.clear()
+    sched_trace = None
+    if tracer is not None:
+        try:
+            sched_trace = tracer.stop(Path(result.config.run_dir) / "sched_trace.npz")
+        except OSError as exc:
+            sched_trace = {"available": False, "reason": f"the capture could not be read or saved ({exc.strerror or exc})"}
+        if not sched_trace.get("available"):
+            print(f"rt-target {launcher.command}: --trace: {sched_trace.get('reason')}", file=sys.stderr)
     if witnesses:
         from rt_target.witness.beside import beside_report
 
@@ -216,11 +229,26 @@ def _execute(launcher, status, cyclictest_s: float, signals: StopSignals, compar
     summary = build_summary(result, compare=compare, should_stop=lambda: signals.received is not None)
     if baseline or not_run:
         summary["cyclictest"] = {"cpu": clock_cpu, **baseline, **({"not_run": not_run} if not_run else {})}
+    if sched_trace is not None:
+        summary["sched_trace"] = sched_trace
     problem = write_summary(Path(result.config.run_dir), summary)
     lost = storage_losses(summary)
     if problem or lost:
         print(f"rt-target {launcher.command}: error: " + "; ".join(filter(None, [problem, *lost])), file=sys.stderr)
     return result, summary, problem is None and not lost
+
+
+def _sched_trace(launcher):
+    """The capture of sched_switch and sched_wakeup on the run's task CPUs (every CPU of the
+    process when none is pinned), started just before the run's t0."""
+    from rt_target.runtime.realtime import available_cpus
+    from rt_target.witness.sched_trace import SchedTrace
+
+    config = launcher.config
+    cpus = {config.nodes[n].cpu for n in config.node_names if config.nodes[n].cpu is not None} or available_cpus()
+    tracer = SchedTrace(f"rt-target-{config.run_id}", cpus, config.end_tick / launcher.scenario.tick_hz)
+    launcher.at_start.append(tracer.start)
+    return tracer
 
 
 def storage_losses(summary: dict) -> list[str]:
@@ -263,6 +291,13 @@ def run_duration(text: str | None) -> float | None:
 
 def cmd_run(args) -> int:
     args.duration = run_duration(args.duration)
+    if args.trace:
+        from rt_target.witness.sched_trace import SchedTraceUnavailable, check_available
+
+        try:
+            check_available()
+        except SchedTraceUnavailable as exc:
+            raise UsageError(f"--trace: {exc}") from None
     made = bool(args.out) and not Path(args.out).exists()
     if args.out:
         _output_dir(args.out)
@@ -275,7 +310,8 @@ def cmd_run(args) -> int:
                 shutil.rmtree(args.out, ignore_errors=True)
             raise
         launcher.command = "run"
-        result, summary, written = _execute(launcher, status, args.cyclictest, signals, beside=args.beside)
+        result, summary, written = _execute(launcher, status, args.cyclictest, signals, beside=args.beside,
+                                            trace=args.trace)  # fmt: skip
         print(dumps(summary) if args.json else report.run_table(summary))
         return _exit_code(result, summary, written, signals)
 
@@ -488,6 +524,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--beside", action="store_true",
                    help="also run cyclictest on each task's CPU for the whole run, one priority above all of ours "
                         "there, and tell each miss the machine's (cyclictest stalled too) or ours (it did not)")
+    p.add_argument("--trace", action="store_true",
+                   help="also capture the kernel's sched_switch and sched_wakeup on the tasks' CPUs for the run "
+                        "(tracefs, root), into DIR/sched_trace.npz: `rt-target profile` then shows each step's "
+                        "preemptions and who took the CPU")
     p.add_argument("--no-record", action="store_true", help="do not write run.mcap")
     p.add_argument("--live", nargs="?", const="auto", choices=("auto", "spawn", "serve"),
                    help="stream to Rerun while running: spawn a viewer, or serve one on loopback "
@@ -559,11 +599,14 @@ EXAMPLES = {
     "sim": ["rt-target sim", "rt-target sim --controller classic --noise medium --seed 7",
             "rt-target sim --scenario my-scenario.toml --json"],
     "run": ["rt-target run", "rt-target run --duration 2m --live", "rt-target run --beside --cyclictest 30",
+            "rt-target run --trace --duration 10",
             "rt-target run --scenario two-hosts.toml --tls rt-target-tls   # across machines (docs/hosts.md)"],
     "agent": ["rt-target agent --name b --listen 192.168.1.11:7447 --tls rt-target-tls"],
     "certs": ["rt-target certs a=192.168.1.10 b=192.168.1.11", "rt-target certs --out tls a=10.0.0.1 b=10.0.0.2,10.0.0.3"],
     "soak": ["rt-target soak --duration 30m --beside", "rt-target soak --duration 2h --load --max-misses 10"],
     "tet": ["rt-target tet runs/RUN/run.mcap"],
+    "profile": ["rt-target profile runs/RUN/run.mcap --out trace.json",
+                "rt-target run --trace --beside --out runs/traced && rt-target profile runs/traced/run.mcap"],
     "replay": ["rt-target replay runs/RUN/run.mcap", "rt-target replay runs/RUN/run.mcap --rerun-node TASK"],
     "layout": ["rt-target layout --out foxglove-layout.json", "rt-target layout --scenario my-scenario.toml --out my.json"],
     "study": ["rt-target study", "rt-target study --seeds 20 --out docs/study"],

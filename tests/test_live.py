@@ -367,7 +367,7 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
     from types import SimpleNamespace
 
     from rt_target.recording.messages import TaskTiming
-    from rt_target.recording.replay import miss_attribution, miss_episode_firsts
+    from rt_target.recording.attribution import miss_attribution, miss_episode_firsts
 
     n = 20
     response = np.full(n, 1_000_000)
@@ -380,7 +380,7 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
     log = TaskTiming("mpc", PERIODS["mpc"], release, release, start, end, ran, 10)
     assert miss_episode_firsts(log).tolist() == [5, 12, 17]
     loaded = SimpleNamespace(path=tmp_path / "run.mcap", run={"run_id": "abc"})
-    assert miss_attribution(loaded, {"mpc": log}) == ({}, [])  # no summary: nothing said
+    assert miss_attribution(loaded, {"mpc": log}, "replay") == ({}, [])  # no summary: nothing said
 
     def summary(**told):
         beside = {"miss_episodes": 3, "machine": 2, "ours": 1, "ours_first_steps": [17], **told}
@@ -388,15 +388,15 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
             "cpus": {}, "tasks": {"mpc": beside}}}}))  # fmt: skip
 
     summary()
-    attribution, events = miss_attribution(loaded, {"mpc": log})
+    attribution, events = miss_attribution(loaded, {"mpc": log}, "replay")
     assert attribution == {"mpc": [17]}
     assert events == [{"node": "mpc", "kind": "misses_attributed", "episodes": 3, "machine": 2, "ours": 1,
                        "from": "summary.json, cyclictest beside"}]  # fmt: skip
     summary(miss_episodes=4, machine=3)  # a gap in the recording, say: the episodes differ
-    assert miss_attribution(loaded, {"mpc": log})[0] == {}
+    assert miss_attribution(loaded, {"mpc": log}, "replay")[0] == {}
     assert "the recording has 3 miss episodes, summary.json attributes 4" in capsys.readouterr().err
     summary(ours=2)  # the summary's list was cut short
-    assert miss_attribution(loaded, {"mpc": log})[0] == {}
+    assert miss_attribution(loaded, {"mpc": log}, "replay")[0] == {}
     summary()
     assert miss_attribution(SimpleNamespace(path=loaded.path, run={"run_id": "other"}), {"mpc": log})[0] == {}
     assert "misses shown unattributed" in capsys.readouterr().err

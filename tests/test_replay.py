@@ -40,7 +40,7 @@ def test_replay_tells_each_miss_ours_or_the_machines_from_the_summary_beside_the
     from test_live import _rows
 
     from rt_target.recording.messages import all_task_timing, load
-    from rt_target.recording.replay import miss_episode_firsts
+    from rt_target.recording.attribution import miss_episode_firsts
 
     shutil.copy(recording / "run.mcap", tmp_path / "run.mcap")
     loaded = load(tmp_path / "run.mcap")

@@ -36,6 +36,24 @@ def cmd_tet(args) -> int:
     return 0
 
 
+def cmd_profile(args) -> int:
+    from rt_target.recording import profile
+
+    try:
+        made = profile.build(args.recording, args.sched)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out) if args.out else Path(args.recording).resolve().parent / "trace.json"
+    try:
+        profile.write(made, out)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    for note in made.notes:
+        print(f"rt-target profile: warning: {note}", file=sys.stderr)
+    print("\n".join(profile.report_lines(made, out)))
+    return 0
+
+
 def _speed(text: str) -> float:
     import argparse
 
@@ -85,6 +103,15 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--rrd", action="store_true", help="also write a Rerun recording, DIR/tet.rrd")
     p.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
     p.set_defaults(func=cmd_tet)
+
+    p = subparsers.add_parser("profile", help="a recording's execution profile as a Chrome trace (Perfetto, "
+                                              "chrome://tracing): a track per CPU and per task, every step a span")  # fmt: skip
+    p.add_argument("recording", metavar="RUN.mcap", help="a run's recording (whole or truncated)")
+    p.add_argument("--out", metavar="FILE.json", help="where to write the trace (default: trace.json beside RUN.mcap)")
+    p.add_argument("--sched", metavar="FILE.npz",
+                   help="the run's scheduler events (default: sched_trace.npz beside RUN.mcap, written by "
+                        "`rt-target run --trace`), for each step's preemptions and who took the CPU")
+    p.set_defaults(func=cmd_profile)
 
     p = subparsers.add_parser("replay", help="play a recording back into Rerun, or re-run a node against it")
     p.add_argument("recording", metavar="RUN.mcap", help="a run's recording (whole or truncated)")

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_target.recording.attribution import SUMMARY, miss_attribution
 from rt_target.recording.live import FLUSH_S, RerunLayout, start_viewer
-from rt_target.runtime.loop import episode_firsts, missed_steps
 from rt_target.recording.messages import Loaded, all_task_timing, clock_columns, load, recorded_scenario
 from rt_target.recording.reader import RecordingError
 
@@ -38,7 +38,6 @@ START_MARGIN_NS = 300_000_000
 DRAIN_QUIET_S = 0.5  # after the node is done: collect commands until none came for this long
 SAMPLE_LEAD_STEPS = 10  # the re-run node's inputs are sent this many of its periods early
 MAX_SPEED_CHUNK_NS = 5_000_000_000  # as fast as possible: send 5 s of recording at a time
-SUMMARY = "summary.json"  # the run's summary, beside its run.mcap: whose each miss was, after `--beside`
 
 
 class ReplayUsageError(ValueError):
@@ -83,7 +82,7 @@ class Player:
         self.layout: RerunLayout | None = None
         self.streams: list[_Stream] = []
         self.rows = 0
-        self.attribution, self.attribution_events = miss_attribution(loaded, self.timing)
+        self.attribution, self.attribution_events = miss_attribution(loaded, self.timing, "replay")
         ticks = loaded.topics.get(loaded.clock_topic or "", [])
         self.flight_s = len(ticks) * self.dt_s if ticks else None  # what the views' time axes frame
         if ticks:
@@ -154,57 +153,6 @@ class Player:
     @property
     def span_s(self) -> float:
         return (self.last_ns - self.first_ns) / 1e9
-
-
-def miss_episode_firsts(log) -> np.ndarray:
-    """The first step of each miss episode (consecutive missed or skipped steps) of a
-    task's timing log, with misses counted as the attribution after the run counts them
-    (rt_target.witness.cyclictest.attribute_misses: the same `missed_steps`)."""
-    return episode_firsts(missed_steps(log.release_ns, log.end_ns, log.ran, log.period_ns)[0])
-
-
-def miss_attribution(loaded: Loaded, timing: dict) -> tuple[dict[str, list[int]], list[dict]]:
-    """(task -> the first steps of its miss episodes that were ours, events saying so) from
-    the summary.json beside the recording, written after a run with cyclictest beside its
-    tasks. A task is left out, with a warning, when the recording's miss episodes are not
-    the ones attributed (a gap in the recording, a summary of another run, a list cut
-    short): its misses are then shown unattributed."""
-    path = Path(loaded.path).parent / SUMMARY
-    if not path.is_file():
-        return {}, []
-    try:
-        summary = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        print(f"rt-target replay: warning: {path}: unreadable ({exc}); misses shown unattributed", file=sys.stderr)
-        return {}, []
-    if not isinstance(summary, dict):
-        return {}, []
-    told = (((summary.get("cyclictest") or {}).get("during") or {}).get("tasks")) or {}
-    if not told:
-        return {}, []
-    run_id = loaded.run.get("run_id")
-    if run_id and summary.get("run_id") and summary["run_id"] != run_id:
-        print(f"rt-target replay: warning: {path} is run {summary['run_id']}'s, the recording run {run_id}'s; "
-              "misses shown unattributed", file=sys.stderr)  # fmt: skip
-        return {}, []
-    attribution, events = {}, []
-    for task, a in told.items():
-        if task not in timing:
-            continue
-        firsts = set(miss_episode_firsts(timing[task]).tolist())
-        ours = [int(step) for step in a.get("ours_first_steps", [])]
-        why = None
-        if len(ours) < int(a.get("ours", 0)):
-            why = f"{SUMMARY} lists {len(ours)} of its {a['ours']} episodes of ours"
-        elif len(firsts) != int(a.get("miss_episodes", -1)) or not set(ours) <= firsts:
-            why = f"the recording has {len(firsts)} miss episodes, {SUMMARY} attributes {a.get('miss_episodes')}"
-        if why:
-            print(f"rt-target replay: warning: {task}: {why}; its misses are shown unattributed", file=sys.stderr)
-            continue
-        attribution[task] = ours
-        events.append({"node": task, "kind": "misses_attributed", "episodes": len(firsts),
-                       "machine": len(firsts) - len(ours), "ours": len(ours), "from": f"{SUMMARY}, cyclictest beside"})  # fmt: skip
-    return attribution, events
 
 
 def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | None, log_dir: Path):

@@ -353,6 +353,19 @@ def ours_explained_lines(explained: list[dict], stall_us: int | None, most: int 
     return lines
 
 
+def sched_trace_lines(trace: dict | None) -> list[str]:
+    """What `--trace` captured of the scheduler on the tasks' CPUs."""
+    if not trace:
+        return []
+    if not trace.get("available"):
+        return [f"  scheduler trace: not captured ({trace.get('reason')})"]
+    lost = trace.get("dropped_events", 0)
+    return [f"  scheduler trace on CPUs {', '.join(map(str, trace['cpus']))}: {trace['sched_switch']} switches, "
+            f"{trace['sched_wakeup']} wake-ups in {trace['file']}"
+            + (f"; {lost} events DROPPED (the buffer filled: the trace is whole only up to its last event)" if lost
+               else "; none dropped") + "; `rt-target profile RUN/run.mcap` merges it in"]  # fmt: skip
+
+
 def run_table(summary: dict) -> str:
     w = max([7, *(len(name) + 2 for name in summary["tasks"])])  # the name column fits every task's name
     lines = [
@@ -399,6 +412,7 @@ def run_table(summary: dict) -> str:
     for node, problem in (summary.get("unreadable_logs") or {}).items():
         lines.append(f"  {node}: {problem}")
     lines += beside_lines((summary.get("cyclictest") or {}).get("during"))
+    lines += sched_trace_lines(summary.get("sched_trace"))
     lines += transfer_lines(summary, clock)
     forged = {n: t.get("forged_messages", 0) for n, t in transfers.items() if (t or {}).get("forged_messages")}
     dropped = {n: t.get("wire_errors", 0) for n, t in transfers.items() if (t or {}).get("wire_errors")}
@@ -445,7 +459,8 @@ def run_table(summary: dict) -> str:
 def run_files(summary: dict) -> str:
     """What a run directory holds: the recording too when there is one."""
     recorded = ["run.mcap"] if summary.get("recording") else []
-    return ", ".join(["summary.json", "run.json", *recorded, "<node>.npz", "<node>.log"])
+    traced = ["sched_trace.npz"] if (summary.get("sched_trace") or {}).get("available") else []
+    return ", ".join(["summary.json", "run.json", *recorded, *traced, "<node>.npz", "<node>.log"])
 
 
 def _cpu(cpu) -> str:

@@ -246,6 +246,9 @@ class Launcher:
         self.failure: str | None = None
         self.departure: dict | None = None
         self.phase_stopped: str | None = None
+        # Called once every node is ready, just before the run's t0 is set (a capture of the
+        # scheduler's events starting, rt_target.witness.sched_trace); one that raises ends the run unstarted.
+        self.at_start: list = []
 
     def _reach_hosts(self, tls_dir: str | None) -> None:
         """With tasks on other hosts: the links to their agents (TLS unless the scenario says
@@ -429,6 +432,12 @@ class Launcher:
             live_url = recorder.ready.get("live_url") if recorder is not None else None
             if live_url:
                 self.status_line(f"live view: {live_url}")
+            for start in self.at_start:
+                try:
+                    start()
+                except Exception as exc:  # noqa: BLE001 - said as the run's failure, in a line
+                    self._stop_all(grace_s=2.0)
+                    raise RunFailed(f"the run could not start: {exc}") from None
             t0_ns = aligned_start_ns(time.monotonic_ns() + START_MARGIN_NS)
             for node in self.nodes.values():  # in each host's own clock
                 node.send({"start_ns": t0_ns + self.config.clock_offsets_ns.get(node.host, 0)})
