@@ -110,7 +110,7 @@ def build(path: str | Path, sched_path: str | Path | None = None, command: str =
         ev += [_meta(CPU_PID, CPU_TID + cpu, "thread_name", f"CPU {cpu}"),
                _meta(CPU_PID, CPU_TID + cpu, "thread_sort_index", cpu)]  # fmt: skip
 
-    windows = {}  # task -> (wake, end) arrays of the steps that ran, for the scheduler's part
+    windows, steps_of = {}, {}  # task -> (wake, end, start) of the steps that ran, and their numbers
     for task, log in timing.items():
         rows = _timing_rows(loaded, task)
         whose = whose_steps(log, attribution[task]) if task in attribution else {}
@@ -118,11 +118,12 @@ def build(path: str | Path, sched_path: str | Path | None = None, command: str =
         profile.tasks[task] = figures
         ran = np.flatnonzero(log.ran)
         windows[task] = (log.wake_ns[ran], log.end_ns[ran], log.start_ns[ran])
+        steps_of[task] = ran
 
     sched_file = Path(sched_path) if sched_path else here / sched_events.FILE
     if sched_file.is_file():
         trace = sched_events.load_trace(sched_file)
-        profile.sched = _sched_events(ev, trace, windows, tids, cpu_of, pids, t0, profile)
+        profile.sched = _sched_events(ev, trace, windows, steps_of, tids, cpu_of, pids, t0, profile)
     elif sched_path:
         raise RecordingError(f"{sched_file}: no such file (the scheduler's events of `rt-target run --trace`)")
     else:
@@ -191,8 +192,8 @@ def _task_events(ev: list, task: str, log, rows: dict, whose: dict, tid: int, cp
             "phases": phases}  # fmt: skip
 
 
-def _sched_events(ev: list, trace: dict, windows: dict, tids: dict, cpu_of: dict, pids: dict, t0: int,
-                  profile: Profile) -> dict:  # fmt: skip
+def _sched_events(ev: list, trace: dict, windows: dict, steps_of: dict, tids: dict, cpu_of: dict, pids: dict,
+                  t0: int, profile: Profile) -> dict:  # fmt: skip
     """Each step's stretches off the CPU, and what ran on the tasks' CPUs during their steps."""
     threads = trace["threads"]
     node_of_pid = {pid: node for node, pid in pids.items()}
@@ -225,7 +226,7 @@ def _sched_events(ev: list, trace: dict, windows: dict, tids: dict, cpu_of: dict
             continue
         off_start, off_end, state, cpu, taker = sched_events.off_cpu(runs, tid)
         stretches, preempted, blocked = 0, 0, 0
-        for w, e, s in zip(wake.tolist(), end.tolist(), start.tolist()):
+        for step, w, e, s in zip(steps_of[task].tolist(), wake.tolist(), end.tolist(), start.tolist()):
             if e > whole_until:
                 break
             i = int(np.searchsorted(off_end, w, side="right"))
@@ -235,7 +236,7 @@ def _sched_events(ev: list, trace: dict, windows: dict, tids: dict, cpu_of: dict
                     kind = "preempted" if str(state[i]).startswith("R") else "blocked"
                     ran = on_cpu.who_ran(int(cpu[i]), a, b, tid)
                     name = f"preempted by {name_of(int(taker[i]))}" if kind == "preempted" else "blocked"
-                    args = {"state": str(state[i]), "off_cpu_us": round((b - a) / 1e3, 3),
+                    args = {"step": step, "state": str(state[i]), "off_cpu_us": round((b - a) / 1e3, 3),
                             "switched_in": name_of(int(taker[i])),
                             "ran_meanwhile": [{"thread": name_of(p), "pid": p, "us": round(ns / 1e3, 3)} for p, ns in ran]}  # fmt: skip
                     for lo, hi in ((a, min(b, s)), (max(a, s), b)):  # within the input wait, within the step

@@ -65,8 +65,8 @@ def runs(trace: dict) -> Runs:
         t, p_in, st = ts[on], nxt[on], state[on]
         # run k: the thread switched in at switch k, until switch k+1 (whose prev should be it)
         starts, ends = t, np.r_[t[1:], end_of_trace]
-        ended = np.r_[st[1:], ""]
-        takers = np.r_[p_in[1:], -1]
+        ended = np.concatenate([st[1:], np.array([""], dtype="<U4")])
+        takers = np.concatenate([p_in[1:], [-1]])
         rows.append((p_in, np.full(on.size, c), starts, ends, ended, takers))
     if not rows:
         empty = np.zeros(0, dtype=np.int64)
