@@ -398,7 +398,7 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
     summary(ours=2)  # the summary's list was cut short
     assert miss_attribution(loaded, {"mpc": log}, "replay")[0] == {}
     summary()
-    assert miss_attribution(SimpleNamespace(path=loaded.path, run={"run_id": "other"}), {"mpc": log})[0] == {}
+    assert miss_attribution(SimpleNamespace(path=loaded.path, run={"run_id": "other"}), {"mpc": log}, "replay")[0] == {}
     assert "misses shown unattributed" in capsys.readouterr().err
 
 

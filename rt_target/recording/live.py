@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_target.core.flight import PHASE_NAMES
+from rt_target.recording.cpu_timeline import CpuTimeline
 from rt_target.recording.event_text import event_kind, event_line, warns
 
 FLUSH_S = 0.1  # send what has been gathered at most this often
@@ -146,7 +147,8 @@ class RerunLayout:
     task not in it has its misses marked as misses)."""
 
     def __init__(self, rec, dt_s: float, periods_ns: dict[str, int], clock: str, clock_cls,
-                 attribution: dict | None = None):  # fmt: skip
+                 attribution: dict | None = None, cpus: dict | None = None):  # fmt: skip
+        """`cpus`: task -> its CPU, for the per-core timeline (rt_target.recording.cpu_timeline)."""
         import rerun as rr
 
         self.rr = rr
@@ -181,6 +183,7 @@ class RerunLayout:
         self.flush_count = 0
         self.flush_cpu_s = 0.0  # CPU time spent in this object's sends (thread time)
         self.samples_sent = 0
+        self.timeline = CpuTimeline(cpus or {}, periods_ns, clock, attribution)
         self._static()
 
     # ---------------------------------------------------------- static parts
@@ -195,6 +198,7 @@ class RerunLayout:
             rec.log("world/aircraft/airframe", rr.LineStrips3D(self.airframe, colors=[_BLUE], radii=[0.15]), static=True)
         for entity, (_title, names, colors) in self.series.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)), static=True)
+        self.timeline.log_static(rr, rec)
         for task in self.tasks:
             # One entity of three series, so one send a flush: TET, response, and the period (0).
             peak = f", max per {VIEW_SAMPLE_S * 1e3:g} ms" if task == self.clock else ""
@@ -224,10 +228,10 @@ class RerunLayout:
 
     @staticmethod
     def blueprint(tasks, clock_cls, end_s: float | None = None, periods: dict | None = None,
-                  attributed: bool = False):  # fmt: skip
+                  attributed: bool = False, cpus: dict | None = None):  # fmt: skip
         """The views; `end_s`: the run's length, which frames every plot's time axis (else
         a launcher event after the flight stretches it); `attributed`: the misses are told
-        the machine's or ours."""
+        the machine's or ours; `cpus`: task -> CPU, for a per-core timeline view per CPU."""
         import rerun.blueprint as rrb
 
         frame = _framed(rrb, end_s) if end_s else {}
@@ -253,13 +257,15 @@ class RerunLayout:
         if hasattr(clock_cls, "linearization"):
             bottom.append(rrb.Spatial2DView(origin="model", name="eigenvalues (1/s): discovered (blue), true (grey)"))
             shares.append(1)
+        timelines = CpuTimeline(cpus or {}, dict.fromkeys(tasks, 1), "").views(rrb)
         return rrb.Blueprint(
             rrb.Vertical(
                 *rows,
                 rrb.Horizontal(*tet_views),
+                *([rrb.Horizontal(*timelines)] if timelines else []),
                 rrb.Horizontal(*histograms),
                 rrb.Horizontal(*bottom, column_shares=shares),
-                row_shares=[3] * (len(rows) + 1) + [2, 2],
+                row_shares=[3] * (len(rows) + 1) + ([2] if timelines else []) + [2, 2],
             ),
             collapse_panels=True,
         )  # fmt: skip
@@ -302,6 +308,8 @@ class RerunLayout:
         ran = np.ones(steps.size, dtype=bool) if ran is None else np.asarray(ran, dtype=bool)
         release_ns, start_ns, end_ns = (np.asarray(a, dtype=np.int64) for a in (release_ns, start_ns, end_ns))
         step_s = period_ns / 1e9
+        for entity, t_s, values in self.timeline.steps(task, steps, release_ns, start_ns, end_ns, ran):
+            self._add(entity, t_s, values)
         # Fractions of the period: the TET, and the response (end - release), what decides a miss.
         fractions = np.column_stack([end_ns - start_ns, end_ns - release_ns]) / period_ns
         bad = ~ran | (end_ns > release_ns + period_ns)
@@ -674,7 +682,8 @@ class LiveView:
     In spawn mode the viewer window stays open after the run, for the user to close."""
 
     def __init__(self, mode: str, scenario, run_dir: Path, *, tasks=None, recording_id: str | None = None,
-                 application_id: str = "rt_target"):  # fmt: skip
+                 application_id: str = "rt_target", cpus: dict | None = None):  # fmt: skip
+        """`cpus`: task -> the CPU it runs on (default: the scenario's `core`), for the per-core timeline."""
         import rerun as rr
 
         if mode not in MODES:
@@ -696,10 +705,12 @@ class LiveView:
         clock_cls = graph.task_class(self.clock)
         self.periods_ns = scenario_periods(scenario, tasks)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id or run_dir.name)
+        cpus = cpus if cpus is not None else {name: graph[name].core for name in self.periods_ns}
         self.rec.connect_grpc(f"rerun+http://127.0.0.1:{self.viewer.grpc_port}/proxy",
                               default_blueprint=RerunLayout.blueprint(list(self.periods_ns), clock_cls,
-                                                                      scenario.phases.end_s, self.periods_ns))  # fmt: skip
-        self.layout = RerunLayout(self.rec, scenario.tick_s, self.periods_ns, self.clock, clock_cls)
+                                                                      scenario.phases.end_s, self.periods_ns,
+                                                                      cpus=cpus))  # fmt: skip
+        self.layout = RerunLayout(self.rec, scenario.tick_s, self.periods_ns, self.clock, clock_cls, cpus=cpus)
         self.closed = False
         self._cpu_start = time.process_time()
 

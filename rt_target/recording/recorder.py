@@ -197,7 +197,8 @@ class Recorder:
         if config.live:
             from rt_target.recording.live import LiveView
 
-            self.live = LiveView(config.live, scenario, Path(config.run_dir), tasks=tasks)
+            self.live = LiveView(config.live, scenario, Path(config.run_dir), tasks=tasks,
+                                 cpus={name: config.nodes[name].cpu for name in tasks})  # fmt: skip
 
     def epoch(self, monotonic_ns: int) -> int:
         return monotonic_ns + self.epoch_offset_ns

@@ -168,10 +168,12 @@ def _rerun_target(player: Player, loaded: Loaded, save: str | None, live: str | 
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(save)))
     rec = rr.RecordingStream("rt_target", recording_id=f"replay-{loaded.run.get('run_id', 'file')}")
+    cpus = {task: (loaded.run_config().get("nodes", {}).get(task) or {}).get("cpu") for task in player.periods_ns}
     rec.set_sinks(*sinks, default_blueprint=RerunLayout.blueprint(list(player.periods_ns), player.clock_cls,
                                                                   player.flight_s, player.periods_ns,
-                                                                  attributed=bool(player.attribution)))  # fmt: skip
-    layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls, player.attribution)
+                                                                  attributed=bool(player.attribution), cpus=cpus))  # fmt: skip
+    layout = RerunLayout(rec, player.dt_s, player.periods_ns, player.clock, player.clock_cls, player.attribution,
+                         cpus=cpus)  # fmt: skip
     for event in player.attribution_events:  # whose the misses were, said from the start of the flight
         layout.event(event, 0.0)
     player.attach(layout)
