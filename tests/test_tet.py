@@ -156,3 +156,28 @@ def test_tet_on_a_missing_file_exits_2(tmp_path):
     code, _, err = rt_target("tet", tmp_path / "nothing.mcap")
     _no_traceback(err)
     assert code == 2 and err.strip() == f"rt-target tet: error: {tmp_path / 'nothing.mcap'}: no such file"
+
+
+def test_the_pictures_time_axis_marks_each_miss_when_it_happened_ours_or_the_machines(tmp_path):
+    """tet.png's last row: every missed or skipped step at its release's time, on its task's
+    row, in the colour of whose it was (the summary.json of a --beside run beside)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    from test_profile import write_recording, write_summary
+
+    from rt_target.recording import tet
+    from rt_target.recording.attribution import miss_attribution
+
+    write_recording(tmp_path)
+    write_summary(tmp_path, plant_ours=[30])
+    loaded, timing, report = tet.analyse(tmp_path / "run.mcap")
+    attribution, _ = miss_attribution(loaded, timing, "tet")
+    fig, ax = plt.subplots()
+    tet._miss_times(ax, report, timing, attribution)
+    marked = {c.get_label(): c.get_offsets().tolist() for c in ax.collections}
+    plt.close(fig)
+    assert marked == {"the machine's (cyclictest stalled)": [[0.012, 0.0]], "ours": [[0.03, 0.0]],
+                      "deadline miss (whose: not known)": [[0.02, 1.0]]}  # the MPC's skipped step 2: no verdict for it
+    assert tet.save_png(report, timing, tmp_path / "tet.png", attribution).stat().st_size > 0

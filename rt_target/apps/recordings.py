@@ -13,14 +13,17 @@ from rt_target.recording.reader import RecordingError
 def cmd_tet(args) -> int:
     from rt_target.recording import tet
 
+    from rt_target.recording.attribution import miss_attribution
+
     try:
-        _, timing, report = tet.analyse(args.recording)
+        loaded, timing, report = tet.analyse(args.recording)
     except RecordingError as exc:
         raise UsageError(str(exc)) from None
+    attribution, _ = miss_attribution(loaded, timing, "tet")
     out = Path(args.out) if args.out else Path(args.recording).resolve().parent
     files = {}
     try:
-        files["png"] = str(tet.save_png(report, timing, out / "tet.png"))
+        files["png"] = str(tet.save_png(report, timing, out / "tet.png", attribution))
         if args.rrd:
             files["rrd"] = str(tet.save_rrd(report, timing, out / "tet.rrd"))
     except OSError as exc:

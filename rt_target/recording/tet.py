@@ -98,15 +98,21 @@ def _log_bins(values_us: np.ndarray, period_us: float, n: int = 60) -> np.ndarra
     return np.geomspace(low, high, n + 1)
 
 
-def save_png(report: dict, timing: dict[str, TaskTiming], path: Path) -> Path:
-    """Histograms of TET and latency per task, log-count axes, the period marked."""
+def save_png(report: dict, timing: dict[str, TaskTiming], path: Path, attribution: dict | None = None) -> Path:
+    """Histograms of TET and latency per task, log-count axes, the period marked; below
+    them, when the misses happened: a time axis with each task's misses marked, ours and
+    the machine's told apart where `attribution` (task -> the first steps of its episodes
+    that were ours, rt_target.recording.attribution) has the task."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
     tasks = list(report["tasks"])
-    fig, axes = plt.subplots(len(tasks), 2, figsize=(13, 3.3 * len(tasks)), squeeze=False)
+    fig = plt.figure(figsize=(13, 3.3 * len(tasks) + 2.4))
+    grid = fig.add_gridspec(len(tasks) + 1, 2, height_ratios=[3.3] * len(tasks) + [2.0])
+    axes = [[fig.add_subplot(grid[row, col]) for col in range(2)] for row in range(len(tasks))]
+    _miss_times(fig.add_subplot(grid[len(tasks), :]), report, timing, attribution or {})
     for row, task in enumerate(tasks):
         log, stats = timing[task], report["tasks"][task]
         period_us = log.period_ns / 1e3
@@ -148,6 +154,44 @@ def save_png(report: dict, timing: dict[str, TaskTiming], path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _miss_times(ax, report: dict, timing: dict[str, TaskTiming], attribution: dict) -> None:
+    """Each task's misses against the run's time (a late step at its release, a skipped one too)."""
+    from rt_target.recording.attribution import whose_steps
+    from rt_target.runtime.loop import missed_steps
+
+    tasks = list(report["tasks"])
+    styles = {"ours": ("x", "tab:red", "ours"), "machine's": ("x", "0.55", "the machine's (cyclictest stalled)"),
+              None: ("+", "black", "deadline miss (whose: not known)")}  # fmt: skip
+    shown, end_s = set(), 0.0
+    for row, task in enumerate(tasks):
+        log = timing[task]
+        missed, release = missed_steps(log.release_ns, log.end_ns, log.ran, log.period_ns)
+        end_s = max(end_s, log.ran.size * log.period_ns / 1e9)
+        whose = whose_steps(log, attribution[task]) if task in attribution else {}
+        at_s = missed * (log.period_ns / 1e9)
+        for verdict in ("ours", "machine's", None):
+            pick = np.array([whose.get(int(s)) == verdict for s in missed], dtype=bool) if missed.size else missed
+            if pick.any():
+                marker, color, label = styles[verdict]
+                ax.scatter(at_s[pick], np.full(int(pick.sum()), row), marker=marker, color=color, s=40,
+                           label=None if label in shown else label)  # fmt: skip
+                shown.add(label)
+    ax.set_yticks(range(len(tasks)), [f"{t} ({'attributed' if t in attribution else 'not attributed'})"
+                                      for t in tasks])  # fmt: skip
+    ax.set_ylim(-0.6, len(tasks) - 0.4)
+    ax.set_xlim(0, max(end_s, 1e-3))
+    ax.invert_yaxis()
+    ax.set_xlabel("run time (s): when each miss's step was released")
+    ax.grid(True, axis="x", alpha=0.3)
+    total = sum(report["tasks"][t]["misses"] for t in tasks)
+    title = f"when the misses happened: {total} misses"
+    title += ("; ours red, the machine's grey (summary.json of a --beside run beside the recording)" if attribution
+              else "; whose each was: not known (no summary.json of a --beside run beside the recording)")
+    ax.set_title(title, fontsize=10)
+    if shown:
+        ax.legend(fontsize=8, loc="upper right")
 
 
 # ---------------------------------------------------------------- Rerun
