@@ -3,7 +3,25 @@ start to its end, in the run's time, with misses crossed (ours red, the machine'
 
 import numpy as np
 
-from test_live import _rows
+
+
+def _rows(rrd):
+    """A Rerun file's (entity -> [(sim_time ns, {component: value})] by time, entity -> static components)."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    rows, static = {}, {}
+    for chunk in RrdReader(rrd).stream():
+        batch = chunk.to_record_batch()
+        names = [n for n in batch.schema.names if ":" in n]
+        columns = {n: batch.column(n).to_pylist() for n in names}
+        entity = chunk.entity_path.lstrip("/")
+        if chunk.is_static:
+            static.setdefault(entity, {}).update({n: v[-1] for n, v in columns.items() if v[-1] is not None})
+            continue
+        for i, t in enumerate(batch.column("sim_time").cast(pa.int64()).to_pylist()):
+            rows.setdefault(entity, []).append((t, {n: columns[n][i] for n in names if columns[n][i] is not None}))
+    return {e: sorted(r, key=lambda r: r[0]) for e, r in rows.items()}, static
 
 PERIODS = {"plant": 1_000_000, "mpc": 10_000_000}
 T0 = 7_000_000_000
@@ -44,18 +62,21 @@ def test_each_tasks_steps_are_up_on_its_cpus_lane_from_start_to_end_in_run_time(
     def series(entity):
         return np.array([t for t, _ in rows[entity]]), np.array([r["Scalars:scalars"][0] for _, r in rows[entity]])
 
+    def ns(times_ns):  # run time, as the layout sends it (seconds) and Rerun keeps it (whole ns)
+        return np.round((np.asarray(times_ns) - T0) / 1e9 * 1e9).astype(np.int64)
+
     t, y = series("timeline/cpu1/plant")
-    edges = np.column_stack([plant[2], plant[2], plant[3], plant[3]]).ravel()
-    assert np.allclose(t, (edges - T0) / 1e9, atol=1e-9) and t.size == 4 * 60
+    edges = np.column_stack([plant[2] - 1, plant[2], plant[3], plant[3] + 1]).ravel()  # a nanosecond apart
+    assert t.tolist() == ns(edges).tolist()
     assert y.tolist() == [0.0, 0.8, 0.8, 0.0] * 60
     t, y = series("timeline/cpu0/mpc")
     ran_steps = np.flatnonzero(ran)
-    edges = np.sort(np.column_stack([mpc[2][ran], mpc[2][ran], mpc_end[ran], mpc_end[ran]]).ravel())
-    assert np.allclose(t, (edges - T0) / 1e9, atol=1e-9) and t.size == 4 * ran_steps.size
+    edges = np.sort(np.column_stack([mpc[2][ran] - 1, mpc[2][ran], mpc_end[ran], mpc_end[ran] + 1]).ravel())
+    assert t.tolist() == ns(edges).tolist() and t.size == 4 * ran_steps.size
     ours, machine = series("timeline/cpu0/misses_ours")[0], series("timeline/cpu0/misses_machine")[0]
     # steps 3 (late) and 4 (skipped, crossed at its release): one episode, ours by its first step
-    assert np.allclose(ours, [(mpc[1][4] - T0) / 1e9, (mpc_end[3] - T0) / 1e9])
-    assert np.allclose(machine, (mpc_end[1] - T0) / 1e9)
+    assert ours.tolist() == ns([mpc[1][4], mpc_end[3]]).tolist()
+    assert machine.tolist() == ns([mpc_end[1]]).tolist()
     assert static["timeline/cpu1/plant"]["SeriesLines:names"] == ["plant"]
 
 

@@ -43,8 +43,10 @@ class CpuTimeline:
 
     def log_static(self, rr, rec) -> None:
         for task, (cpu, lane) in self.lanes.items():
+            # Every edge drawn: averaging the points that share a pixel would smear steps into ramps.
             rec.log(f"timeline/cpu{cpu}/{task}", rr.SeriesLines(names=[task], colors=[_COLORS[lane % len(_COLORS)]],
-                                                                widths=[1.5]), static=True)  # fmt: skip
+                                                                widths=[1.5], aggregation_policy="off"),
+                    static=True)  # fmt: skip
         for cpu in self.by_cpu:
             if any(t in self.attribution for t in self.by_cpu[cpu]):
                 marks = {"misses_ours": ("miss: ours", _RED), "misses_machine": ("miss: the machine's", _GREY)}
@@ -87,7 +89,8 @@ class CpuTimeline:
         steps = np.asarray(steps)
         ran = np.asarray(ran, dtype=bool)
         start, end, release = (np.asarray(a, dtype=np.int64)[ran] for a in (start_ns, end_ns, release_ns))
-        t = (np.column_stack([start, start, end, end]).ravel() - self.t0_ns) / 1e9
+        # A step's edges a nanosecond apart: two values at one time would be drawn as their mean.
+        t = (np.column_stack([start - 1, start, end, end + 1]).ravel() - self.t0_ns) / 1e9
         y = np.tile([lane, lane + LANE_HEIGHT, lane + LANE_HEIGHT, lane], start.size).astype(float)
         out = [(f"timeline/cpu{cpu}/{task}", t, y[:, None])]
         # Misses: late steps where they ended, skipped ones at their release (rebuilt from the steps' numbers).
