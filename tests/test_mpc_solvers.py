@@ -219,8 +219,8 @@ def test_the_clarabel_path_flies_the_reference_step_bit_for_bit():
         controller = build(model)
         step, bounds = controller.step, controller.bounds
 
-        def checking(memory, x, reference):
-            nxt, outcome = step(memory, x, reference)
+        def checking(memory, x, reference, *timer):  # timer: the task's phase timer (rt_target.core.phases)
+            nxt, outcome = step(memory, x, reference, *timer)
             if not outcome.fallback:
                 command, u_int, b = reference_step(controller, memory, x, reference)
                 assert outcome.command.tobytes() == command.tobytes()
