@@ -75,6 +75,8 @@ def main(argv=None) -> int:
     parser.add_argument("--at", type=float, default=4.4995, metavar="S",
                         help="run time the --timeline and --perfetto pictures start at (default 4.4995: a DMDc "
                              "release of the short scenario's control phase)")
+    parser.add_argument("--window", type=float, default=0.03, metavar="S",
+                        help="how much run time the --timeline and --perfetto pictures show (default 0.03)")
     args = parser.parse_args(argv)
     if shutil.which("chromium") is None:
         print("screenshots: needs chromium (apt-get install chromium)", file=sys.stderr)
@@ -93,10 +95,10 @@ def main(argv=None) -> int:
         replay_picture(Path(args.recording), work / "replay.rrd", out / "replay.png")
         return 0
     if args.timeline:
-        timeline_picture(Path(args.timeline), work, out / "cpu-timeline.png", args.at)
+        timeline_picture(Path(args.timeline), work, out / "cpu-timeline.png", args.at, args.window)
         return 0
     if args.perfetto:
-        perfetto_picture(Path(args.perfetto), out / "profile-perfetto.png", args.at)
+        perfetto_picture(Path(args.perfetto), out / "profile-perfetto.png", args.at, args.window)
         return 0
     from rt_target.apps.soak import soak_overlay
     from rt_target.config.scenario import load_scenario

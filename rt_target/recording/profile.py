@@ -209,6 +209,8 @@ def _sched_events(ev: list, trace: dict, windows: dict, steps_of: dict, tids: di
         task = next((t for t, tid in tids.items() if tid == pid), None)
         if task is not None:
             return task
+        if pid in node_of_pid:  # a node's main thread (the recorder, the clock task's I/O process)
+            return node_of_pid[pid]
         comm, tgid = (threads.get(pid) or [f"pid {pid}", -1])[:2]
         if pid == 0:
             return "idle"
