@@ -205,6 +205,7 @@ def test_each_published_model_shows_its_eigenvalues_beside_the_true_ones(tmp_pat
 def _rows(rrd: Path) -> tuple[dict, dict]:
     """A Rerun file's (entity -> [(sim_time s, {component: value})] by time, entity ->
     {component: static value})."""
+    import pyarrow as pa
     from rerun.chunk import RrdReader
 
     rows, static = {}, {}
@@ -216,8 +217,9 @@ def _rows(rrd: Path) -> tuple[dict, dict]:
         if chunk.is_static:
             static.setdefault(entity, {}).update({n: v[-1] for n, v in columns.items() if v[-1] is not None})
             continue
-        for i, t in enumerate(batch.column("sim_time").to_pylist()):
-            rows.setdefault(entity, []).append((t.total_seconds(), {n: columns[n][i] for n in names
+        # whole nanoseconds (the per-core timeline's edges are finer than a timedelta's microsecond)
+        for i, t in enumerate(batch.column("sim_time").cast(pa.int64()).to_pylist()):
+            rows.setdefault(entity, []).append((t / 1e9, {n: columns[n][i] for n in names
                                                                     if columns[n][i] is not None}))  # fmt: skip
     return {entity: sorted(r, key=lambda r: r[0]) for entity, r in rows.items()}, static
 
