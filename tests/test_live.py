@@ -205,6 +205,7 @@ def test_each_published_model_shows_its_eigenvalues_beside_the_true_ones(tmp_pat
 def _rows(rrd: Path) -> tuple[dict, dict]:
     """A Rerun file's (entity -> [(sim_time s, {component: value})] by time, entity ->
     {component: static value})."""
+    import pyarrow as pa
     from rerun.chunk import RrdReader
 
     rows, static = {}, {}
@@ -216,8 +217,9 @@ def _rows(rrd: Path) -> tuple[dict, dict]:
         if chunk.is_static:
             static.setdefault(entity, {}).update({n: v[-1] for n, v in columns.items() if v[-1] is not None})
             continue
-        for i, t in enumerate(batch.column("sim_time").to_pylist()):
-            rows.setdefault(entity, []).append((t.total_seconds(), {n: columns[n][i] for n in names
+        # whole nanoseconds (the per-core timeline's edges are finer than a timedelta's microsecond)
+        for i, t in enumerate(batch.column("sim_time").cast(pa.int64()).to_pylist()):
+            rows.setdefault(entity, []).append((t / 1e9, {n: columns[n][i] for n in names
                                                                     if columns[n][i] is not None}))  # fmt: skip
     return {entity: sorted(r, key=lambda r: r[0]) for entity, r in rows.items()}, static
 
@@ -367,7 +369,7 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
     from types import SimpleNamespace
 
     from rt_target.recording.messages import TaskTiming
-    from rt_target.recording.replay import miss_attribution, miss_episode_firsts
+    from rt_target.recording.attribution import miss_attribution, miss_episode_firsts
 
     n = 20
     response = np.full(n, 1_000_000)
@@ -380,7 +382,7 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
     log = TaskTiming("mpc", PERIODS["mpc"], release, release, start, end, ran, 10)
     assert miss_episode_firsts(log).tolist() == [5, 12, 17]
     loaded = SimpleNamespace(path=tmp_path / "run.mcap", run={"run_id": "abc"})
-    assert miss_attribution(loaded, {"mpc": log}) == ({}, [])  # no summary: nothing said
+    assert miss_attribution(loaded, {"mpc": log}, "replay") == ({}, [])  # no summary: nothing said
 
     def summary(**told):
         beside = {"miss_episodes": 3, "machine": 2, "ours": 1, "ours_first_steps": [17], **told}
@@ -388,17 +390,17 @@ def test_replay_reads_whose_each_miss_was_from_the_summary_beside_the_recording(
             "cpus": {}, "tasks": {"mpc": beside}}}}))  # fmt: skip
 
     summary()
-    attribution, events = miss_attribution(loaded, {"mpc": log})
+    attribution, events = miss_attribution(loaded, {"mpc": log}, "replay")
     assert attribution == {"mpc": [17]}
     assert events == [{"node": "mpc", "kind": "misses_attributed", "episodes": 3, "machine": 2, "ours": 1,
                        "from": "summary.json, cyclictest beside"}]  # fmt: skip
     summary(miss_episodes=4, machine=3)  # a gap in the recording, say: the episodes differ
-    assert miss_attribution(loaded, {"mpc": log})[0] == {}
+    assert miss_attribution(loaded, {"mpc": log}, "replay")[0] == {}
     assert "the recording has 3 miss episodes, summary.json attributes 4" in capsys.readouterr().err
     summary(ours=2)  # the summary's list was cut short
-    assert miss_attribution(loaded, {"mpc": log})[0] == {}
+    assert miss_attribution(loaded, {"mpc": log}, "replay")[0] == {}
     summary()
-    assert miss_attribution(SimpleNamespace(path=loaded.path, run={"run_id": "other"}), {"mpc": log})[0] == {}
+    assert miss_attribution(SimpleNamespace(path=loaded.path, run={"run_id": "other"}), {"mpc": log}, "replay")[0] == {}
     assert "misses shown unattributed" in capsys.readouterr().err
 
 
